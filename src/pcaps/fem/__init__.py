@@ -1,0 +1,1 @@
+"""Finite-element core: Lagrange P1-P3 elements, quadrature, DOF layouts and assembly."""

@@ -1,0 +1,101 @@
+"""Exact description of the capsule interface curve (circle or ellipse).
+
+The isoparametric geometry places the high-order nodes of interface edges on this curve
+(DESIGN.md 1.6); the mesh motion of later issues moves them with the membrane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class EllipseCurve:
+    """Ellipse ``x = c + R(theta) (a1 cos t, a2 sin t)``; a circle when ``a1 == a2``.
+
+    Parameters
+    ----------
+    center : tuple of float
+        Centre of the ellipse.
+    a1, a2 : float
+        Semi-axes along the rotated x and y directions.
+    theta : float
+        Angle of the ``a1`` axis from +x (rad).
+    """
+
+    center: tuple[float, float]
+    a1: float
+    a2: float
+    theta: float = 0.0
+
+    def scaled(self, factor: float) -> EllipseCurve:
+        """Return the curve with all lengths multiplied by ``factor``."""
+        return EllipseCurve((self.center[0] * factor, self.center[1] * factor),
+                            self.a1 * factor, self.a2 * factor, self.theta)
+
+    def point(self, t: np.ndarray) -> np.ndarray:
+        """Points at parameters ``t`` (any shape), shape ``t.shape + (2,)``."""
+        t = np.asarray(t, dtype=float)
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        u = self.a1 * np.cos(t)
+        v = self.a2 * np.sin(t)
+        return np.stack([self.center[0] + c * u - s * v, self.center[1] + s * u + c * v],
+                        axis=-1)
+
+    def parameter(self, x: np.ndarray) -> np.ndarray:
+        """Parameter ``t`` in (-pi, pi] of points on (or near) the curve, shape x.shape[:-1]."""
+        x = np.asarray(x, dtype=float)
+        dx = x[..., 0] - self.center[0]
+        dy = x[..., 1] - self.center[1]
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        u = c * dx + s * dy
+        v = -s * dx + c * dy
+        return np.arctan2(v / self.a2, u / self.a1)
+
+    def interpolate_between(self, xa: np.ndarray, xb: np.ndarray,
+                            fractions: np.ndarray) -> np.ndarray:
+        """Points on the curve between ``xa`` and ``xb`` at parameter fractions.
+
+        The parameter interval is the short way from ``xa`` to ``xb``.
+
+        Parameters
+        ----------
+        xa, xb : ndarray, shape (n, 2)
+            End points (on the curve).
+        fractions : ndarray, shape (m,)
+            Fractions in (0, 1) from ``xa`` to ``xb``.
+
+        Returns
+        -------
+        ndarray, shape (n, m, 2)
+        """
+        ta = self.parameter(xa)
+        tb = self.parameter(xb)
+        dt = np.mod(tb - ta + np.pi, 2.0 * np.pi) - np.pi
+        t = ta[:, None] + dt[:, None] * np.asarray(fractions)[None, :]
+        return self.point(t)
+
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        """True for points strictly inside the ellipse."""
+        x = np.asarray(x, dtype=float)
+        dx = x[..., 0] - self.center[0]
+        dy = x[..., 1] - self.center[1]
+        c, s = np.cos(self.theta), np.sin(self.theta)
+        u = c * dx + s * dy
+        v = -s * dx + c * dy
+        return (u / self.a1) ** 2 + (v / self.a2) ** 2 < 1.0
+
+    @property
+    def area(self) -> float:
+        """Enclosed area ``pi a1 a2``."""
+        return float(np.pi * self.a1 * self.a2)
+
+    @property
+    def perimeter(self) -> float:
+        """Perimeter, by adaptive-free Gauss-Legendre quadrature (exact to round-off)."""
+        x, w = np.polynomial.legendre.leggauss(200)
+        t = np.pi * (x + 1.0)
+        speed = np.hypot(self.a1 * np.sin(t), self.a2 * np.cos(t))
+        return float(np.pi * np.sum(w * speed))
