@@ -1,0 +1,1050 @@
+"""Output files of a pcaps run: fields (HDF5 + XDMF, VTU), summary, time series.
+
+The finite-element data handed to this module is *per cell*: for each of the
+rank's own triangles the physical coordinates of its ``nn = (k+1)(k+2)/2``
+Lagrange nodes (curved cells allowed) and the nodal values of every field, in
+the reference ordering of :func:`lagrange_lattice`. Points are therefore
+duplicated per cell, which is exact and represents fields that jump across an
+interface (the mean pressure across the membrane) without any special case.
+
+Files written (the output contract of DESIGN.md section 5):
+
+``fields.h5``
+    ``/mesh/points`` (N, 2) float64, ``/mesh/triangles`` (M, 3) int64 (the k^2
+    P1 sub-triangles of every cell, global numbering), ``/mesh/cell_region`` (M,)
+    int32; ``/fields/<name>`` (N,) or (N, ncomp) float64; ``/xdmf/<name>`` (N, 3)
+    the 2-component vectors padded with z = 0 for ParaView; and the native
+    high-order data ``/lagrange`` (attribute ``degree``), ``/lagrange/cell_nodes``
+    (C, nn, 2), ``/lagrange/<name>`` (C, nn[, ncomp]), ``/lagrange/cell_region``
+    (C,) from which the FE data are recovered exactly. Root attributes:
+    ``format = "pcaps-fields"``, ``format_version``, ``layout`` (``"snapshot"`` or
+    ``"series"``). In a series each step lives in ``/steps/<nnnnnn>/`` (attribute
+    ``time``) with the same sub-layout, and ``/mesh``, ``/fields``, ``/xdmf``,
+    ``/lagrange`` are soft links to the latest step.
+``fields.xdmf``
+    XDMF 3 description of the sub-triangulation for ParaView (one uniform grid,
+    or a temporal collection of grids for a series; the mesh moves, so every
+    step has its own geometry).
+``summary.json``, ``timeseries.csv``
+    Written by rank 0 with :func:`write_summary` and :func:`write_timeseries`.
+
+All collective functions validate their input on every rank and agree on the
+outcome before any collective file operation, so that an error is raised on
+all ranks together and no rank is left waiting.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io as _stdio
+import json
+import math
+import os
+import pickle
+import shutil
+import xml.etree.ElementTree as ET
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "OWNED_DIRS",
+    "OWNED_FILE_PATTERNS",
+    "VTK_LAGRANGE_TRIANGLE",
+    "gather_cells",
+    "lagrange_lattice",
+    "prepare_outdir",
+    "read_fields",
+    "subtriangulation",
+    "vtk_lagrange_triangle_permutation",
+    "write_fields",
+    "write_summary",
+    "write_timeseries",
+    "write_vtu",
+]
+
+#: VTK cell type of an arbitrary-order Lagrange triangle (vtkCellType.h).
+VTK_LAGRANGE_TRIANGLE = 69
+
+#: Files (glob patterns, relative to OUTDIR) that pcaps writes and that
+#: ``prepare_outdir(..., force=True)`` removes. Nothing else is touched.
+OWNED_FILE_PATTERNS: tuple[str, ...] = (
+    "fields.*",
+    "summary.json",
+    "scene.resolved.toml",
+    "timeseries.csv",
+    "mesh.msh",
+)
+#: Directories (relative to OUTDIR) that belong to pcaps as a whole and that
+#: ``prepare_outdir(..., force=True)`` removes with their contents.
+OWNED_DIRS: tuple[str, ...] = ("plots", "checkpoint")
+
+FORMAT_NAME = "pcaps-fields"
+FORMAT_VERSION = 1
+_GROUPS = ("mesh", "fields", "xdmf", "lagrange")
+_RESERVED_NAMES = ("cell_nodes", "cell_region")
+_T = TypeVar("_T")
+
+
+# --------------------------------------------------------------------------
+# Reference element
+# --------------------------------------------------------------------------
+def _check_degree(k: int) -> int:
+    if isinstance(k, bool) or int(k) != k or int(k) not in (1, 2, 3):
+        raise ValueError(f"Lagrange degree k must be 1, 2 or 3, got {k!r}")
+    return int(k)
+
+
+def _lattice_indices(k: int) -> NDArray[np.int64]:
+    """Integer lattice coordinates (i, j) = k (xi, eta) of the nodes, in order."""
+    k = _check_degree(k)
+    ij = [(0, 0), (k, 0), (0, k)]
+    ij += [(j, 0) for j in range(1, k)]  # edge 0 -> 1
+    ij += [(k - j, j) for j in range(1, k)]  # edge 1 -> 2
+    ij += [(0, k - j) for j in range(1, k)]  # edge 2 -> 0
+    if k == 3:
+        ij.append((1, 1))  # the single interior node
+    return np.array(ij, dtype=np.int64)
+
+
+def lagrange_lattice(k: int) -> NDArray[np.float64]:
+    """Return the reference coordinates of the degree-``k`` Lagrange nodes.
+
+    Parameters
+    ----------
+    k : int
+        Polynomial degree, 1, 2 or 3.
+
+    Returns
+    -------
+    numpy.ndarray
+        Array of shape ``(nn, 2)``, ``nn = (k+1)(k+2)/2``, on the reference
+        triangle (0,0), (1,0), (0,1): the three vertices, then for each edge
+        (0->1), (1->2), (2->0) its ``k-1`` nodes at equal spacing from the edge's
+        first vertex to its second, then the interior node (k = 3: (1/3, 1/3)).
+    """
+    return _lattice_indices(k).astype(np.float64) / float(k)
+
+
+def subtriangulation(k: int) -> NDArray[np.int64]:
+    """Split the degree-``k`` Lagrange lattice into ``k**2`` P1 triangles.
+
+    Parameters
+    ----------
+    k : int
+        Polynomial degree, 1, 2 or 3.
+
+    Returns
+    -------
+    numpy.ndarray
+        Int array of shape ``(k**2, 3)`` of node indices into
+        :func:`lagrange_lattice`; every sub-triangle is counter-clockwise on the
+        reference cell. The ``k(k+1)/2`` upright triangles come first, then the
+        ``k(k-1)/2`` inverted ones. On a straight cell they tile it exactly, each
+        with area ``|T| / k**2``.
+    """
+    ij = _lattice_indices(k)
+    index = {(int(i), int(j)): n for n, (i, j) in enumerate(ij)}
+    tris = []
+    for j in range(k):
+        for i in range(k - j):
+            tris.append((index[i, j], index[i + 1, j], index[i, j + 1]))
+    for j in range(k - 1):
+        for i in range(k - 1 - j):
+            tris.append((index[i + 1, j], index[i + 1, j + 1], index[i, j + 1]))
+    return np.array(tris, dtype=np.int64)
+
+
+def _vtk_lagrange_triangle_pcoords(k: int) -> NDArray[np.float64]:
+    """Parametric node coordinates of a VTK Lagrange triangle of order ``k``.
+
+    This re-implements ``vtkHigherOrderTriangle::SetParametricCoords`` (VTK 9):
+    the nodes come in nested triangular "shells"; for each shell its three
+    vertices, then for each edge e = 0, 1, 2 (edge e joins vertex e to vertex
+    e+1 mod 3) its ``ord - 1`` nodes walking away from vertex e; then the next
+    shell (order ``ord - 3``, shrunk into the interior), and a last single
+    centre node when the remaining order is 0.
+    """
+    pts: list[tuple[float, float]] = []
+    lo, hi, order = 0.0, float(k), k
+    while order > 0:
+        pts += [(lo / k, lo / k), (hi / k, lo / k), (lo / k, hi / k)]
+        if order > 1:
+            for dim in range(3):
+                p = [0.0, 0.0, 0.0]
+                p[dim] = p[(dim + 1) % 3] = lo / k
+                p[(dim + 2) % 3] = hi / k
+                for _ in range(order - 1):
+                    p[dim] += 1.0 / k
+                    p[(dim + 2) % 3] -= 1.0 / k
+                    pts.append((p[0], p[1]))
+        hi -= 2.0
+        lo += 1.0
+        order -= 3
+    if order == 0:
+        pts.append((lo / k, lo / k))
+    return np.array(pts, dtype=np.float64)
+
+
+def vtk_lagrange_triangle_permutation(k: int) -> NDArray[np.int64]:
+    """Permutation from pcaps' node ordering to VTK's Lagrange triangle ordering.
+
+    Parameters
+    ----------
+    k : int
+        Polynomial degree, 1, 2 or 3.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``perm`` such that VTK node ``i`` is pcaps node ``perm[i]``.
+
+    Notes
+    -----
+    VTK (``vtkHigherOrderTriangle``, used by ``vtkLagrangeTriangle``) orders the
+    nodes as: vertices (0,0), (1,0), (0,1); edge 0 (vertex 0 -> 1), edge 1
+    (1 -> 2), edge 2 (2 -> 0), each walked from its first vertex; then the
+    interior nodes as a nested triangle of order ``k - 3`` (a single centroid
+    for k = 3). For ``k <= 3`` this coincides with :func:`lagrange_lattice`
+    everywhere, interior included, so the permutation is the identity. It is
+    computed by matching coordinates (not assumed), so a change on either side
+    would show up here and in the tests.
+    """
+    ours = lagrange_lattice(k)
+    vtk = _vtk_lagrange_triangle_pcoords(k)
+    dist = np.abs(vtk[:, None, :] - ours[None, :, :]).sum(axis=2)
+    perm = np.argmin(dist, axis=1)
+    if not np.allclose(dist[np.arange(len(perm)), perm], 0.0, atol=1e-12) or len(
+        set(perm.tolist())
+    ) != len(ours):
+        raise RuntimeError(f"VTK and pcaps Lagrange nodes of degree {k} do not match")
+    return perm.astype(np.int64)
+
+
+# --------------------------------------------------------------------------
+# MPI helpers
+# --------------------------------------------------------------------------
+def _as_comm(comm: Any) -> Any:
+    """Return an mpi4py communicator for ``comm`` (None means COMM_SELF)."""
+    if comm is None:
+        from mpi4py import MPI
+
+        return MPI.COMM_SELF
+    if hasattr(comm, "tompi4py"):  # a petsc4py PETSc.Comm
+        return comm.tompi4py()
+    return comm
+
+
+def _portable_exception(exc: BaseException) -> BaseException:
+    """Return ``exc`` if it survives pickling, else a RuntimeError carrying its text."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+
+
+def _raise_together(comm: Any, local_error: BaseException | None) -> None:
+    """Raise on every rank if any rank has an error (Collective).
+
+    A failing rank raises its own error; the others raise (a copy of) the error
+    of the lowest failing rank, with a note naming that rank.
+    """
+    errors = comm.allgather(None if local_error is None else _portable_exception(local_error))
+    if local_error is not None:
+        raise local_error
+    for rank, err in enumerate(errors):
+        if err is not None:
+            if hasattr(err, "add_note"):  # Python >= 3.11
+                err.add_note(f"(raised on rank {rank} of {comm.size})")
+            raise err
+
+
+def _on_root(comm: Any, fn: Callable[[], _T]) -> _T | None:
+    """Run ``fn`` on rank 0 and raise its exception on every rank (Collective).
+
+    Returns the result of ``fn`` on rank 0 and None elsewhere.
+    """
+    if comm.rank == 0:
+        try:
+            result = fn()
+        except Exception as exc:
+            comm.bcast(_portable_exception(exc), root=0)
+            raise
+        comm.bcast(None, root=0)
+        return result
+    error = comm.bcast(None, root=0)
+    if error is not None:
+        if hasattr(error, "add_note"):
+            error.add_note(f"(raised on rank 0 of {comm.size})")
+        raise error
+    return None
+
+
+def gather_cells(comm: Any, *arrays: ArrayLike) -> list[NDArray[Any]] | None:
+    """Concatenate per-rank cell arrays on rank 0 (Collective).
+
+    Parameters
+    ----------
+    comm : mpi4py.MPI.Comm or None
+        Communicator (None: serial).
+    *arrays : array_like
+        Arrays whose first axis runs over the rank's cells.
+
+    Returns
+    -------
+    list of numpy.ndarray or None
+        On rank 0 the arrays of all ranks concatenated in rank order along the
+        first axis; None on the other ranks.
+    """
+    comm = _as_comm(comm)
+    local = [np.ascontiguousarray(a) for a in arrays]
+    if comm.size == 1:
+        return local
+    parts = comm.gather(local, root=0)
+    if comm.rank != 0:
+        return None
+    return [np.concatenate([p[i] for p in parts], axis=0) for i in range(len(local))]
+
+
+# --------------------------------------------------------------------------
+# Validation of the per-cell data
+# --------------------------------------------------------------------------
+def _validate_local(
+    k: Any,
+    cell_nodes: Any,
+    fields: Mapping[str, Any],
+    cell_region: Any,
+) -> tuple[int, NDArray[np.float64], dict[str, NDArray[np.float64]], NDArray[np.int32] | None]:
+    """Check shapes and types of one rank's data; return normalised arrays."""
+    k = _check_degree(k)
+    nn = (k + 1) * (k + 2) // 2
+    x = np.asarray(cell_nodes)
+    if x.ndim != 3 or x.shape[1:] != (nn, 2):
+        raise ValueError(
+            f"cell_nodes must have shape (ncells, {nn}, 2) for k={k}, got {x.shape}"
+        )
+    if np.iscomplexobj(x) or not np.all(np.isfinite(x)):
+        raise ValueError("cell_nodes must be real and finite")
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    ncells = x.shape[0]
+    out: dict[str, NDArray[np.float64]] = {}
+    if not isinstance(fields, Mapping):
+        raise TypeError(f"fields must be a mapping name -> array, got {type(fields).__name__}")
+    for name, value in fields.items():
+        if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+            raise ValueError(f"invalid field name {name!r} (non-empty, no '/', no leading '.')")
+        if name in _RESERVED_NAMES:
+            raise ValueError(f"field name {name!r} is reserved; choose another name")
+        v = np.asarray(value)
+        if np.iscomplexobj(v):
+            raise ValueError(f"field {name!r} is complex; write real and imaginary parts")
+        ok = v.ndim == 2 and v.shape == (ncells, nn)
+        ok = ok or (v.ndim == 3 and v.shape[:2] == (ncells, nn) and v.shape[2] in (2, 3))
+        if not ok:
+            raise ValueError(
+                f"field {name!r} must have shape ({ncells}, {nn}) or ({ncells}, {nn}, 2|3), "
+                f"got {v.shape}"
+            )
+        out[name] = np.ascontiguousarray(v, dtype=np.float64)
+    region = None
+    if cell_region is not None:
+        r = np.asarray(cell_region)
+        if r.shape != (ncells,) or not (r.size == 0 or np.issubdtype(r.dtype, np.integer)):
+            raise ValueError(
+                f"cell_region must be an integer array of shape ({ncells},), got "
+                f"{r.dtype} {r.shape}"
+            )
+        region = np.ascontiguousarray(r, dtype=np.int32)
+    return k, x, out, region
+
+
+def _validate_collective(
+    comm: Any, k: Any, cell_nodes: Any, fields: Mapping[str, Any], cell_region: Any
+) -> tuple[int, NDArray[np.float64], dict[str, NDArray[np.float64]], NDArray[np.int32] | None]:
+    """Validate on every rank, then check that the ranks agree (Collective)."""
+    error: Exception | None = None
+    data = None
+    signature: Any = None
+    try:
+        data = _validate_local(k, cell_nodes, fields, cell_region)
+        signature = (
+            data[0],
+            sorted((n, v.shape[2:]) for n, v in data[2].items()),
+            data[3] is not None,
+        )
+    except Exception as exc:
+        error = exc
+    _raise_together(comm, error)
+    signatures = comm.allgather(signature)
+    if any(s != signatures[0] for s in signatures):
+        raise ValueError(
+            "ranks disagree on the degree, the field names/components or on whether "
+            f"cell_region is given: {signatures}"
+        )
+    assert data is not None
+    return data
+
+
+# --------------------------------------------------------------------------
+# HDF5 + XDMF
+# --------------------------------------------------------------------------
+def _h5py_has_mpi() -> bool:
+    import h5py
+
+    return bool(h5py.get_config().mpi)
+
+
+def _local_datasets(
+    k: int,
+    x: NDArray[np.float64],
+    fields: Mapping[str, NDArray[np.float64]],
+    region: NDArray[np.int32] | None,
+    cell_offset: int,
+) -> dict[str, tuple[NDArray[Any], int]]:
+    """Datasets of one rank: relative path -> (array, rows per cell)."""
+    nn = x.shape[1]
+    sub = subtriangulation(k)
+    ns = sub.shape[0]
+    ncells = x.shape[0]
+    base = (np.arange(ncells, dtype=np.int64) + cell_offset) * nn
+    tris = (base[:, None, None] + sub[None, :, :]).reshape(ncells * ns, 3)
+    out: dict[str, tuple[NDArray[Any], int]] = {
+        "mesh/points": (x.reshape(ncells * nn, 2), nn),
+        "mesh/triangles": (tris, ns),
+        "lagrange/cell_nodes": (x, 1),
+    }
+    if region is not None:
+        out["mesh/cell_region"] = (np.repeat(region, ns), ns)
+        out["lagrange/cell_region"] = (region, 1)
+    for name in sorted(fields):
+        v = fields[name]
+        flat = v.reshape((ncells * nn,) + v.shape[2:])
+        out[f"fields/{name}"] = (flat, nn)
+        out[f"lagrange/{name}"] = (v, 1)
+        if v.ndim == 3 and v.shape[2] == 2:
+            pad = np.zeros((flat.shape[0], 3), dtype=np.float64)
+            pad[:, :2] = flat
+            out[f"xdmf/{name}"] = (pad, nn)
+    return out
+
+
+def _write_step(
+    f: Any,
+    group: str,
+    datasets: Mapping[str, tuple[NDArray[Any], int]],
+    k: int,
+    total_cells: int,
+    cell_offset: int,
+) -> None:
+    """Create the datasets of one step in ``f`` and write this rank's slab.
+
+    With the mpio driver every rank calls this with identical metadata
+    (collective creation) and writes its own rows independently.
+    """
+    g = f.require_group(group) if group != "/" else f
+    for sub in _GROUPS:
+        g.require_group(sub)
+    for rel, (arr, per_cell) in datasets.items():
+        shape = (total_cells * per_cell,) + arr.shape[1:]
+        dset = g.create_dataset(rel, shape=shape, dtype=arr.dtype)
+        if arr.shape[0] > 0:
+            start = cell_offset * per_cell
+            dset[start : start + arr.shape[0]] = arr
+    g["lagrange"].attrs["degree"] = np.int64(k)
+    g["lagrange"].attrs["ordering"] = (
+        "vertices (0,0),(1,0),(0,1); edges 0-1, 1-2, 2-0 from first to second vertex; "
+        "interior (k=3: (1/3,1/3))"
+    )
+
+
+def _series_plan(path: Path, time: float) -> dict[str, Any]:
+    """Inspect an existing file (rank 0) and decide how to add a step at ``time``."""
+    import h5py
+
+    plan: dict[str, Any] = {"mode": "w", "delete": [], "index": 0}
+    if not path.exists():
+        return plan
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("layout") != "series" or "steps" not in f:
+                return plan
+            steps = {name: float(g.attrs["time"]) for name, g in f["steps"].items()}
+    except (OSError, KeyError):
+        return plan
+    delete = sorted(n for n, t in steps.items() if t >= time)
+    keep = [int(n) for n in steps if n not in delete]
+    return {"mode": "a", "delete": delete, "index": max(keep) + 1 if keep else 0}
+
+
+def _write_h5(
+    path: Path,
+    comm: Any,
+    datasets: Mapping[str, tuple[NDArray[Any], int]],
+    k: int,
+    total_cells: int,
+    cell_offset: int,
+    time: float | None,
+    plan: Mapping[str, Any],
+) -> None:
+    """Open the file (mpio when ``comm`` is given) and write one snapshot or step."""
+    import h5py
+
+    kwargs = {} if comm is None else {"driver": "mpio", "comm": comm}
+    with h5py.File(path, plan["mode"], **kwargs) as f:
+        f.attrs["format"] = FORMAT_NAME
+        f.attrs["format_version"] = np.int64(FORMAT_VERSION)
+        if time is None:
+            f.attrs["layout"] = "snapshot"
+            _write_step(f, "/", datasets, k, total_cells, cell_offset)
+            return
+        f.attrs["layout"] = "series"
+        steps = f.require_group("steps")
+        for name in plan["delete"]:
+            del steps[name]
+        name = f"{plan['index']:06d}"
+        _write_step(f, f"steps/{name}", datasets, k, total_cells, cell_offset)
+        steps[name].attrs["time"] = np.float64(time)
+        for grp in _GROUPS:
+            if f.get(grp, getlink=True) is not None:
+                del f[grp]
+            f[grp] = h5py.SoftLink(f"/steps/{name}/{grp}")
+        f.attrs["time"] = np.float64(time)
+
+
+def _data_item(parent: ET.Element, h5name: str, dset: Any, dims: Sequence[int]) -> None:
+    kind = {"f": "Float", "i": "Int", "u": "UInt"}[dset.dtype.kind]
+    item = ET.SubElement(
+        parent,
+        "DataItem",
+        Dimensions=" ".join(str(d) for d in dims),
+        DataType=kind,
+        Precision=str(dset.dtype.itemsize),
+        Format="HDF",
+    )
+    item.text = f"{h5name}:{dset.name}"
+
+
+def _xdmf_grid(parent: ET.Element, h5name: str, g: Any, name: str, time: float | None) -> None:
+    """Describe one step (an h5py group with mesh/fields/xdmf) as an XDMF grid."""
+    grid = ET.SubElement(parent, "Grid", Name=name, GridType="Uniform")
+    if time is not None:
+        ET.SubElement(grid, "Time", Value=repr(float(time)))
+    pts, tris = g["mesh/points"], g["mesh/triangles"]
+    ntris = tris.shape[0]
+    topo = ET.SubElement(
+        grid,
+        "Topology",
+        TopologyType="Triangle",
+        NumberOfElements=str(ntris),
+        NodesPerElement="3",
+    )
+    _data_item(topo, h5name, tris, tris.shape)
+    geom = ET.SubElement(grid, "Geometry", GeometryType="XY")
+    _data_item(geom, h5name, pts, pts.shape)
+    for fname in sorted(g["fields"]):
+        d = g["fields"][fname]
+        if d.ndim == 1:
+            att = ET.SubElement(
+                grid, "Attribute", Name=fname, AttributeType="Scalar", Center="Node"
+            )
+            _data_item(att, h5name, d, d.shape)
+        else:
+            src = g["xdmf"][fname] if fname in g["xdmf"] else d
+            att = ET.SubElement(
+                grid, "Attribute", Name=fname, AttributeType="Vector", Center="Node"
+            )
+            _data_item(att, h5name, src, src.shape)
+    if "cell_region" in g["mesh"]:
+        d = g["mesh/cell_region"]
+        att = ET.SubElement(
+            grid, "Attribute", Name="cell_region", AttributeType="Scalar", Center="Cell"
+        )
+        _data_item(att, h5name, d, d.shape)
+
+
+def _write_xdmf(h5path: Path, xdmf_path: Path) -> None:
+    """Write the XDMF 3 description of ``h5path`` (serial, from its contents)."""
+    import h5py
+
+    root = ET.Element("Xdmf", Version="3.0")
+    domain = ET.SubElement(root, "Domain")
+    with h5py.File(h5path, "r") as f:
+        if f.attrs.get("layout") == "series":
+            coll = ET.SubElement(
+                domain, "Grid", Name="fields", GridType="Collection", CollectionType="Temporal"
+            )
+            steps = f["steps"]
+            for name in sorted(steps, key=int):
+                g = steps[name]
+                _xdmf_grid(coll, h5path.name, g, f"step_{name}", float(g.attrs["time"]))
+        else:
+            _xdmf_grid(domain, h5path.name, f, "fields", None)
+    ET.indent(root, space="  ")
+    text = '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    _atomic_write_text(xdmf_path, text)
+
+
+def write_fields(
+    outdir: str | os.PathLike[str],
+    comm: Any,
+    k: int,
+    cell_nodes: ArrayLike,
+    fields: Mapping[str, ArrayLike],
+    cell_region: ArrayLike | None = None,
+    basename: str = "fields",
+    time: float | None = None,
+) -> None:
+    """Write per-cell Lagrange fields to ``outdir/<basename>.h5`` and ``.xdmf``.
+
+    Collective on ``comm``.
+
+    Parameters
+    ----------
+    outdir : path-like
+        Output directory; created (by rank 0) if missing.
+    comm : mpi4py.MPI.Comm, petsc4py.PETSc.Comm or None
+        Communicator of the ranks that hold the cells (None: serial).
+    k : int
+        Lagrange degree, 1, 2 or 3 (the same on all ranks).
+    cell_nodes : array_like
+        ``(ncells, nn, 2)`` physical coordinates (m) of the rank's own cells'
+        Lagrange nodes in the ordering of :func:`lagrange_lattice`.
+    fields : mapping of str to array_like
+        ``name -> (ncells, nn)`` (scalar) or ``(ncells, nn, ncomp)`` with
+        ``ncomp`` 2 or 3 (vector) nodal values, per cell. All ranks must pass
+        the same names and component counts.
+    cell_region : array_like, optional
+        ``(ncells,)`` integer region tag of each cell, written as a cell field on
+        the sub-triangles (``Center="Cell"``). Given on all ranks or on none.
+    basename : str, optional
+        File name stem (default ``"fields"``).
+    time : float, optional
+        If None (default) the file holds one snapshot and is overwritten. If
+        given, a step at this time is appended to a time series; existing steps
+        at times ``>= time`` are replaced first (so a resumed run rewrites the
+        steps after its checkpoint cleanly); a snapshot file at the same path
+        is replaced by a new series.
+
+    Notes
+    -----
+    Each rank writes its slab at offsets from an ``MPI.Exscan`` of its cell
+    count, through h5py's ``mpio`` driver when ``comm.size > 1`` and h5py is
+    MPI-enabled, else the data are gathered and rank 0 writes. The rank
+    ordering defines the global cell numbering, so a parallel file equals the
+    serial file of the cells concatenated in rank order. Only rank 0 writes the
+    XDMF text, rebuilt from the HDF5 contents.
+    """
+    comm = _as_comm(comm)
+    kk, x, fdata, region = _validate_collective(comm, k, cell_nodes, fields, cell_region)
+    if not basename or "/" in basename or basename != basename.strip():
+        raise ValueError(f"invalid basename {basename!r}")
+    if time is not None and not math.isfinite(float(time)):
+        raise ValueError(f"time must be finite, got {time!r}")
+    t = None if time is None else float(time)
+    if comm.size > 1:
+        times = comm.allgather(t)
+        if any(ti != times[0] for ti in times):
+            raise ValueError(f"ranks disagree on the time: {times}")
+    out = Path(outdir)
+    _on_root(comm, lambda: out.mkdir(parents=True, exist_ok=True))
+    h5path = out / f"{basename}.h5"
+
+    ncells = x.shape[0]
+    offset = comm.exscan(ncells)
+    offset = 0 if comm.rank == 0 or offset is None else int(offset)
+    total = int(comm.allreduce(ncells))
+    plan: Mapping[str, Any] = {"mode": "w", "delete": [], "index": 0}
+    if t is not None:
+        plan = comm.bcast(_on_root(comm, lambda: _series_plan(h5path, t)), root=0)
+
+    if comm.size > 1 and _h5py_has_mpi():
+        datasets = _local_datasets(kk, x, fdata, region, offset)
+        error: Exception | None = None
+        try:
+            _write_h5(h5path, comm, datasets, kk, total, offset, t, plan)
+        except Exception as exc:  # the file ops are collective: fail together
+            error = exc
+        _raise_together(comm, error)
+    else:
+        arrays = [x] + [fdata[n] for n in sorted(fdata)] + ([region] if region is not None else [])
+        gathered = gather_cells(comm, *arrays)
+
+        def serial_write() -> None:
+            assert gathered is not None
+            gx = gathered[0]
+            gf = dict(zip(sorted(fdata), gathered[1 : 1 + len(fdata)], strict=True))
+            gr = gathered[-1] if region is not None else None
+            datasets = _local_datasets(kk, gx, gf, gr, 0)
+            _write_h5(h5path, None, datasets, kk, total, 0, t, plan)
+
+        _on_root(comm, serial_write)
+    _on_root(comm, lambda: _write_xdmf(h5path, out / f"{basename}.xdmf"))
+
+
+def _resolve_h5(path: str | os.PathLike[str]) -> Path:
+    p = Path(path)
+    if p.is_dir():
+        return p / "fields.h5"
+    if p.suffix == ".xdmf":
+        return p.with_suffix(".h5")
+    return p
+
+
+def read_fields(path: str | os.PathLike[str], step: int | None = None) -> dict[str, Any]:
+    """Read a file written by :func:`write_fields` (serial).
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.h5`` file, its ``.xdmf`` companion, or the output directory
+        (then ``fields.h5`` in it).
+    step : int, optional
+        For a time series, the step to read (position in time order; negative
+        counts from the end). Default: the latest step. Ignored for a snapshot.
+
+    Returns
+    -------
+    dict
+        ``k`` (int), ``cell_nodes`` (C, nn, 2), ``fields`` (name -> (C, nn[, ncomp])
+        native per-cell nodal values), ``cell_region`` ((C,) or None), ``points``
+        (N, 2) and ``triangles`` (M, 3) of the sub-triangulation, ``point_fields``
+        (name -> (N[, ncomp]) values on ``points``), ``time`` (float or None) and
+        ``times`` (all times of a series, empty for a snapshot).
+    """
+    import h5py
+
+    h5path = _resolve_h5(path)
+    with h5py.File(h5path, "r") as f:
+        if f.attrs.get("format") != FORMAT_NAME:
+            raise ValueError(f"{h5path} is not a pcaps fields file")
+        times: list[float] = []
+        time = None
+        g = f
+        if f.attrs.get("layout") == "series":
+            names = sorted(f["steps"], key=int)
+            times = [float(f["steps"][n].attrs["time"]) for n in names]
+            i = len(names) - 1 if step is None else step
+            g = f["steps"][names[i]]
+            time = times[i]
+        lag = g["lagrange"]
+        native = {n: lag[n][()] for n in lag if n not in _RESERVED_NAMES}
+        return {
+            "k": int(lag.attrs["degree"]),
+            "cell_nodes": lag["cell_nodes"][()],
+            "fields": native,
+            "cell_region": lag["cell_region"][()] if "cell_region" in lag else None,
+            "points": g["mesh/points"][()],
+            "triangles": g["mesh/triangles"][()],
+            "point_fields": {n: g["fields"][n][()] for n in g["fields"]},
+            "time": time,
+            "times": times,
+        }
+
+
+# --------------------------------------------------------------------------
+# VTU with VTK Lagrange cells
+# --------------------------------------------------------------------------
+def _vtu_array(parent: ET.Element, data: NDArray[Any], vtk_type: str, **attrs: str) -> None:
+    """Append a base64 ``binary`` DataArray (UInt64 byte-count header)."""
+    raw = np.ascontiguousarray(data).tobytes()
+    payload = np.array([len(raw)], dtype="<u8").tobytes() + raw
+    el = ET.SubElement(parent, "DataArray", type=vtk_type, format="binary", **attrs)
+    el.text = base64.b64encode(payload).decode("ascii")
+
+
+def write_vtu(
+    path: str | os.PathLike[str],
+    k: int,
+    cell_nodes: ArrayLike,
+    fields: Mapping[str, ArrayLike],
+    comm: Any = None,
+    cell_region: ArrayLike | None = None,
+) -> None:
+    """Write the fields on VTK Lagrange triangles (type 69) to a ``.vtu`` file.
+
+    Collective on ``comm`` (the cells are gathered and rank 0 writes); serial
+    when ``comm`` is None.
+
+    Parameters
+    ----------
+    path : path-like
+        Output ``.vtu`` file (parent directory created if missing).
+    k : int
+        Lagrange degree, 1, 2 or 3.
+    cell_nodes : array_like
+        ``(ncells, nn, 2)`` node coordinates (m), ordering of
+        :func:`lagrange_lattice`.
+    fields : mapping of str to array_like
+        ``name -> (ncells, nn)`` or ``(ncells, nn, ncomp)`` nodal values; 2-component
+        vectors are padded with z = 0.
+    comm : mpi4py.MPI.Comm or None, optional
+        Communicator; None for a serial write.
+    cell_region : array_like, optional
+        ``(ncells,)`` integer region tag, written as cell data.
+
+    Notes
+    -----
+    Points are duplicated per cell (exact, discontinuities allowed); the node
+    order is VTK's (:func:`vtk_lagrange_triangle_permutation`, the identity for
+    k <= 3). Arrays are base64-encoded little-endian binary with a UInt64
+    header. In ParaView raise "Nonlinear Subdivision Level" to see curved cells.
+    """
+    comm = _as_comm(comm)
+    kk, x, fdata, region = _validate_collective(comm, k, cell_nodes, fields, cell_region)
+    names = sorted(fdata)
+    arrays = [x] + [fdata[n] for n in names] + ([region] if region is not None else [])
+    gathered = gather_cells(comm, *arrays)
+
+    def write() -> None:
+        assert gathered is not None
+        gx = gathered[0]
+        gf = dict(zip(names, gathered[1 : 1 + len(names)], strict=True))
+        gr = gathered[-1] if region is not None else None
+        perm = vtk_lagrange_triangle_permutation(kk)
+        ncells, nn = gx.shape[:2]
+        pts = np.zeros((ncells * nn, 3), dtype="<f8")
+        pts[:, :2] = gx[:, perm, :].reshape(-1, 2)
+        root = ET.Element(
+            "VTKFile",
+            type="UnstructuredGrid",
+            version="1.0",
+            byte_order="LittleEndian",
+            header_type="UInt64",
+        )
+        piece = ET.SubElement(
+            ET.SubElement(root, "UnstructuredGrid"),
+            "Piece",
+            NumberOfPoints=str(ncells * nn),
+            NumberOfCells=str(ncells),
+        )
+        pdata = ET.SubElement(piece, "PointData")
+        for n in names:
+            v = gf[n][:, perm].reshape((ncells * nn,) + gf[n].shape[2:])
+            if v.ndim == 2 and v.shape[1] == 2:
+                v = np.concatenate([v, np.zeros((v.shape[0], 1))], axis=1)
+            extra = {} if v.ndim == 1 else {"NumberOfComponents": str(v.shape[1])}
+            _vtu_array(pdata, v.astype("<f8"), "Float64", Name=n, **extra)
+        if gr is not None:
+            cdata = ET.SubElement(piece, "CellData")
+            _vtu_array(cdata, gr.astype("<i4"), "Int32", Name="cell_region")
+        points = ET.SubElement(piece, "Points")
+        _vtu_array(points, pts, "Float64", NumberOfComponents="3")
+        cells = ET.SubElement(piece, "Cells")
+        conn = np.arange(ncells * nn, dtype="<i8")
+        offsets = (np.arange(1, ncells + 1, dtype="<i8")) * nn
+        types = np.full(ncells, VTK_LAGRANGE_TRIANGLE, dtype="u1")
+        _vtu_array(cells, conn, "Int64", Name="connectivity")
+        _vtu_array(cells, offsets, "Int64", Name="offsets")
+        _vtu_array(cells, types, "UInt8", Name="types")
+        ET.indent(root, space="  ")
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(out, '<?xml version="1.0"?>\n' + ET.tostring(root, "unicode") + "\n")
+
+    _on_root(comm, write)
+
+
+# --------------------------------------------------------------------------
+# Output directory, summary, time series
+# --------------------------------------------------------------------------
+def _atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and an atomic rename."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _owned_entries(path: Path) -> list[Path]:
+    """Entries of ``path`` that pcaps owns (see OWNED_FILE_PATTERNS, OWNED_DIRS)."""
+    found: set[Path] = set()
+    for pattern in OWNED_FILE_PATTERNS:
+        found.update(p for p in path.glob(pattern) if p.is_file() or p.is_symlink())
+    for name in OWNED_DIRS:
+        p = path / name
+        if p.exists() or p.is_symlink():
+            found.add(p)
+    return sorted(found)
+
+
+def _prepare_outdir_root(path: Path, force: bool) -> Path:
+    if path.exists() and not path.is_dir():
+        raise FileExistsError(f"output path {str(path)!r} exists and is not a directory")
+    if path.is_dir() and any(path.iterdir()):
+        if not force:
+            raise FileExistsError(
+                f"output directory {str(path)!r} exists and is not empty; use --force to "
+                "overwrite the pcaps outputs in it (other files are kept), or choose "
+                "another directory with -o"
+            )
+        for entry in _owned_entries(path):
+            if entry.is_symlink() or not entry.is_dir():
+                entry.unlink()
+            else:
+                shutil.rmtree(entry)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def prepare_outdir(path: str | os.PathLike[str], force: bool, comm: Any = None) -> Path:
+    """Create or reuse the output directory of a run.
+
+    Collective on ``comm``: rank 0 checks and prepares the directory and
+    broadcasts the outcome, so every rank returns the same path or raises the
+    same error.
+
+    Parameters
+    ----------
+    path : path-like
+        Output directory (rank 0's value is used on all ranks, so a default name
+        with a timestamp computed per rank cannot diverge).
+    force : bool
+        Reuse a non-empty directory. Only the entries pcaps writes are removed
+        first: files matching :data:`OWNED_FILE_PATTERNS` (``fields.*``,
+        ``summary.json``, ``scene.resolved.toml``, ``timeseries.csv``,
+        ``mesh.msh``) and the directories :data:`OWNED_DIRS` (``plots/``,
+        ``checkpoint/``, with their contents; a symlink is unlinked, never
+        followed). Every other file is kept.
+    comm : mpi4py.MPI.Comm or None, optional
+        Communicator (None: serial).
+
+    Returns
+    -------
+    pathlib.Path
+        The directory, which exists on return.
+
+    Raises
+    ------
+    FileExistsError
+        If the directory exists, is not empty and ``force`` is False (the
+        message names the path and suggests ``--force``), or if the path exists
+        and is not a directory.
+    """
+    comm = _as_comm(comm)
+    target = comm.bcast(Path(path) if comm.rank == 0 else None, root=0)
+    _on_root(comm, lambda: _prepare_outdir_root(target, bool(force)))
+    return target
+
+
+def _jsonable(obj: Any) -> Any:
+    """Convert numpy types, paths and tuples to JSON types; non-finite floats to None."""
+    if isinstance(obj, Mapping):
+        return {str(key): _jsonable(v) for key, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if obj is None or isinstance(obj, str):
+        return obj
+    raise TypeError(f"summary value of type {type(obj).__name__} is not JSON serialisable")
+
+
+def write_summary(outdir: str | os.PathLike[str], comm: Any, summary: Mapping[str, Any]) -> Path:
+    """Write ``outdir/summary.json`` (rank 0).
+
+    Collective on ``comm``: an error on rank 0 is raised on every rank.
+
+    Parameters
+    ----------
+    outdir : path-like
+        Output directory (created if missing).
+    comm : mpi4py.MPI.Comm or None
+        Communicator; only rank 0's ``summary`` is written.
+    summary : mapping
+        Nested dictionary; numpy scalars and arrays, tuples and paths are
+        converted; NaN and infinities become ``null`` (strict JSON).
+
+    Returns
+    -------
+    pathlib.Path
+        Path of the file.
+    """
+    comm = _as_comm(comm)
+    path = Path(outdir) / "summary.json"
+
+    def write() -> None:
+        text = json.dumps(_jsonable(summary), indent=2, sort_keys=True, allow_nan=False)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(path, text + "\n")
+
+    _on_root(comm, write)
+    return path
+
+
+def _csv_cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return "1" if value else "0"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, str):
+        return value
+    raise TypeError(f"time-series value of type {type(value).__name__} is not a scalar")
+
+
+def write_timeseries(
+    outdir: str | os.PathLike[str], comm: Any, rows: Iterable[Mapping[str, Any]]
+) -> Path:
+    """Write ``outdir/timeseries.csv``, one row per step (rank 0).
+
+    Collective on ``comm``: an error on rank 0 is raised on every rank.
+
+    Parameters
+    ----------
+    outdir : path-like
+        Output directory (created if missing).
+    comm : mpi4py.MPI.Comm or None
+        Communicator; only rank 0's ``rows`` are written.
+    rows : iterable of mapping
+        All rows so far (the file is rewritten atomically). Columns are the union
+        of the keys in order of first appearance, ``t_s`` first when present;
+        missing values are empty, floats are written with ``repr`` (exact
+        round trip), booleans as 1/0.
+
+    Returns
+    -------
+    pathlib.Path
+        Path of the file.
+    """
+    comm = _as_comm(comm)
+    path = Path(outdir) / "timeseries.csv"
+
+    def write() -> None:
+        rows_l = [dict(r) for r in rows]
+        columns: dict[str, None] = {}
+        for r in rows_l:
+            columns.update(dict.fromkeys(str(c) for c in r))
+        cols = list(columns)
+        if "t_s" in columns:
+            cols = ["t_s"] + [c for c in cols if c != "t_s"]
+        buf = _stdio.StringIO()
+        writer = csv.writer(buf, lineterminator="\n")
+        writer.writerow(cols)
+        for r in rows_l:
+            rs = {str(key): v for key, v in r.items()}
+            writer.writerow([_csv_cell(rs.get(c)) for c in cols])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_write_text(path, buf.getvalue())
+
+    _on_root(comm, write)
+    return path
