@@ -10,6 +10,7 @@ on the interface elements.  A :class:`CooMatrix` fixes the COO pattern of a list
 from __future__ import annotations
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps._kernels import assembly as _k
@@ -337,6 +338,34 @@ def assemble_vector(layout, contributions: list[tuple[np.ndarray, np.ndarray]]
     vec = layout.create_vec()
     layout.local_to_global_add(local, vec)
     return vec
+
+
+def nearest_dof(integrator: CellIntegrator, field: str, point) -> np.ndarray:
+    """Local index (0 or 1 entries) of the owned DOF of ``field`` nearest to ``point``.
+
+    Collective.  Exactly one rank returns one index: the DOF whose node is closest to
+    ``point``, ties broken by the lowest rank, so the choice does not depend on the
+    partition.  Used for pressure point constraints (3.11).
+    """
+    layout = integrator.layout
+    fld = layout.fields[field]
+    xn = integrator.node_coordinates(field)
+    if fld.ncomp != 1:
+        raise ValueError("nearest_dof: scalar fields only")
+    owned = np.zeros(layout.local_size, dtype=bool)
+    owned[layout.owned_local] = True
+    dofs = fld.cell_local.ravel()
+    dist = np.linalg.norm(xn.reshape(-1, 2) - np.asarray(point, float), axis=1)
+    dist = np.where(owned[dofs], dist, np.inf)
+    best = int(np.argmin(dist)) if len(dist) else -1
+    dmin = float(dist[best]) if best >= 0 else np.inf
+    mcomm = layout.mesh.comm.tompi4py()
+    gmin = mcomm.allreduce(dmin, op=MPI.MIN)
+    winner = mcomm.allreduce(mcomm.rank if dmin == gmin else mcomm.size,
+                             op=MPI.MIN)
+    if mcomm.rank == winner and best >= 0:
+        return np.array([dofs[best]], dtype=np.int32)
+    return np.zeros(0, dtype=np.int32)
 
 
 def apply_dirichlet(layout, mat: PETSc.Mat, rhs: PETSc.Vec, local_dofs: np.ndarray,

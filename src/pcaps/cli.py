@@ -1,0 +1,230 @@
+"""Command line: ``pcaps info | mesh | verify | demo``.
+
+PETSc options follow a ``--`` separator (``pcaps demo -- -verify_stokes_ksp_view``) and
+are handed to ``petsc4py.init`` before PETSc is imported, so the command line wins over
+in-code defaults.  Every input is checked on every rank before any collective call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _split_petsc_args(argv: list[str]) -> tuple[list[str], list[str]]:
+    if "--" in argv:
+        i = argv.index("--")
+        return argv[:i], argv[i + 1:]
+    return argv, []
+
+
+def _init_petsc(petsc_args: list[str]):
+    import petsc4py
+
+    petsc4py.init([sys.argv[0], *petsc_args])
+    from petsc4py import PETSc
+
+    return PETSc
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pcaps",
+        description="Soft capsules in acoustofluidic standing waves (PETSc finite elements).",
+        epilog="PETSc options go after '--', e.g. pcaps demo -- -demo_stokes_ksp_view. "
+               "Run in parallel with mpirun -n N pcaps ...",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sub.add_parser("info", help="versions, PETSc configuration, MPI size, kernels built")
+
+    m = sub.add_parser("mesh", help="mesh a scene: write mesh.msh and print its statistics")
+    m.add_argument("scene", type=Path, help="scene TOML file")
+    m.add_argument("-o", "--outdir", type=Path, help="output directory "
+                   "(default runs/<scene>-mesh-<timestamp>)")
+    m.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
+    m.add_argument("--force", action="store_true", help="reuse an existing output directory")
+
+    v = sub.add_parser("verify", help="run a verification study and print rates/errors")
+    v.add_argument("study", choices=["fem"], help="study name")
+    v.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    v.add_argument("--quick", action="store_true", help="coarser meshes (a smoke check)")
+
+    d = sub.add_parser("demo", help="mesh a scene and solve a verified Stokes problem on it "
+                       "(jumping viscosity), writing fields, summary and plots")
+    d.add_argument("scene", type=Path, nargs="?", default=None,
+                   help="scene TOML file (default scenes/capsule.toml)")
+    d.add_argument("-o", "--outdir", type=Path, help="output directory "
+                   "(default runs/<scene>-<timestamp>)")
+    d.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key")
+    d.add_argument("--force", action="store_true", help="reuse an existing output directory")
+    return p
+
+
+def _default_scene() -> Path:
+    here = Path(__file__).resolve()
+    for cand in (Path.cwd() / "scenes" / "capsule.toml",
+                 here.parents[2] / "scenes" / "capsule.toml"):
+        if cand.exists():
+            return cand
+    raise FileNotFoundError("no scene given and scenes/capsule.toml not found")
+
+
+def cmd_info(PETSc) -> int:
+    """Print versions and configuration (rank 0)."""
+    import mpi4py
+    import numpy
+
+    import pcaps
+    from pcaps._kernels import assembly, plex
+
+    comm = PETSc.COMM_WORLD
+    lines = [
+        f"pcaps {pcaps.__version__}",
+        f"python {sys.version.split()[0]}  numpy {numpy.__version__}  mpi4py {mpi4py.__version__}",
+        "PETSc {}.{}.{}".format(*PETSc.Sys.getVersion()),
+        f"PETSc config: {__import__('petsc4py').get_config()}",
+        f"MPI size: {comm.getSize()}",
+        f"kernels: {Path(plex.__file__).name}, {Path(assembly.__file__).name} "
+        f"(PetscInt = {8 * plex.petsc_int_size()} bit)",
+    ]
+    try:
+        import gmsh
+
+        lines.append(f"gmsh {gmsh.__version__}")
+    except ImportError:
+        lines.append("gmsh: not importable")
+    try:
+        import h5py
+
+        lines.append(f"h5py {h5py.__version__} (MPI: {h5py.get_config().mpi})")
+    except ImportError:
+        lines.append("h5py: not importable")
+    solvers = []
+    for name in ("mumps", "superlu_dist", "umfpack", "hypre", "ptscotch"):
+        solvers.append(f"{name}={'yes' if PETSc.Sys.hasExternalPackage(name) else 'no'}")
+    lines.append("external packages: " + " ".join(solvers))
+    if comm.getRank() == 0:
+        print("\n".join(lines))
+    return 0
+
+
+def _outdir(args, scene, suffix: str = "") -> Path:
+    if args.outdir is not None:
+        return args.outdir
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{scene.name}{suffix}-{stamp}"
+
+
+def cmd_mesh(PETSc, args) -> int:
+    """Mesh a scene and print its statistics (collective)."""
+    from pcaps.io import prepare_outdir
+    from pcaps.mesh.generate import MeshSpec, generate_msh
+    from pcaps.scene import load_scene
+
+    scene = load_scene(args.scene, args.set)
+    comm = PETSc.COMM_WORLD.tompi4py()
+    outdir = prepare_outdir(_outdir(args, scene, "-mesh"), args.force, comm)
+    spec = MeshSpec.from_scene(scene)
+    t0 = time.perf_counter()
+    stats = generate_msh(spec, outdir / "mesh.msh", order=1, comm=comm)
+    elapsed = time.perf_counter() - t0
+    if comm.rank == 0:
+        print(f"scene {scene.name}: {outdir / 'mesh.msh'} ({elapsed:.2f} s)")
+        print(stats.format_table())
+    return 0
+
+
+def cmd_verify(PETSc, args) -> int:
+    """Run a verification study; JSON on stdout with --json (collective)."""
+    from pcaps.verify import run_study
+
+    t0 = time.perf_counter()
+    cases = run_study(args.study, comm=PETSc.COMM_WORLD, quick=args.quick)
+    elapsed = time.perf_counter() - t0
+    ok = all(c["passed"] for c in cases)
+    if PETSc.COMM_WORLD.getRank() == 0:
+        if args.json:
+            print(json.dumps({"study": args.study, "ranks": PETSc.COMM_WORLD.getSize(),
+                              "wall_time_s": elapsed, "passed": ok, "cases": cases},
+                             indent=1))
+        else:
+            print(format_cases(args.study, cases))
+            print(f"{sum(c['passed'] for c in cases)} passed, "
+                  f"{sum(not c['passed'] for c in cases)} failed "
+                  f"({elapsed:.1f} s on {PETSc.COMM_WORLD.getSize()} rank(s))")
+    return 0 if ok else 1
+
+
+def format_cases(study: str, cases: list[dict]) -> str:
+    """Human-readable table of verification cases."""
+    rows = [f"study {study}"]
+    for c in cases:
+        flag = "ok  " if c["passed"] else "FAIL"
+        if "rate" in c:
+            errs = " ".join(f"{e:.3e}" for e in c["errors"])
+            rows.append(f"  {flag} {c['name']:<40s} rate {c['rate']:5.2f} "
+                        f"(>= {c['min_rate']:.1f})  errors {errs}")
+        else:
+            rows.append(f"  {flag} {c['name']:<40s} value {c['value']:.3e} "
+                        f"ref {c['reference']:.3e} err {c['rel_error']:.2e} "
+                        f"(tol {c['tolerance']:.0e})")
+    return "\n".join(rows)
+
+
+def cmd_demo(PETSc, args, argv) -> int:
+    """Mesh a scene and solve the manufactured Stokes problem on it (collective)."""
+    from pcaps.demo import run_demo
+    from pcaps.io import prepare_outdir
+    from pcaps.scene import load_scene
+
+    scene_path = args.scene if args.scene is not None else _default_scene()
+    scene = load_scene(scene_path, args.set)
+    comm = PETSc.COMM_WORLD.tompi4py()
+    outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
+    summary = run_demo(scene, outdir, comm, command_line=argv)
+    if comm.rank == 0:
+        d = summary["demo"]
+        print(f"demo on scene '{scene.name}': {d['cells']} cells, {d['dofs']} DOFs, "
+              f"P3/P2 Stokes, viscosity ratio {d['viscosity_ratio']:.3g}")
+        print(f"  velocity L2 error {d['velocity_L2_rel_error']:.3e} (relative), pressure "
+              f"L2 error {d['pressure_L2_rel_error']:.3e} (relative)")
+        print(f"  wrote {outdir}/ (fields.h5, fields.xdmf, summary.json, plots/)")
+    return 0 if summary["demo"]["passed"] else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pcaps`` command."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ours, petsc_args = _split_petsc_args(argv)
+    args = _parser().parse_args(ours)
+    # validate user input before PETSc/MPI start doing collective work
+    from pcaps.scene import SceneError
+
+    try:
+        if getattr(args, "scene", None) is not None and args.command in ("mesh", "demo"):
+            from pcaps.scene import load_scene
+
+            load_scene(args.scene, args.set)
+        PETSc = _init_petsc(petsc_args)
+        if args.command == "info":
+            return cmd_info(PETSc)
+        if args.command == "mesh":
+            return cmd_mesh(PETSc, args)
+        if args.command == "verify":
+            return cmd_verify(PETSc, args)
+        if args.command == "demo":
+            return cmd_demo(PETSc, args, argv)
+    except (SceneError, FileExistsError, FileNotFoundError) as err:
+        print(f"pcaps: error: {err}", file=sys.stderr)
+        return 2
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
