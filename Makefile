@@ -1,0 +1,77 @@
+# pcaps: the two commands that do everything on a fresh Debian 12 machine (as root):
+#   make demo   install what is missing, build the kernels, run the demo scene, write plots
+#   make test   the same set-up, then lint, the whole suite serially and on 2 MPI ranks
+# Both are idempotent; with nothing to install the set-up takes a few seconds.
+
+SHELL := /bin/bash
+SYSPY := /usr/bin/python3
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+export OMPI_ALLOW_RUN_AS_ROOT := 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
+export OMPI_MCA_rmaps_base_oversubscribe := 1
+# keep OpenMPI quiet on machines without high-speed networks
+export OMPI_MCA_btl := self,vader,tcp
+export OMPI_MCA_btl_vader_single_copy_mechanism := none
+MPIRUN := mpirun -n 2 --oversubscribe
+KERNELS := $(wildcard csrc/*.pyx csrc/*.pxd)
+STAMP := build/stamps
+
+.PHONY: all setup kernels demo test test-serial test-mpi lint verify bench clean distclean
+
+all: demo
+
+$(STAMP):
+	@mkdir -p $(STAMP)
+
+# 1. Debian packages (PETSc 3.18 + petsc4py, MPI, gmsh, h5py-mpi, ...): only if missing
+system: | $(STAMP)
+	@scripts/setup-debian.sh
+
+# 2. the venv over Debian's Python, with Cython >= 3 and the linters; numpy pinned to
+#    Debian's so that pip never replaces it (PLATFORM.md)
+$(STAMP)/venv: requirements-dev.txt | $(STAMP)
+	@test -x $(PY) || $(SYSPY) -m venv --system-site-packages $(VENV)
+	@echo "numpy==$$($(SYSPY) -c 'import numpy; print(numpy.__version__)')" > build/constraints.txt
+	@$(PIP) install -q --disable-pip-version-check -c build/constraints.txt -r requirements-dev.txt
+	@touch $@
+
+# 3. the project (editable, no build isolation, against the system petsc4py) + kernels
+$(STAMP)/kernels: $(STAMP)/venv setup.py pyproject.toml $(KERNELS)
+	@$(PIP) install -q --disable-pip-version-check --no-build-isolation --no-deps -e .
+	@touch $@
+
+setup: system
+	@$(MAKE) --no-print-directory $(STAMP)/kernels
+
+kernels: setup
+
+demo: setup
+	$(VENV)/bin/pcaps demo scenes/capsule.toml -o runs/demo --force
+
+lint: setup
+	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/cython-lint csrc
+
+test-serial: setup
+	$(PY) -m pytest -q -p no:cacheprovider
+
+test-mpi: setup
+	$(MPIRUN) $(PY) -m pytest -q -p no:cacheprovider --with-mpi -x \
+	  -o tmp_path_retention_count=1 --basetemp=build/pytest-mpi
+
+test: lint test-serial test-mpi
+
+verify: setup
+	$(VENV)/bin/pcaps verify fem
+
+bench: setup
+	$(PY) bench/assembly.py --json bench/results/assembly-1rank.json
+	$(MPIRUN) $(PY) bench/assembly.py --json bench/results/assembly-2rank.json
+
+clean:
+	rm -rf build src/pcaps/_kernels/*.so csrc/*.c
+
+distclean: clean
+	rm -rf $(VENV) runs

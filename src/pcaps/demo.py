@@ -1,0 +1,156 @@
+"""``pcaps demo``: mesh a scene and solve a verified problem on its geometry.
+
+Until the capsule physics lands, the demo solves Stokes flow with the scene's viscosity
+jump (``mu_in / mu_out`` of Table 1) on the scene's mesh (cavity, wall layers, capsule
+interface), with P3 velocity and a P2 pressure that is discontinuous across the membrane
+and carries a prescribed Laplace-like jump.  The exact solution is manufactured
+(:func:`pcaps.verify.manufactured.stokes`, built on the capsule's own level set), so the
+printed errors are true errors.  Lengths are scaled by the capsule radius a0 inside
+(DESIGN.md 1.5); fields are written on coordinates in metres.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from petsc4py import PETSc
+
+import pcaps
+from pcaps import io, plot
+from pcaps.fem.element import LagrangeTriangle
+from pcaps.mesh import labels
+from pcaps.mesh.curve import EllipseCurve
+from pcaps.mesh.generate import MeshSpec, generate_msh
+from pcaps.mesh.plex import Mesh
+from pcaps.verify import manufactured as mms
+from pcaps.verify.fem import solve_stokes
+
+#: relative L2 errors the demo must reach on the default scene's mesh
+VELOCITY_TOLERANCE = 1e-3
+PRESSURE_TOLERANCE = 1e-2
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, cwd=Path(__file__).parent, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def scene_curve(scene, scale: float = 1.0) -> EllipseCurve | None:
+    """The scene's interface as an :class:`EllipseCurve` in units of ``scale``."""
+    if scene["capsule.kind"] == "none":
+        return None
+    cx, cy = scene["capsule.center_m"]
+    d = scene.derived
+    return EllipseCurve((cx / scale, cy / scale), d["a1_m"] / scale, d["a2_m"] / scale,
+                        scene["capsule.orientation_rad"])
+
+
+def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
+    """Mesh ``scene``, solve the manufactured Stokes problem, write outputs (collective).
+
+    Returns the summary dictionary (also written to ``summary.json``).
+    """
+    t_start = time.perf_counter()
+    if scene["capsule.kind"] == "none":
+        raise ValueError("pcaps demo needs a capsule: capsule.kind must not be 'none'")
+    a0 = scene["capsule.radius_m"]
+    mspec = MeshSpec.from_scene(scene)
+    msh = outdir / "mesh.msh"
+    stats = generate_msh(mspec, msh, order=1, comm=comm)
+    order = scene["mesh.order"]
+    curve = scene_curve(scene, a0)
+    mesh = Mesh.from_file(msh, comm=PETSc.COMM_WORLD if comm.size > 1 else PETSc.COMM_SELF,
+                          order=order, curve=scene_curve(scene), scale=a0)
+    mu_out = scene["fluid.outer.viscosity_Pa_s"]
+    mu_in = scene["fluid.inner.viscosity_Pa_s"]
+    ratio = mu_in / mu_out
+    psi = mms.level_set(curve.center, curve.a1, curve.a2, curve.theta)
+    p_jump = 2.0
+    sol = mms.stokes(curve.center, curve.a1, p_jump=p_jump, psi=psi, length=4.0)
+    ku = 3 if order >= 3 else 2
+    kp = ku - 1
+    res = solve_stokes(mesh, ku, kp, sol, ratio, 1.0, discontinuous=True, p_jump=p_jump,
+                       prefix="demo_stokes_")
+    rel_u = res.velocity_L2 / res.velocity_norm
+    rel_p = res.pressure_L2 / res.pressure_norm
+
+    # fields on the P3 nodes (coordinates in metres)
+    ci = res.integrator
+    lay = res.layout
+    x_nodes = ci.node_coordinates("u")
+    u = lay.fields["u"].cell_values(res.solution_local)
+    p2 = lay.fields["p"].cell_values(res.solution_local)[..., 0]
+    to_k = LagrangeTriangle(kp).tabulate(LagrangeTriangle(ku).nodes)
+    p_nodes = np.einsum("mn,cn->cm", to_k, p2)
+    mu_cells = np.where(mesh.cell_region == labels.INNER, ratio, 1.0)
+    u_exact = sol.solution(x_nodes, mu_cells[:, None])
+    p_exact = sol.pressure(x_nodes, (mesh.cell_region == labels.INNER)[:, None])[..., 0]
+    fields = {"velocity": u, "pressure": p_nodes, "velocity_error": u - u_exact,
+              "pressure_error": p_nodes - p_exact}
+    cell_nodes_m = x_nodes * a0
+    io.write_fields(outdir, comm, ku, cell_nodes_m, fields, cell_region=mesh.cell_region)
+    plots = outdir / "plots"
+    if scene["output.plots"]:
+        iface = curve.point(np.linspace(0, 2 * np.pi, 400)) * a0
+        c = np.array(curve.center) * a0
+        win = 2.5 * curve.a1 * a0
+        xlim, ylim = (c[0] - win, c[0] + win), (c[1] - win, c[1] + win)
+        speed = np.linalg.norm(u, axis=-1)
+        plot.plot_field(plots / "velocity.png", ku, cell_nodes_m, speed,
+                        "demo: manufactured Stokes flow, |u| (P3)", "|u| (scaled units)",
+                        curves=[iface], comm=comm, xlim=xlim, ylim=ylim)
+        plot.plot_field(plots / "pressure.png", ku, cell_nodes_m, p_nodes,
+                        "demo: pressure (P2, discontinuous across the membrane)",
+                        "p (scaled units)", curves=[iface], comm=comm, xlim=xlim, ylim=ylim,
+                        cmap="coolwarm")
+        plot.plot_mesh(plots / "mesh.png", mesh.cell_coords * a0, order,
+                       title=f"mesh near the capsule (P{order} geometry)", curves=[iface],
+                       comm=comm, cell_region=mesh.cell_region, xlim=xlim, ylim=ylim)
+        corner = 6 * mspec.wall_layer_thickness + mspec.wall_layer
+        plot.plot_mesh(plots / "mesh_wall_corner.png", mesh.cell_coords * a0, order,
+                       title="mesh at the corner (0, 0): wall layers", comm=comm,
+                       cell_region=mesh.cell_region, xlim=(0, corner), ylim=(0, corner))
+    passed = bool(rel_u < VELOCITY_TOLERANCE and rel_p < PRESSURE_TOLERANCE)
+    wall = time.perf_counter() - t_start
+    summary = {
+        "pcaps_version": pcaps.__version__,
+        "scene": scene.name,
+        "ranks": comm.size,
+        "wall_time_s": wall,
+        "steps": 0,
+        "demo": {
+            "problem": "manufactured Stokes, viscosity jump, discontinuous pressure",
+            "cells": mesh.global_num_cells(),
+            "dofs": lay.global_size,
+            "velocity_degree": ku,
+            "pressure_degree": kp,
+            "viscosity_ratio": ratio,
+            "pressure_jump": p_jump,
+            "velocity_L2_rel_error": rel_u,
+            "pressure_L2_rel_error": rel_p,
+            "velocity_tolerance": VELOCITY_TOLERANCE,
+            "pressure_tolerance": PRESSURE_TOLERANCE,
+            "passed": passed,
+        },
+        "mesh": {"cells": stats.ncells, "min_edge_m": stats.min_edge,
+                 "max_edge_m": stats.max_edge, "worst_quality": stats.worst_quality},
+        "solver": {"stokes_ksp": "preonly+lu(mumps)", "stokes_solve_time_s": res.solve_time_s},
+    }
+    io.write_summary(outdir, comm, summary)
+    provenance = {"pcaps_version": pcaps.__version__, "git_commit": _git_commit(),
+                  "command_line": " ".join(["pcaps", *command_line]) or " ".join(sys.argv),
+                  "petsc_options": PETSc.Options().getAll(),
+                  "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "ranks": comm.size}
+    if comm.rank == 0:
+        (outdir / "scene.resolved.toml").write_text(scene.to_toml(
+            {k: (str(v) if isinstance(v, dict) else v) for k, v in provenance.items()}))
+    comm.Barrier()
+    return summary

@@ -1,0 +1,1 @@
+"""Mesh generation, labels, quality measures and DMPlex loading for pcaps."""
