@@ -52,14 +52,15 @@ demo: setup
 
 lint: setup
 	$(VENV)/bin/ruff check src tests bench
-	$(VENV)/bin/cython-lint csrc
+	PATH=$(CURDIR)/$(VENV)/bin:$$PATH cython-lint --max-line-length 100 csrc
 
 test-serial: setup
 	$(PY) -m pytest -q -p no:cacheprovider
 
+# the whole suite again on 2 ranks; tests marked mpi compare with the serial result.
+# A rank left waiting would hang CI: the run is bounded in time.
 test-mpi: setup
-	$(MPIRUN) $(PY) -m pytest -q -p no:cacheprovider --with-mpi -x \
-	  -o tmp_path_retention_count=1 --basetemp=build/pytest-mpi
+	timeout 1800 $(MPIRUN) $(PY) -m pytest -q -p no:cacheprovider --with-mpi
 
 test: lint test-serial test-mpi
 

@@ -1,4 +1,5 @@
-# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
+# cython: language_level=3, boundscheck=False, wraparound=False
+# cython: cdivision=True, initializedcheck=False
 """Element loops for Lagrange P1-P3 triangles and curve (line) elements.
 
 All kernels are local (not collective) and release the GIL.  Element matrices are
@@ -13,7 +14,7 @@ at quadrature point ``q``.
 
 from libc.math cimport fabs, sqrt
 
-from petsc4py.PETSc cimport Mat, Vec
+from petsc4py.PETSc cimport Mat
 
 from petsc_api cimport (
     ADD_VALUES,
@@ -118,7 +119,7 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
     cdef Py_ssize_t nr = phi_r.shape[1]
     cdef Py_ssize_t nb = phi_c.shape[1]
     cdef Py_ssize_t ncol = nb * ncc
-    cdef Py_ssize_t c, q, i, j, a, b, row, col
+    cdef Py_ssize_t c, q, i, j, a, b, row
     cdef double kinv[4]
     cdef double det, s, dot
     if form < _MASS or form > _GRAD:

@@ -23,7 +23,7 @@ def _collective_cleanup():
 
 @pytest.fixture(scope="session")
 def comm():
-    """The PETSc world communicator."""
+    """Return the PETSc world communicator."""
     from petsc4py import PETSc
 
     return PETSc.COMM_WORLD

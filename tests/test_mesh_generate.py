@@ -513,7 +513,7 @@ def test_petsc_reads_mesh(tmp_path: Path, grading: str, order: int) -> None:
     PETSc = pytest.importorskip("petsc4py.PETSc")
     path = tmp_path / "p.msh"
     stats = generate_msh(make_spec(wall_grading=grading), path, order=order)
-    dm = PETSc.DMPlex().createFromFile(str(path))
+    dm = PETSc.DMPlex().createFromFile(str(path), comm=PETSc.COMM_SELF)
     assert dm.getDimension() == 2
     c0, c1 = dm.getHeightStratum(0)
     v0, v1 = dm.getDepthStratum(0)

@@ -2,10 +2,10 @@
 
 import datetime
 import math
+import tomllib
 from pathlib import Path
 
 import pytest
-import tomllib
 
 from pcaps.scene import (
     KEYS,
@@ -385,7 +385,7 @@ PROVENANCE = {
     "git_commit": "0123456789abcdef",
     "command_line": ["pcaps", "run", 'say "hi"\\', "tab\tnew\nline", "é ü ∂", "\x01\x7f"],
     "petsc_options": "-snes_monitor -ksp_type gmres",
-    "date": datetime.datetime(2024, 5, 1, 12, 30, 5, tzinfo=datetime.timezone.utc),
+    "date": datetime.datetime(2024, 5, 1, 12, 30, 5, tzinfo=datetime.UTC),
     "ranks": 2,
     "not known": None,
     "petsc": {"version": [3, 18, 5], "with mumps": True},

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 import pcaps
@@ -44,7 +45,7 @@ def _git_commit() -> str:
 
 
 def scene_curve(scene, scale: float = 1.0) -> EllipseCurve | None:
-    """The scene's interface as an :class:`EllipseCurve` in units of ``scale``."""
+    """Return the scene's interface as an :class:`EllipseCurve` in units of ``scale``."""
     if scene["capsule.kind"] == "none":
         return None
     cx, cy = scene["capsule.center_m"]
@@ -74,7 +75,8 @@ def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
     ratio = mu_in / mu_out
     psi = mms.level_set(curve.center, curve.a1, curve.a2, curve.theta)
     p_jump = 2.0
-    sol = mms.stokes(curve.center, curve.a1, p_jump=p_jump, psi=psi, length=4.0)
+    sol = mms.stokes(curve.center, curve.a1, p_jump=p_jump, psi=psi, length=3.0,
+                     origin=curve.center)
     ku = 3 if order >= 3 else 2
     kp = ku - 1
     res = solve_stokes(mesh, ku, kp, sol, ratio, 1.0, discontinuous=True, p_jump=p_jump,
@@ -104,13 +106,24 @@ def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
         win = 2.5 * curve.a1 * a0
         xlim, ylim = (c[0] - win, c[0] + win), (c[1] - win, c[1] + win)
         speed = np.linalg.norm(u, axis=-1)
+        # colour limits from the cells inside the window (all ranks agree)
+        centroid = cell_nodes_m[:, :3].mean(axis=1)
+        shown = (np.abs(centroid - c) < win).all(axis=1)
+
+        def limits(values):
+            lo = values[shown].min() if shown.any() else np.inf
+            hi = values[shown].max() if shown.any() else -np.inf
+            return comm.allreduce(lo, op=MPI.MIN), comm.allreduce(hi, op=MPI.MAX)
+
+        vmin, vmax = limits(speed)
         plot.plot_field(plots / "velocity.png", ku, cell_nodes_m, speed,
                         "demo: manufactured Stokes flow, |u| (P3)", "|u| (scaled units)",
-                        curves=[iface], comm=comm, xlim=xlim, ylim=ylim)
+                        curves=[iface], comm=comm, xlim=xlim, ylim=ylim, vmin=vmin, vmax=vmax)
+        vmin, vmax = limits(p_nodes)
         plot.plot_field(plots / "pressure.png", ku, cell_nodes_m, p_nodes,
                         "demo: pressure (P2, discontinuous across the membrane)",
                         "p (scaled units)", curves=[iface], comm=comm, xlim=xlim, ylim=ylim,
-                        cmap="coolwarm")
+                        cmap="coolwarm", vmin=vmin, vmax=vmax)
         plot.plot_mesh(plots / "mesh.png", mesh.cell_coords * a0, order,
                        title=f"mesh near the capsule (P{order} geometry)", curves=[iface],
                        comm=comm, cell_region=mesh.cell_region, xlim=xlim, ylim=ylim)

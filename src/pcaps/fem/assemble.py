@@ -387,7 +387,7 @@ def apply_dirichlet(layout, mat: PETSc.Mat, rhs: PETSc.Vec, local_dofs: np.ndarr
 
 
 def direct_solver(mat: PETSc.Mat, prefix: str, comm) -> PETSc.KSP:
-    """A KSP preset to a MUMPS LU solve; options under ``prefix`` win (collective)."""
+    """Create a KSP preset to a MUMPS LU solve; options under ``prefix`` win (collective)."""
     ksp = PETSc.KSP().create(comm=comm)
     ksp.setOptionsPrefix(prefix)
     ksp.setOperators(mat)

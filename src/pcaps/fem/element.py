@@ -75,12 +75,12 @@ class LagrangeTriangle:
         return np.stack([x**i * y**j for i, j in self._powers], axis=1)
 
     def tabulate(self, pts: np.ndarray) -> np.ndarray:
-        """Basis values at reference points, shape (npts, ndofs)."""
+        """Return basis values at reference points, shape (npts, ndofs)."""
         pts = np.atleast_2d(pts)
         return self._vandermonde(pts) @ self._coeffs
 
     def tabulate_gradients(self, pts: np.ndarray) -> np.ndarray:
-        """Reference gradients at points, shape (npts, ndofs, 2)."""
+        """Return reference gradients at points, shape (npts, ndofs, 2)."""
         pts = np.atleast_2d(pts)
         x, y = pts[:, 0], pts[:, 1]
         dx = np.stack([i * x ** max(i - 1, 0) * y**j if i > 0 else 0.0 * x
@@ -109,12 +109,12 @@ class LagrangeLine:
         self._coeffs = np.linalg.inv(vander)
 
     def tabulate(self, pts: np.ndarray) -> np.ndarray:
-        """Basis values at reference points, shape (npts, ndofs)."""
+        """Return basis values at reference points, shape (npts, ndofs)."""
         pts = np.atleast_1d(pts)
         return np.vander(pts, self.degree + 1, increasing=True) @ self._coeffs
 
     def tabulate_derivatives(self, pts: np.ndarray) -> np.ndarray:
-        """Reference derivatives at points, shape (npts, ndofs)."""
+        """Return reference derivatives at points, shape (npts, ndofs)."""
         pts = np.atleast_1d(pts)
         k = self.degree
         d = np.stack([i * pts ** max(i - 1, 0) if i > 0 else 0.0 * pts

@@ -7,13 +7,13 @@ of any requested degree exists.  Weights sum to the reference area 1/2.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from scipy.special import roots_jacobi
 
 
-@lru_cache(maxsize=None)
+@cache
 def line_rule(degree: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre rule on [0, 1] exact for polynomials of ``degree``.
 
@@ -27,7 +27,7 @@ def line_rule(degree: int) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (x + 1.0), 0.5 * w
 
 
-@lru_cache(maxsize=None)
+@cache
 def triangle_rule(degree: int) -> tuple[np.ndarray, np.ndarray]:
     """Collapsed Gauss-Jacobi rule on the reference triangle exact for ``degree``.
 

@@ -265,7 +265,7 @@ class Layout:
 
     # -- vectors ------------------------------------------------------------------------
     def create_vec(self) -> PETSc.Vec:
-        """A new global vector of this layout (collective)."""
+        """Create a global vector of this layout (collective)."""
         return self.dm.createGlobalVec()
 
     def local_to_global_insert(self, local: np.ndarray, vec: PETSc.Vec) -> None:

@@ -78,7 +78,7 @@ class EllipseCurve:
         return self.point(t)
 
     def contains(self, x: np.ndarray) -> np.ndarray:
-        """True for points strictly inside the ellipse."""
+        """Return True for points strictly inside the ellipse."""
         x = np.asarray(x, dtype=float)
         dx = x[..., 0] - self.center[0]
         dy = x[..., 1] - self.center[1]

@@ -194,7 +194,7 @@ class Mesh:
         return self.c_range[1] - self.c_range[0]
 
     def global_num_cells(self) -> int:
-        """Number of cells on all ranks (collective)."""
+        """Return the number of cells on all ranks (collective)."""
         return self.comm.tompi4py().allreduce(self.num_cells)
 
     def interface_coords(self) -> np.ndarray:
@@ -215,5 +215,5 @@ class Mesh:
         return np.ascontiguousarray(np.concatenate([ends, mid], axis=1))
 
     def curve_element(self) -> LagrangeLine:
-        """The line element of the geometry on the interface."""
+        """Return the line element of the geometry on the interface."""
         return LagrangeLine(self.order)

@@ -20,7 +20,7 @@ def fitted_rate(h, errors) -> float:
 
 def convergence_case(name: str, h, errors, expected: float, slack: float = 0.2,
                      **extra) -> dict:
-    """A convergence case; it passes when the fitted rate is >= expected - slack."""
+    """Build a convergence case; it passes when the fitted rate is >= expected - slack."""
     rate = fitted_rate(h, errors)
     case = {"name": name, "h": [float(v) for v in h], "errors": [float(v) for v in errors],
             "rate": rate, "expected": float(expected), "min_rate": float(expected - slack),
@@ -31,7 +31,7 @@ def convergence_case(name: str, h, errors, expected: float, slack: float = 0.2,
 
 def comparison_case(name: str, value: float, reference: float, tolerance: float,
                     absolute: bool = False, **extra) -> dict:
-    """A comparison case; relative error (or absolute when ``absolute``) <= tolerance."""
+    """Build a comparison case; relative error (or absolute when ``absolute``) <= tolerance."""
     err = abs(value - reference)
     rel = err if absolute or reference == 0 else err / abs(reference)
     case = {"name": name, "value": float(value), "reference": float(reference),

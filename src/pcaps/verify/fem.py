@@ -44,7 +44,7 @@ def _comm(comm):
 
 
 def disk_mesh(h: float, order: int, comm=None, curve: EllipseCurve | None = None) -> Mesh:
-    """Unit square with an elliptic (default circular) interface, cell size ``h``.
+    """Mesh the unit square with an elliptic (default circular) interface, cell size ``h``.
 
     Collective.  The gmsh file is written once per (h, curve) by rank 0 into a
     temporary folder shared by all ranks and cached for the process.

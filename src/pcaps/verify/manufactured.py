@@ -17,8 +17,8 @@ The right-hand sides are derived symbolically (sympy) and evaluated with numpy.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 import sympy as sp
@@ -113,15 +113,16 @@ def elasticity(center=(0.5, 0.5), radius=0.25) -> Manufactured:
 
 
 def stokes(center=(0.5, 0.5), radius=0.25, p_jump: float = 0.0, psi=None,
-           length: float = 1.0) -> Manufactured:
+           length: float = 1.0, origin=(0.0, 0.0)) -> Manufactured:
     """Stokes with jumping viscosity; ``p_jump`` is added to the pressure inside.
 
     ``psi`` overrides the circular level set (e.g. :func:`level_set` of an ellipse);
     ``length`` > 1 stretches the smooth factors and adds a Gaussian envelope of that
-    width around ``center``, for domains much larger than the interface.
+    width around ``center``, for domains much larger than the interface; the smooth
+    factors are functions of ``(x - origin) / length``.
     """
     psi = level_set(center, radius) if psi is None else psi
-    xs, ys = X / length, Y / length
+    xs, ys = (X - origin[0]) / length, (Y - origin[1]) / length
     phi = psi**2 * (sp.cos(xs) + ys)
     if length != 1.0:
         r2 = (X - center[0]) ** 2 + (Y - center[1]) ** 2
