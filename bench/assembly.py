@@ -15,7 +15,7 @@ import json
 import platform
 import time
 
-import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps.fem import assemble as fa
@@ -78,7 +78,7 @@ def bench_operator(mesh, specs, forms, repeat: int) -> dict:
         coo.assemble(vals)
         comm.Barrier()
         t2 = time.perf_counter()
-        t_kernel.append(comm.allreduce(t1 - t0, op=__import__("mpi4py").MPI.MAX))
+        t_kernel.append(comm.allreduce(t1 - t0, op=MPI.MAX))
         t_insert.append(t2 - t1)
     k, i = min(t_kernel), min(t_insert)
     ncells = mesh.global_num_cells()
