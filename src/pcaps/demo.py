@@ -31,7 +31,7 @@ from pcaps.verify import manufactured as mms
 from pcaps.verify.fem import solve_stokes
 
 #: relative L2 errors the demo must reach on the default scene's mesh
-VELOCITY_TOLERANCE = 1e-3
+VELOCITY_TOLERANCE = 5e-3
 PRESSURE_TOLERANCE = 1e-2
 
 

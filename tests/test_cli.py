@@ -1,0 +1,83 @@
+"""The command line: help lists only implemented commands, errors come before any output."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def pcaps(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "pcaps.cli", *args], capture_output=True,
+                          text=True, cwd=cwd or ROOT, timeout=600)
+
+
+def test_help_lists_implemented_commands():
+    out = pcaps("--help").stdout
+    for cmd in ("info", "mesh", "verify", "demo"):
+        assert cmd in out
+    # nothing that is not implemented is advertised
+    listed = re.findall(r"^    (\w+)  ", out, flags=re.M)
+    assert listed == ["info", "mesh", "verify", "demo"]
+
+
+def test_info():
+    res = pcaps("info")
+    assert res.returncode == 0, res.stderr
+    assert "PETSc 3." in res.stdout and "mumps=yes" in res.stdout
+
+
+def test_mesh_prints_statistics(tmp_path):
+    res = pcaps("mesh", "scenes/capsule.toml", "-o", str(tmp_path / "m"),
+                "--set", "mesh.bulk_size_m=8e-6")
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "m" / "mesh.msh").exists()
+    for word in ("cells", "worst quality", "DOFs P3 vector", "DOFs P2 discontinuous"):
+        assert word in res.stdout
+
+
+def test_bad_key_is_reported_before_anything_is_written(tmp_path):
+    out = tmp_path / "never"
+    res = pcaps("mesh", "scenes/capsule.toml", "-o", str(out), "--set", "capsule.radus_m=1e-6")
+    assert res.returncode == 2
+    assert "capsule.radus_m" in res.stderr and "capsule.radius_m" in res.stderr
+    assert not out.exists()
+
+
+def test_existing_outdir_is_not_overwritten(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    res = pcaps("mesh", "scenes/capsule.toml", "-o", str(out))
+    assert res.returncode == 2 and "--force" in res.stderr
+    assert (out / "summary.json").read_text() == "{}"
+
+
+@pytest.mark.parametrize("bad", ["scenes/does-not-exist.toml"])
+def test_missing_scene(bad):
+    res = pcaps("mesh", bad)
+    assert res.returncode == 2 and "does-not-exist" in res.stderr
+
+
+def test_verify_fem_json_quick():
+    res = pcaps("verify", "fem", "--json", "--quick")
+    assert res.returncode == 0, res.stderr[-2000:]
+    data = json.loads(res.stdout)
+    assert data["study"] == "fem" and data["passed"]
+    conv = [c for c in data["cases"] if "rate" in c]
+    assert len(conv) >= 20
+    for c in conv:
+        assert {"name", "passed", "h", "errors", "rate", "expected"} <= set(c)
+        assert len(c["h"]) >= 3
+    comp = [c for c in data["cases"] if "value" in c]
+    for c in comp:
+        assert {"name", "passed", "value", "reference", "rel_error", "tolerance"} <= set(c)
+
+
+def test_petsc_options_pass_through():
+    res = pcaps("info", "--", "-options_left", "0")
+    assert res.returncode == 0, res.stderr
