@@ -90,8 +90,15 @@ cdef inline void _physical_gradients(const double[:, :, ::1] dphi, Py_ssize_t q,
 def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] dphig,
              const double[:, ::1] phi_r, const double[:, :, ::1] dphi_r, int ncr,
              const double[:, ::1] phi_c, const double[:, :, ::1] dphi_c, int ncc,
-             const double[::1] wq, const double[:, ::1] coef, double[:, ::1] out):
+             const double[::1] wq, const double[:, ::1] coef,
+             const unsigned char[::1] affine, double[:, ::1] out):
     """Element matrices of a bilinear form on every cell (local, nogil).
+
+    Two paths give the same matrices to round-off.  A cell flagged ``affine`` (straight
+    geometry) whose coefficient is constant over it uses the tensor representation:
+    the element matrix is a combination, with the constant inverse Jacobian, of
+    reference matrices integrated once per call.  Other cells (curved cells near the
+    membrane, coefficients varying at quadrature points) are integrated point by point.
 
     Parameters
     ----------
@@ -111,6 +118,8 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
         Reference quadrature weights.
     coef : ndarray, shape (ncells, nq)
         Coefficient at each quadrature point (piecewise constants broadcast).
+    affine : ndarray of uint8, shape (ncells,)
+        Nonzero for cells whose geometry is affine.
     out : ndarray, shape (ncells, nr*ncr*nc*ncc)
         Overwritten with the element matrices, row-major.
     """
@@ -119,13 +128,17 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
     cdef Py_ssize_t nr = phi_r.shape[1]
     cdef Py_ssize_t nb = phi_c.shape[1]
     cdef Py_ssize_t ncol = nb * ncc
-    cdef Py_ssize_t c, q, i, j, a, b, row
+    cdef Py_ssize_t c, q, i, j, a, b, e, f, row, ij
     cdef double kinv[4]
-    cdef double det, s, dot
+    cdef double g[4]
+    cdef double det, s, dot, cst, val
+    cdef bint fast
     if form < _MASS or form > _GRAD:
         raise ValueError(f"bilinear: unknown form {form}")
     if out.shape[0] != ncell or out.shape[1] != nr * ncr * ncol:
         raise ValueError("bilinear: output array has the wrong shape")
+    if affine.shape[0] != ncell:
+        raise ValueError("bilinear: affine flags have the wrong length")
     if form in (_MASS, _LAPLACE, _SYMGRAD) and ncr != ncc:
         raise ValueError("bilinear: this form needs equal row and column components")
     if form == _SYMGRAD and ncr != 2:
@@ -140,15 +153,83 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
     cdef double[:, :, ::1] gr = gr_arr
     cdef double[:, :, ::1] gc = gc_arr
     cdef double[::1] wd = wd_arr
+    # reference tensors for the affine path: M_ij, S[e, f]_ij, T[e]_ij (see docstring)
+    ref_m_arr = np.empty((nr, nb))
+    ref_s_arr = np.empty((2, 2, nr, nb))
+    ref_t_arr = np.empty((2, nr, nb))
+    cdef double[:, ::1] ref_m = ref_m_arr
+    cdef double[:, :, :, ::1] ref_s = ref_s_arr
+    cdef double[:, :, ::1] ref_t = ref_t_arr
     with nogil:
+        for i in range(nr):
+            for j in range(nb):
+                ref_m[i, j] = 0.0
+                for e in range(2):
+                    ref_t[e, i, j] = 0.0
+                    for f in range(2):
+                        ref_s[e, f, i, j] = 0.0
+                for q in range(nq):
+                    ref_m[i, j] += wq[q] * phi_r[q, i] * phi_c[q, j]
+                    for e in range(2):
+                        if form == _DIV:   # q_i d_e phi_j
+                            ref_t[e, i, j] += wq[q] * phi_r[q, i] * dphi_c[q, j, e]
+                        else:              # d_e phi_i p_j
+                            ref_t[e, i, j] += wq[q] * dphi_r[q, i, e] * phi_c[q, j]
+                        for f in range(2):
+                            ref_s[e, f, i, j] += wq[q] * dphi_r[q, i, e] * dphi_c[q, j, f]
         for c in range(ncell):
+            for row in range(nr * ncr * ncol):
+                out[c, row] = 0.0
+            fast = affine[c] != 0
+            if fast:
+                for q in range(1, nq):
+                    if coef[c, q] != coef[c, 0]:
+                        fast = False
+                        break
+            if fast:
+                det = _jacobian(coords, c, dphig, 0, kinv)
+                cst = fabs(det) * coef[c, 0]
+                # G_ef = sum_a Kinv[e, a] Kinv[f, a]
+                g[0] = kinv[0] * kinv[0] + kinv[1] * kinv[1]
+                g[1] = kinv[0] * kinv[2] + kinv[1] * kinv[3]
+                g[2] = g[1]
+                g[3] = kinv[2] * kinv[2] + kinv[3] * kinv[3]
+                for i in range(nr):
+                    for j in range(nb):
+                        if form == _MASS:
+                            val = cst * ref_m[i, j]
+                            for a in range(ncr):
+                                out[c, (i * ncr + a) * ncol + j * ncc + a] = val
+                        elif form == _LAPLACE or form == _SYMGRAD:
+                            dot = cst * (g[0] * ref_s[0, 0, i, j] + g[1] * ref_s[0, 1, i, j]
+                                         + g[2] * ref_s[1, 0, i, j] + g[3] * ref_s[1, 1, i, j])
+                            for a in range(ncr):
+                                out[c, (i * ncr + a) * ncol + j * ncc + a] = dot
+                            if form == _SYMGRAD:
+                                # + d_b phi_i d_a phi_j = sum_ef Kinv[e,b] Kinv[f,a] S_ef
+                                for a in range(2):
+                                    row = (i * 2 + a) * ncol + j * 2
+                                    for b in range(2):
+                                        val = 0.0
+                                        for e in range(2):
+                                            for f in range(2):
+                                                val += (kinv[e * 2 + b] * kinv[f * 2 + a]
+                                                        * ref_s[e, f, i, j])
+                                        out[c, row + b] += cst * val
+                        elif form == _DIV:
+                            for b in range(2):
+                                out[c, i * ncol + j * 2 + b] = -cst * (
+                                    kinv[b] * ref_t[0, i, j] + kinv[2 + b] * ref_t[1, i, j])
+                        else:
+                            for a in range(2):
+                                out[c, (i * 2 + a) * ncol + j] = -cst * (
+                                    kinv[a] * ref_t[0, i, j] + kinv[2 + a] * ref_t[1, i, j])
+                continue
             for q in range(nq):
                 det = _jacobian(coords, c, dphig, q, kinv)
                 wd[q] = fabs(det) * wq[q] * coef[c, q]
                 _physical_gradients(dphi_r, q, kinv, gr)
                 _physical_gradients(dphi_c, q, kinv, gc)
-            for row in range(nr * ncr * ncol):
-                out[c, row] = 0.0
             for q in range(nq):
                 s = wd[q]
                 if form == _MASS or form == _LAPLACE:

@@ -1,6 +1,7 @@
 """The command line: help lists only implemented commands, errors come before any output."""
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -11,9 +12,20 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _clean_env():
+    """The environment without the variables of this process's own MPI job.
+
+    A test process that has initialised MPI (as a singleton or under mpirun) exports
+    OpenMPI/PMIx variables; a child that inherits them tries to join that job and fails.
+    """
+    drop = ("OMPI_", "PMIX_", "PMI_", "ORTE_", "OPAL_", "HYDRA_")
+    return {k: v for k, v in os.environ.items()
+            if not k.startswith(drop) or k.startswith("OMPI_ALLOW_RUN_AS_ROOT")}
+
+
 def pcaps(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "pcaps.cli", *args], capture_output=True,
-                          text=True, cwd=cwd or ROOT, timeout=600)
+                          text=True, cwd=cwd or ROOT, timeout=600, env=_clean_env())
 
 
 def test_help_lists_implemented_commands():

@@ -59,7 +59,6 @@ class CellIntegrator:
         self.phig = geom.tabulate(self.points)
         self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
         self._tab = {}
-        self._geo = None
 
     def tabulation(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Values (nq, nn) and reference gradients (nq, nn, 2) of the degree-k basis."""
@@ -108,8 +107,12 @@ class CellIntegrator:
         nc = self.mesh.num_cells
         out = np.empty((nc, phr.shape[1] * fr.ncomp * phc.shape[1] * fc.ncomp))
         _k.bilinear(form, self.coords, self.dphig, phr, dphr, fr.ncomp, phc, dphc, fc.ncomp,
-                    self.weights, self._coef(coef), out)
+                    self.weights, self._coef(coef), self.affine_cells(), out)
         return out
+
+    def affine_cells(self) -> np.ndarray:
+        """Flags (uint8) of cells whose current geometry is affine (straight-sided)."""
+        return self.mesh.affine_cells()
 
     def source(self, field: str, f_q: np.ndarray) -> np.ndarray:
         """Element vectors of ``int f . v``; ``f_q`` (nc, nq[, ncomp])."""

@@ -86,9 +86,8 @@ class Mesh:
 
         self.geometry_layout = Layout(self, [FieldSpec("x", order, 2)])
         self.geometry = self.geometry_layout.fields["x"]
-        self.cell_coords = self._build_geometry()
         self.coordinates_local = np.zeros(self.geometry_layout.local_size)
-        self.geometry.set_cell_values(self.coordinates_local, self.cell_coords)
+        self.set_geometry(self._build_geometry())
 
     # -- construction ---------------------------------------------------------------
     @classmethod
@@ -186,6 +185,37 @@ class Mesh:
             # reproduces any quadratic map (a blended, well-shaped curved cell)
             x[:, 9] = 0.25 * x[:, 3:9].sum(axis=1) - x[:, 0:3].sum(axis=1) / 6.0
         return np.ascontiguousarray(x)
+
+    def set_geometry(self, cell_coords: np.ndarray) -> None:
+        """Replace the geometry by new nodal positions per cell (local).
+
+        Mesh motion goes through here, so that the coordinate field and everything
+        derived from it (the affine-cell flags) stay consistent.
+        """
+        self.cell_coords = np.ascontiguousarray(cell_coords, dtype=float)
+        self.geometry.set_cell_values(self.coordinates_local, self.cell_coords)
+        self._affine = None
+
+    def affine_cells(self) -> np.ndarray:
+        """Flags (uint8) of cells whose geometry is affine (straight-sided), cached.
+
+        A cell is affine when its geometry nodes coincide, to round-off relative to its
+        size, with the linear interpolation of its vertices; the element kernels then use
+        the exact tensor representation instead of point-by-point quadrature.
+        """
+        if self._affine is None:
+            x = self.cell_coords
+            if self.order == 1:
+                self._affine = np.ones(x.shape[0], dtype=np.uint8)
+            else:
+                nodes = LagrangeTriangle(self.order).nodes
+                bary = np.stack([1 - nodes[:, 0] - nodes[:, 1], nodes[:, 0], nodes[:, 1]],
+                                axis=1)
+                lin = np.matmul(bary[None], x[:, :3])
+                size = np.abs(x[:, 1:3] - x[:, :1]).max(axis=(1, 2))
+                dev = np.abs(x - lin).max(axis=(1, 2))
+                self._affine = (dev <= 1e-12 * size).astype(np.uint8)
+        return self._affine
 
     # -- queries ---------------------------------------------------------------------
     @property
