@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _clean_env():
-    """The environment without the variables of this process's own MPI job.
+    """Return the environment without the variables of this process's own MPI job.
 
     A test process that has initialised MPI (as a singleton or under mpirun) exports
     OpenMPI/PMIx variables; a child that inherits them tries to join that job and fails.

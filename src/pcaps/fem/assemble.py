@@ -111,7 +111,7 @@ class CellIntegrator:
         return out
 
     def affine_cells(self) -> np.ndarray:
-        """Flags (uint8) of cells whose current geometry is affine (straight-sided)."""
+        """Return flags (uint8) of cells whose current geometry is affine."""
         return self.mesh.affine_cells()
 
     def source(self, field: str, f_q: np.ndarray) -> np.ndarray:

@@ -197,7 +197,7 @@ class Mesh:
         self._affine = None
 
     def affine_cells(self) -> np.ndarray:
-        """Flags (uint8) of cells whose geometry is affine (straight-sided), cached.
+        """Return flags (uint8) of cells whose geometry is affine (straight), cached.
 
         A cell is affine when its geometry nodes coincide, to round-off relative to its
         size, with the linear interpolation of its vertices; the element kernels then use
