@@ -91,7 +91,7 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
              const double[:, ::1] phi_r, const double[:, :, ::1] dphi_r, int ncr,
              const double[:, ::1] phi_c, const double[:, :, ::1] dphi_c, int ncc,
              const double[::1] wq, const double[:, ::1] coef,
-             const unsigned char[::1] affine, double[:, ::1] out):
+             const unsigned char[::1] affine, double[:, ::1] out, bint accumulate=False):
     """Element matrices of a bilinear form on every cell (local, nogil).
 
     Two paths give the same matrices to round-off.  A cell flagged ``affine`` (straight
@@ -122,13 +122,15 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
         Nonzero for cells whose geometry is affine.
     out : ndarray, shape (ncells, nr*ncr*nc*ncc)
         Overwritten with the element matrices, row-major.
+    accumulate : bool
+        Add to ``out`` instead of overwriting it (several forms in one pass).
     """
     cdef Py_ssize_t ncell = coords.shape[0]
     cdef Py_ssize_t nq = wq.shape[0]
     cdef Py_ssize_t nr = phi_r.shape[1]
     cdef Py_ssize_t nb = phi_c.shape[1]
     cdef Py_ssize_t ncol = nb * ncc
-    cdef Py_ssize_t c, q, i, j, a, b, e, f, row, ij
+    cdef Py_ssize_t c, q, i, j, a, b, e, f, row
     cdef double kinv[4]
     cdef double g[4]
     cdef double det, s, dot, cst, val
@@ -178,8 +180,9 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
                         for f in range(2):
                             ref_s[e, f, i, j] += wq[q] * dphi_r[q, i, e] * dphi_c[q, j, f]
         for c in range(ncell):
-            for row in range(nr * ncr * ncol):
-                out[c, row] = 0.0
+            if not accumulate:
+                for row in range(nr * ncr * ncol):
+                    out[c, row] = 0.0
             fast = affine[c] != 0
             if fast:
                 for q in range(1, nq):
@@ -199,12 +202,12 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
                         if form == _MASS:
                             val = cst * ref_m[i, j]
                             for a in range(ncr):
-                                out[c, (i * ncr + a) * ncol + j * ncc + a] = val
+                                out[c, (i * ncr + a) * ncol + j * ncc + a] += val
                         elif form == _LAPLACE or form == _SYMGRAD:
                             dot = cst * (g[0] * ref_s[0, 0, i, j] + g[1] * ref_s[0, 1, i, j]
                                          + g[2] * ref_s[1, 0, i, j] + g[3] * ref_s[1, 1, i, j])
                             for a in range(ncr):
-                                out[c, (i * ncr + a) * ncol + j * ncc + a] = dot
+                                out[c, (i * ncr + a) * ncol + j * ncc + a] += dot
                             if form == _SYMGRAD:
                                 # + d_b phi_i d_a phi_j = sum_ef Kinv[e,b] Kinv[f,a] S_ef
                                 for a in range(2):
@@ -218,11 +221,11 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
                                         out[c, row + b] += cst * val
                         elif form == _DIV:
                             for b in range(2):
-                                out[c, i * ncol + j * 2 + b] = -cst * (
+                                out[c, i * ncol + j * 2 + b] -= cst * (
                                     kinv[b] * ref_t[0, i, j] + kinv[2 + b] * ref_t[1, i, j])
                         else:
                             for a in range(2):
-                                out[c, (i * 2 + a) * ncol + j] = -cst * (
+                                out[c, (i * 2 + a) * ncol + j] -= cst * (
                                     kinv[a] * ref_t[0, i, j] + kinv[2 + a] * ref_t[1, i, j])
                 continue
             for q in range(nq):

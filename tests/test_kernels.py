@@ -42,6 +42,9 @@ def test_affine_path_equals_quadrature(setup, name, form, row, col):
     k.bilinear(form, ci.coords, ci.dphig, phr, dphr, row[2], phc, dphc, col[2], ci.weights,
                np.ascontiguousarray(np.repeat(coef[:, None], ci.nq, 1)),
                np.zeros(mesh.num_cells, np.uint8), slow)
+    summed = ci.matrix([(form, coef), (form, 2.0)], row[0], col[0])
+    np.testing.assert_allclose(summed, fast + ci.matrix(form, row[0], col[0], 2.0),
+                               atol=1e-13 * np.abs(fast).max())
     scale = np.abs(slow).max()
     assert np.abs(fast - slow).max() < 1e-13 * scale
 

@@ -95,19 +95,35 @@ class CellIntegrator:
             coef = np.repeat(coef[:, None], self.nq, axis=1)
         return np.ascontiguousarray(coef)
 
-    def matrix(self, form: int, row: str, col: str, coef=1.0) -> np.ndarray:
-        """Element matrices of ``form`` between two fields, shape (nc, R*C).
+    def matrix(self, form, row: str, col: str, coef=1.0) -> np.ndarray:
+        """Element matrices of a form (or a sum of forms) between two fields.
 
-        ``coef`` is a scalar, a per-cell array, or an array at quadrature points.
+        Parameters
+        ----------
+        form : int or list of (int, coefficient)
+            One of ``MASS, LAPLACE, SYMGRAD, DIV, GRAD``, or a list of (form, coef)
+            pairs summed in one pass over the cells.
+        row, col : str
+            Test and trial field names.
+        coef : float or ndarray
+            Coefficient when ``form`` is a single form: a scalar, a per-cell array, or an
+            array at quadrature points (ncells, nq).
+
+        Returns
+        -------
+        ndarray, shape (ncells, R*C)
         """
+        terms = form if isinstance(form, (list, tuple)) else [(form, coef)]
         fr = self.layout.fields[row]
         fc = self.layout.fields[col]
         phr, dphr = self.tabulation(fr.degree)
         phc, dphc = self.tabulation(fc.degree)
         nc = self.mesh.num_cells
         out = np.empty((nc, phr.shape[1] * fr.ncomp * phc.shape[1] * fc.ncomp))
-        _k.bilinear(form, self.coords, self.dphig, phr, dphr, fr.ncomp, phc, dphc, fc.ncomp,
-                    self.weights, self._coef(coef), self.affine_cells(), out)
+        affine = self.affine_cells()
+        for n, (f, c) in enumerate(terms):
+            _k.bilinear(f, self.coords, self.dphig, phr, dphr, fr.ncomp, phc, dphc, fc.ncomp,
+                        self.weights, self._coef(c), affine, out, n > 0)
         return out
 
     def affine_cells(self) -> np.ndarray:
