@@ -410,6 +410,31 @@ def curve_source(const double[:, :, ::1] coords, const double[:, ::1] dphig,
                         out[e, i * nc + a] += s * phi[q, i] * f[e, q, a]
 
 
+def curve_flux(const double[:, ::1] dphi, const double[::1] wq,
+               const double[:, :, ::1] g, double[:, ::1] out):
+    """Element vectors of ``int_C g . d_l v dl`` on curve elements (local, nogil).
+
+    With ``dl = |x'| dxi`` and ``d_l = (1/|x'|) d/dxi`` the speed cancels:
+    ``out[e, i*nc + a] = sum_q w_q g[e, q, a] dphi[q, i]``.  ``g`` has shape
+    (nedges, nq, ncomp); ``out`` (nedges, n*ncomp) is overwritten.
+    """
+    cdef Py_ssize_t ne = g.shape[0]
+    cdef Py_ssize_t nq = wq.shape[0]
+    cdef Py_ssize_t n = dphi.shape[1]
+    cdef Py_ssize_t nc = g.shape[2]
+    cdef Py_ssize_t e, q, i, a
+    if out.shape[0] != ne or out.shape[1] != n * nc or g.shape[1] != nq:
+        raise ValueError("curve_flux: array shapes do not match")
+    with nogil:
+        for e in range(ne):
+            for i in range(n * nc):
+                out[e, i] = 0.0
+            for q in range(nq):
+                for i in range(n):
+                    for a in range(nc):
+                        out[e, i * nc + a] += wq[q] * g[e, q, a] * dphi[q, i]
+
+
 def scatter_add(double[::1] target, const PetscInt[:, ::1] dofmap,
                 const double[:, ::1] values):
     """Add element vectors into a local array: ``target[dofmap[c, i]] += values[c, i]``.

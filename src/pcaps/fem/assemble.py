@@ -269,6 +269,16 @@ class CurveIntegrator:
         _k.curve_source(self.coords, self.dphig, ph, self.weights, f_q, out)
         return out
 
+    def flux(self, field: str, g_q: np.ndarray) -> np.ndarray:
+        """Element vectors of ``int_C g . d_l v dl``; ``g_q`` (ne, nq[, ncomp])."""
+        fld = self.layout.fields[field]
+        _, dph = self.tabulation(fld.degree)
+        ne = int(self.owned.sum())
+        g_q = np.ascontiguousarray(np.asarray(g_q, float).reshape(ne, self.nq, fld.ncomp))
+        out = np.empty((ne, dph.shape[1] * fld.ncomp))
+        _k.curve_flux(dph, self.weights, g_q, out)
+        return out
+
     def evaluate(self, field: str, local: np.ndarray, derivative: bool = False):
         """Values (ne, nq, ncomp) on owned interface elements and arc-length derivatives."""
         fld = self.layout.fields[field]
