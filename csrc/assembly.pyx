@@ -35,6 +35,7 @@ cdef enum:
     _SYMGRAD = 2    # 2 eps(phi_i e_a) : eps(phi_j e_b)
     _DIV = 3        # -q_i d_b phi_j           (rows scalar, columns vector)
     _GRAD = 4       # -d_a phi_i p_j           (rows vector, columns scalar)
+    _DIVDIV = 5     # d_a phi_i d_b phi_j      div(phi_i e_a) div(phi_j e_b)
 
 # Bilinear forms on curves (dl = |x'| dxi, d_l = d/dl)
 cdef enum:
@@ -47,6 +48,7 @@ FORM_LAPLACE = _LAPLACE
 FORM_SYMGRAD = _SYMGRAD
 FORM_DIV = _DIV
 FORM_GRAD = _GRAD
+FORM_DIVDIV = _DIVDIV
 CURVE_MASS = _CMASS
 CURVE_STIFF = _CSTIFF
 CURVE_GRAD = _CGRAD
@@ -135,7 +137,7 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
     cdef double g[4]
     cdef double det, s, dot, cst, val
     cdef bint fast
-    if form < _MASS or form > _GRAD:
+    if form < _MASS or form > _DIVDIV:
         raise ValueError(f"bilinear: unknown form {form}")
     if out.shape[0] != ncell or out.shape[1] != nr * ncr * ncol:
         raise ValueError("bilinear: output array has the wrong shape")
@@ -143,8 +145,8 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
         raise ValueError("bilinear: affine flags have the wrong length")
     if form in (_MASS, _LAPLACE, _SYMGRAD) and ncr != ncc:
         raise ValueError("bilinear: this form needs equal row and column components")
-    if form == _SYMGRAD and ncr != 2:
-        raise ValueError("bilinear: the symmetric-gradient form needs 2 components")
+    if (form == _SYMGRAD or form == _DIVDIV) and (ncr != 2 or ncc != 2):
+        raise ValueError("bilinear: this form needs 2-component rows and columns")
     if form == _DIV and (ncr != 1 or ncc != 2):
         raise ValueError("bilinear: the divergence form maps vectors to scalars")
     if form == _GRAD and (ncr != 2 or ncc != 1):
@@ -219,6 +221,17 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
                                                 val += (kinv[e * 2 + b] * kinv[f * 2 + a]
                                                         * ref_s[e, f, i, j])
                                         out[c, row + b] += cst * val
+                        elif form == _DIVDIV:
+                            # d_a phi_i d_b phi_j = sum_ef Kinv[e,a] Kinv[f,b] S_ef
+                            for a in range(2):
+                                row = (i * 2 + a) * ncol + j * 2
+                                for b in range(2):
+                                    val = 0.0
+                                    for e in range(2):
+                                        for f in range(2):
+                                            val += (kinv[e * 2 + a] * kinv[f * 2 + b]
+                                                    * ref_s[e, f, i, j])
+                                    out[c, row + b] += cst * val
                         elif form == _DIV:
                             for b in range(2):
                                 out[c, i * ncol + j * 2 + b] -= cst * (
@@ -253,6 +266,13 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
                                 for b in range(2):
                                     out[c, row + b] += s * gr[q, i, b] * gc[q, j, a]
                                 out[c, row + a] += dot
+                elif form == _DIVDIV:
+                    for i in range(nr):
+                        for j in range(nb):
+                            for a in range(2):
+                                row = (i * 2 + a) * ncol + j * 2
+                                for b in range(2):
+                                    out[c, row + b] += s * gr[q, i, a] * gc[q, j, b]
                 elif form == _DIV:
                     for i in range(nr):
                         for j in range(nb):

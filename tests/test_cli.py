@@ -30,11 +30,11 @@ def pcaps(*args, cwd=None):
 
 def test_help_lists_implemented_commands():
     out = pcaps("--help").stdout
-    for cmd in ("info", "mesh", "verify", "demo"):
+    for cmd in ("info", "mesh", "run", "verify", "demo"):
         assert cmd in out
     # nothing that is not implemented is advertised
     listed = re.findall(r"^    (\w+)  ", out, flags=re.M)
-    assert listed == ["info", "mesh", "verify", "demo"]
+    assert listed == ["info", "mesh", "run", "verify", "demo"]
 
 
 def test_info():
@@ -93,3 +93,26 @@ def test_verify_fem_json_quick():
 def test_petsc_options_pass_through():
     res = pcaps("info", "--", "-options_left", "0")
     assert res.returncode == 0, res.stderr
+
+
+def test_run_refuses_physics_not_implemented(tmp_path):
+    out = tmp_path / "cap"
+    res = pcaps("run", "scenes/capsule.toml", "-o", str(out))
+    assert res.returncode == 2
+    assert "scene.physics" in res.stderr and "acoustics" in res.stderr
+    assert not out.exists()
+
+
+def test_run_acoustics_small(tmp_path):
+    out = tmp_path / "ac"
+    res = pcaps("run", "scenes/acoustics.toml", "-o", str(out),
+                "--set", "mesh.bulk_size_m=10e-6", "--set", "mesh.wall_layer_cells=2")
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    ac = summary["acoustics"]
+    for key in ("p1_max_Pa", "p1_wall_mid_left_Pa", "p1_center_Pa", "v1_center_m_s",
+                "energy_density_mean_J_m3", "dofs", "solve_time_s"):
+        assert key in ac
+    # the resonant cavity: wall pressure of order 0.3 MPa at u0 = 1e-11 m
+    assert 1e5 < ac["p1_wall_mid_left_Pa"] < 1e6
+    assert (out / "fields.xdmf").exists()

@@ -17,6 +17,7 @@ CASES = [
     ("symgrad P3", fa.SYMGRAD, ("u", 3, 2), ("u", 3, 2)),
     ("div P2-P3", fa.DIV, ("p", 2, 1), ("u", 3, 2)),
     ("grad P3-P2", fa.GRAD, ("u", 3, 2), ("p", 2, 1)),
+    ("divdiv P3", fa.DIVDIV, ("u", 3, 2), ("u", 3, 2)),
 ]
 
 
@@ -68,3 +69,14 @@ def test_unknown_form_is_refused(setup):
     ci = fa.CellIntegrator(lay, 6)
     with pytest.raises(ValueError, match="unknown form"):
         ci.matrix(17, "u", "u")
+
+
+def test_divdiv_equals_product_of_divergences(setup):
+    mesh, lay = setup
+    ci = fa.CellIntegrator(lay, 6)
+    kern = ci.matrix(fa.DIVDIV, "u", "u", 3.0)
+    _, dph = ci.tabulation(3)
+    _, wdet, inv = ci.geometry()
+    div = np.einsum("qnb,cqba->cqna", dph, inv).reshape(mesh.num_cells, ci.nq, -1)
+    ref = 3.0 * np.einsum("cq,cqi,cqj->cij", wdet, div, div).reshape(mesh.num_cells, -1)
+    assert np.abs(kern - ref).max() < 1e-12 * np.abs(ref).max()

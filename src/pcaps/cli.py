@@ -1,4 +1,4 @@
-"""Command line: ``pcaps info | mesh | verify | demo``.
+"""Command line: ``pcaps info | mesh | run | verify | demo``.
 
 PETSc options follow a ``--`` separator (``pcaps demo -- -verify_stokes_ksp_view``) and
 are handed to ``petsc4py.init`` before PETSc is imported, so the command line wins over
@@ -49,8 +49,18 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
     m.add_argument("--force", action="store_true", help="reuse an existing output directory")
 
+    r = sub.add_parser("run", help="run a scene (implemented physics: acoustics)")
+    r.add_argument("scene", type=Path, help="scene TOML file")
+    r.add_argument("-o", "--outdir", type=Path, help="output directory "
+                   "(default runs/<scene>-<timestamp>)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key")
+    r.add_argument("--force", action="store_true", help="reuse an existing output directory")
+
+    from pcaps.verify import STUDIES
+
     v = sub.add_parser("verify", help="run a verification study and print rates/errors")
-    v.add_argument("study", choices=["fem"], help="study name")
+    v.add_argument("study", choices=list(STUDIES), help="study name")
     v.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     v.add_argument("--quick", action="store_true", help="coarser meshes (a smoke check)")
 
@@ -140,6 +150,45 @@ def cmd_mesh(PETSc, args) -> int:
     return 0
 
 
+#: physics combinations ``pcaps run`` can run today, and the module that runs each
+RUNNERS = {("acoustics",): "pcaps.run_acoustics:run_acoustics"}
+
+
+def check_runnable(scene) -> None:
+    """Raise SceneError when no runner exists for the scene's physics (before any MPI)."""
+    from pcaps.scene import SceneError
+
+    key = tuple(scene.physics)
+    if key not in RUNNERS:
+        known = ", ".join("[" + ", ".join(k) + "]" for k in RUNNERS)
+        raise SceneError([f"scene.physics = {list(key)} cannot be run yet: pcaps run "
+                          f"implements {known}; the other physics are in progress "
+                          f"(use 'pcaps demo' for the verified Stokes problem)"])
+
+
+def cmd_run(PETSc, args, argv) -> int:
+    """Run a scene with the runner of its physics (collective)."""
+    import importlib
+
+    from pcaps.io import prepare_outdir
+    from pcaps.scene import load_scene
+
+    scene = load_scene(args.scene, args.set)
+    check_runnable(scene)
+    comm = PETSc.COMM_WORLD.tompi4py()
+    outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
+    module, func = RUNNERS[tuple(scene.physics)].split(":")
+    runner = getattr(importlib.import_module(module), func)
+    summary = runner(scene, outdir, comm, command_line=argv)
+    if comm.rank == 0:
+        groups = {k: v for k, v in summary.items() if isinstance(v, dict)}
+        print(f"scene '{scene.name}' ({', '.join(scene.physics)}): wrote {outdir}/")
+        for name, group in groups.items():
+            for key, value in group.items():
+                print(f"  {name}.{key} = {value}")
+    return 0
+
+
 def cmd_verify(PETSc, args) -> int:
     """Run a verification study; JSON on stdout with --json (collective)."""
     from pcaps.verify import run_study
@@ -207,15 +256,19 @@ def main(argv: list[str] | None = None) -> int:
     from pcaps.scene import SceneError
 
     try:
-        if getattr(args, "scene", None) is not None and args.command in ("mesh", "demo"):
+        if getattr(args, "scene", None) is not None and args.command in ("mesh", "demo", "run"):
             from pcaps.scene import load_scene
 
-            load_scene(args.scene, args.set)
+            scene = load_scene(args.scene, args.set)
+            if args.command == "run":
+                check_runnable(scene)
         PETSc = _init_petsc(petsc_args)
         if args.command == "info":
             return cmd_info(PETSc)
         if args.command == "mesh":
             return cmd_mesh(PETSc, args)
+        if args.command == "run":
+            return cmd_run(PETSc, args, argv)
         if args.command == "verify":
             return cmd_verify(PETSc, args)
         if args.command == "demo":

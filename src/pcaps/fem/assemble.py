@@ -22,6 +22,7 @@ LAPLACE = _k.FORM_LAPLACE
 SYMGRAD = _k.FORM_SYMGRAD
 DIV = _k.FORM_DIV
 GRAD = _k.FORM_GRAD
+DIVDIV = _k.FORM_DIVDIV
 CURVE_MASS = _k.CURVE_MASS
 CURVE_STIFF = _k.CURVE_STIFF
 CURVE_GRAD = _k.CURVE_GRAD
@@ -101,7 +102,7 @@ class CellIntegrator:
         Parameters
         ----------
         form : int or list of (int, coefficient)
-            One of ``MASS, LAPLACE, SYMGRAD, DIV, GRAD``, or a list of (form, coef)
+            One of ``MASS, LAPLACE, SYMGRAD, DIV, GRAD, DIVDIV``, or a list of (form, coef)
             pairs summed in one pass over the cells.
         row, col : str
             Test and trial field names.

@@ -43,7 +43,7 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
     return case
 
 
-STUDIES = ("fem",)
+STUDIES = ("fem", "acoustics")
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
@@ -52,4 +52,8 @@ def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
         from pcaps.verify.fem import run
 
         return run(comm=comm, quick=quick)
+    if name == "acoustics":
+        from pcaps.verify.acoustics import run as run_acoustics
+
+        return run_acoustics(comm=comm, quick=quick)
     raise KeyError(f"unknown verification study '{name}'; available: {', '.join(STUDIES)}")
