@@ -43,7 +43,7 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
     return case
 
 
-STUDIES = ("fem", "acoustics")
+STUDIES = ("fem", "acoustics", "streaming")
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
@@ -56,4 +56,8 @@ def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
         from pcaps.verify.acoustics import run as run_acoustics
 
         return run_acoustics(comm=comm, quick=quick)
+    if name == "streaming":
+        from pcaps.verify.streaming import run as run_streaming
+
+        return run_streaming(comm=comm, quick=quick)
     raise KeyError(f"unknown verification study '{name}'; available: {', '.join(STUDIES)}")
