@@ -62,5 +62,6 @@ setup(
         extensions,
         include_path=["csrc", petsc4py.get_include()],
         compiler_directives={"language_level": 3, "warn.unused": False},
+        build_dir="build/cython",
     ),
 )

@@ -139,3 +139,43 @@ def membrane_load(integrator: fa.CurveIntegrator, velocity: str, tension_q: np.n
     if moment_derivative_q is not None:
         g = g + np.asarray(moment_derivative_q)[..., None] * outward_normal(tangent)
     return -integrator.flux(velocity, g)
+
+
+def tension_tangent_tensor(law: str, stretch: np.ndarray, shear_modulus: float,
+                           tangent: np.ndarray) -> np.ndarray:
+    """Tangent tensor ``M`` of the tension line force with respect to a displacement.
+
+    For a material displacement ``dx`` of the membrane, the tension term of (3.6) changes
+    by ``-int_C d_l v . M d_l dx dl`` with
+    ``M = J tau'(J) t (x) t + tau (I - t (x) t)`` (stretching along ``t``, rotation of the
+    tangent under the current tension).  The compressive part (``tau < 0``) of the
+    second term is dropped, so that ``M`` is positive semi-definite: it is used as the
+    implicit operator of the time step (a consistent Jacobian where the membrane is in
+    tension, and a stable approximation where it is not).  Shape (ne, nq, 2, 2).
+    """
+    j = np.asarray(stretch, float)
+    tau = tension(law, j, shear_modulus)
+    if law == "hooke":
+        dtau = np.full_like(j, shear_modulus)
+    else:
+        dtau = shear_modulus * 1.5 * (j**0.5 + j**-2.5)
+    tt = tangent[..., :, None] * tangent[..., None, :]
+    eye = np.eye(2)
+    return (j * dtau)[..., None, None] * tt + np.maximum(tau, 0.0)[..., None, None] * (eye - tt)
+
+
+def curve_tensor_stiffness(integrator: fa.CurveIntegrator, field: str,
+                           tensor_q: np.ndarray) -> np.ndarray:
+    """Element matrices of ``int_C d_l v . M d_l u dl`` on a vector field (ne, (2n)^2).
+
+    ``tensor_q`` (ne, nq, 2, 2) at the curve quadrature points; DOFs node-major as in
+    ``integrator.dofmap(field)``.
+    """
+    fld = integrator.layout.fields[field]
+    _, dph = integrator.tabulation(fld.degree)
+    dx = np.einsum("qn,end->eqd", integrator.dphig, integrator.coords)
+    speed = np.linalg.norm(dx, axis=2)
+    w = integrator.weights[None, :] / speed
+    mat = np.einsum("eq,qa,qb,eqij->eaibj", w, dph, dph, np.asarray(tensor_q))
+    n = dph.shape[1] * 2
+    return np.ascontiguousarray(mat.reshape(mat.shape[0], n * n))

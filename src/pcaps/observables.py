@@ -1,0 +1,60 @@
+"""Shape and energy observables of a capsule on the (curved) mesh.
+
+* :func:`shape` -- area, centroid and the second moments of the region enclosed by the
+  P_k interface, integrated over the ``INNER`` cells with the isoparametric geometry
+  (exact for the discrete curve); the Taylor deformation ``D = (L - B)/(L + B)`` and the
+  inclination ``theta`` in (-pi/2, pi/2] of the equivalent ellipse (same moments:
+  ``L/B = sqrt(l1/l2)`` for the eigenvalues ``l1 >= l2`` of the central moment tensor),
+  as in :mod:`pcaps.reference.bim`.
+* :func:`perimeter` and :func:`elastic_energy` ``Es/2 int (J_c - 1)^2 dS``
+  (``dS = dl / J_c``, Hooke's law) from a curve integrator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pcaps.fem import assemble as fa
+from pcaps.mesh import labels
+
+
+def shape(mesh, integrator: fa.CellIntegrator | None = None) -> dict:
+    """Area, centroid, D and theta of the region inside the interface (collective)."""
+    ci = integrator or fa.CellIntegrator(mesh.geometry_layout, 2 * mesh.order + 2)
+    xq, wdet, _ = ci.geometry()
+    inner = (mesh.cell_region == labels.INNER)[:, None]
+    comm = mesh.comm.tompi4py()
+
+    def integral(f):
+        return comm.allreduce(float(np.sum(np.where(inner, wdet * f, 0.0))))
+
+    x, y = xq[..., 0], xq[..., 1]
+    area = integral(np.ones_like(x))
+    cx, cy = integral(x) / area, integral(y) / area
+    dx, dy = x - cx, y - cy
+    ixx, iyy, ixy = integral(dx * dx), integral(dy * dy), integral(dx * dy)
+    lam, vec = np.linalg.eigh(np.array([[ixx, ixy], [ixy, iyy]]))
+    l2, l1 = lam
+    ratio = np.sqrt(l1 / l2)
+    d = (ratio - 1.0) / (ratio + 1.0)
+    major = vec[:, 1]
+    theta = float(np.arctan2(major[1], major[0]))
+    if theta <= -np.pi / 2:
+        theta += np.pi
+    elif theta > np.pi / 2:
+        theta -= np.pi
+    return {"area": area, "centroid": (cx, cy), "D": float(d), "theta": theta,
+            "moments": (ixx, iyy, ixy)}
+
+
+def perimeter(curve_integrator: fa.CurveIntegrator) -> float:
+    """Length of the interface (collective)."""
+    ne = int(curve_integrator.owned.sum())
+    return curve_integrator.integrate(np.ones((ne, curve_integrator.nq)))
+
+
+def elastic_energy(curve_integrator: fa.CurveIntegrator, stretch_q: np.ndarray,
+                   shear_modulus: float) -> float:
+    """Hooke elastic energy ``Es/2 int (J_c - 1)^2 dS``, ``dS = dl / J_c`` (collective)."""
+    j = np.asarray(stretch_q)
+    return curve_integrator.integrate(0.5 * shear_modulus * (j - 1.0) ** 2 / j)

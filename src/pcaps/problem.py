@@ -1,0 +1,295 @@
+"""Capsule in simple shear: Stokes flow, Hookean membrane, moving mesh (issue 5, slice 1).
+
+Scaled units: ``a0 = 1``, ``mu = 1``, ``k = 1``, so ``Es = 1 / Ca`` and time is in ``1/k``.
+The box ``[0, W]^2`` carries the capsule at its centre ``c``; the velocity
+``u = (k (y - c_y), 0)`` is imposed on the walls, and the pressure (P2, discontinuous
+across C) is pinned at the corner ``(0, 0)`` (3.11).
+
+Membrane state (material description)
+-------------------------------------
+Every interface geometry node (vertices and P3 edge nodes) carries the *material label*
+``Theta`` of the membrane point that currently sits there: the angle of that point on the
+stress-free reference circle of radius ``a_ref``.  On a curve element,
+``J_c = |dx/dxi| / (a_ref |dTheta/dxi|)`` at the quadrature points (``Theta`` is the P3
+interpolant of the labels, unwrapped per element) -- the exact stretch of the discrete
+Lagrangian membrane, no advection equation for ``J_c``.
+
+Node motion (one step, see :meth:`ShearProblem.step`)
+-----------------------------------------------------
+1. *Lagrangian move*: the nodes move with the full fluid velocity, ``y = x + dt u``,
+   keeping their labels (this is the material description of the paper).
+2. *Sliding back*: each node is then slid along the moved curve to the ray from ``c``
+   through its initial position, and takes the label interpolated (P3) there.  The
+   composition moves the node with the fluid in the normal direction while keeping its
+   polar angle, i.e. a particular tangential ALE velocity ``w . t`` that keeps the curve
+   mesh as spaced as initially and avoids the tank-treading twist of the bulk mesh; the
+   label remap is the semi-Lagrangian form of the advection of the material state by
+   ``(v - w) . t``.  (The issue's general ALE -- ``w . t`` chosen for spacing, ``J_c``
+   and ``h0`` advected as P3 curve fields -- is a later step.)  Radial sliding requires
+   a star-shaped capsule about ``c``, true for the steady shapes at Ca <= 0.1.
+3. The bulk mesh follows by a harmonic extension (:mod:`pcaps.physics.meshmotion`).
+
+Serial only for now (the curve bookkeeping walks the whole interface on one rank).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from petsc4py import PETSc
+
+from pcaps import observables
+from pcaps.fem import assemble as fa
+from pcaps.fem.element import LagrangeLine
+from pcaps.fem.space import FieldSpec, Layout
+from pcaps.mesh.curve import EllipseCurve
+from pcaps.mesh.plex import Mesh
+from pcaps.physics import membrane as mb
+from pcaps.physics.meshmotion import MeshMotion
+
+
+@dataclass
+class ShearSetup:
+    """Scaled parameters of the shear problem (a0 = mu = k = 1 unless set)."""
+
+    capillary: float = 0.05          #: Ca = mu k a0 / Es
+    box: float = 8.0                 #: W / a0
+    shear_rate: float = 1.0          #: k (0: fluid at rest)
+    radius: float = 1.0              #: a0, the initial (mesh) radius
+    reference_radius: float | None = None   #: stress-free radius (default a0)
+    law: str = "hooke"
+    interface_cells: int = 48        #: curve elements around the capsule
+    layer: float = 0.3               #: thickness resolved at the interface size
+    bulk_size: float = 1.0
+    growth: float = 1.4
+    min_scaled_jacobian: float = 0.1
+
+    @property
+    def shear_modulus(self) -> float:
+        """``Es = mu k a0 / Ca`` with ``mu = k = 1`` (``k = 1`` also at rest)."""
+        return self.radius / self.capillary
+
+
+def shear_mesh(setup: ShearSetup, comm=None) -> Mesh:
+    """Mesh of the box with the circular capsule at its centre, P3 geometry (collective)."""
+    from pcaps.mesh.generate import EllipseSpec, MeshSpec, generate_msh
+
+    comm = PETSc.COMM_SELF if comm is None else comm
+    mcomm = comm.tompi4py()
+    w, a = setup.box, setup.radius
+    h = 2 * np.pi * a / setup.interface_cells
+    center = (0.5 * w, 0.5 * w)
+    spec = MeshSpec(Lx=w, Ly=w, interface=EllipseSpec(center=center, a1=a, a2=a),
+                    wall_layer=0.0, interface_size=h, interface_layer=setup.layer,
+                    interface_layer_cells=max(1, int(round(setup.layer / h))),
+                    wall_layer_thickness=setup.bulk_size, wall_layer_cells=1,
+                    wall_grading="isotropic", growth=setup.growth,
+                    bulk_size=setup.bulk_size)
+    folder = tempfile.mkdtemp(prefix="pcaps-shear-") if mcomm.rank == 0 else None
+    folder = mcomm.bcast(folder, root=0)
+    path = Path(folder) / "shear.msh"
+    generate_msh(spec, path, order=1, comm=mcomm)
+    return Mesh.from_file(path, comm=comm, order=3, curve=EllipseCurve(center, a, a))
+
+
+class ShearProblem:
+    """State and one time step of the capsule in shear (serial, collective on COMM_SELF).
+
+    Parameters
+    ----------
+    setup : ShearSetup
+    mesh : Mesh, optional
+        A mesh from :func:`shear_mesh` (built when omitted).
+    """
+
+    def __init__(self, setup: ShearSetup, mesh: Mesh | None = None):
+        self.setup = setup
+        self.mesh = mesh = mesh or shear_mesh(setup)
+        if mesh.comm.getSize() != 1:
+            raise RuntimeError("ShearProblem runs on one rank: its interface bookkeeping "
+                               "(material labels along fixed rays) is serial")
+        if mesh.order != 3:
+            raise ValueError("ShearProblem needs a P3 geometry")
+        self.center = np.array([0.5 * setup.box, 0.5 * setup.box])
+        self.es = setup.shear_modulus
+        self.a_ref = setup.reference_radius or setup.radius
+        self.motion = MeshMotion(mesh, setup.min_scaled_jacobian)
+        self.layout = lay = Layout(mesh, [FieldSpec("u", 3, 2),
+                                          FieldSpec("p", 2, 1, discontinuous=True)])
+        u, p = lay.fields["u"], lay.fields["p"]
+        self.ci = fa.CellIntegrator(lay, 8)
+        self.cu = fa.CurveIntegrator(lay, 10)
+        self.gi = fa.CellIntegrator(mesh.geometry_layout, 8)
+        udof = self.cu.dofmap("u")
+        self._coo = fa.CooMatrix(lay, [(u.cell_global, u.cell_global),
+                                       (u.cell_global, p.cell_global),
+                                       (p.cell_global, u.cell_global),
+                                       (p.cell_global, p.cell_global), (udof, udof)])
+        k, yc = setup.shear_rate, self.center[1]
+        self._bc = self.ci.interpolate(
+            "u", lambda x: np.stack([k * (x[..., 1] - yc), 0.0 * x[..., 0]], axis=-1))
+        self._fixed = np.concatenate([lay.boundary_dofs("u", (1, 2, 3, 4)),
+                                      fa.nearest_dof(self.ci, "p", (0.0, 0.0))])
+        self._ksp = None
+        # -- interface node bookkeeping (geometry layout, all interface elements)
+        g = mesh.geometry
+        xdof = g.edge_local[:, 0::2]                        # x-component DOF per node
+        self._node_ids, self._edge_nodes = np.unique(xdof, return_inverse=True)
+        self._edge_nodes = self._edge_nodes.reshape(xdof.shape)     # (ne, 4)
+        ne = xdof.shape[0]
+        nn = len(self._node_ids)
+        first = np.full(nn, -1)
+        first_slot = np.zeros(nn, int)
+        for e in range(ne - 1, -1, -1):
+            for s in range(4):
+                first[self._edge_nodes[e, s]] = e
+                first_slot[self._edge_nodes[e, s]] = s
+        self._home_edge, self._home_xi = first, LagrangeLine(3).nodes[first_slot]
+        start, end = self._edge_nodes[:, 0], self._edge_nodes[:, 1]
+        by_start = {int(n): e for e, n in enumerate(start)}
+        by_end = {int(n): e for e, n in enumerate(end)}
+        self._next = np.array([by_start[int(n)] for n in end])
+        self._prev = np.array([by_end[int(n)] for n in start])
+        x0 = self.interface_nodes()
+        rel = x0 - self.center
+        self._ray = rel / np.linalg.norm(rel, axis=1)[:, None]
+        self.labels = np.arctan2(rel[:, 1], rel[:, 0])      # material angle Theta
+        self.time = 0.0
+        self.steps = 0
+        self.last = {}
+
+    # -- interface data -----------------------------------------------------------------
+    def interface_nodes(self) -> np.ndarray:
+        """Return the current positions of the unique interface geometry nodes (nn, 2)."""
+        g = self.mesh.geometry
+        pos = g.edge_values(self.mesh.coordinates_local)       # (ne, 4, 2)
+        out = np.zeros((len(self._node_ids), 2))
+        out[self._edge_nodes.ravel()] = pos.reshape(-1, 2)
+        return out
+
+    def _edge_labels(self, labels: np.ndarray) -> np.ndarray:
+        """Labels per element (ne, 4), unwrapped relative to the start node."""
+        lab = labels[self._edge_nodes]
+        return lab[:, :1] + np.mod(lab - lab[:, :1] + np.pi, 2 * np.pi) - np.pi
+
+    def stretch(self) -> np.ndarray:
+        """``J_c`` at the curve quadrature points of the current geometry (ne, nq)."""
+        cu = self.cu
+        dx = np.einsum("qn,end->eqd", cu.dphig, cu.coords)
+        dtheta = np.einsum("qn,en->eq", cu.dphig, self._edge_labels(self.labels))
+        return np.linalg.norm(dx, axis=2) / (self.a_ref * np.abs(dtheta))
+
+    # -- Stokes with the membrane ---------------------------------------------------------
+    def solve_flow(self, dt: float) -> np.ndarray:
+        """Stokes solve on the current geometry with the linearly implicit membrane load.
+
+        ``(2 mu eps(u), eps(v)) - (p, div v) + dt int_C d_l v . M d_l u dl
+        = -int_C tau t . d_l v dl`` with ``M`` from
+        :func:`~pcaps.physics.membrane.tension_tangent_tensor`; returns the local array.
+        """
+        lay, ci, cu = self.layout, self.ci, self.cu
+        jc = self.stretch()
+        _, _, tangent = cu.geometry()
+        tau = mb.tension(self.setup.law, jc, self.es)
+        mtens = mb.tension_tangent_tensor(self.setup.law, jc, self.es, tangent)
+        mat = self._coo.assemble([ci.matrix(fa.SYMGRAD, "u", "u", 1.0),
+                                  ci.matrix(fa.GRAD, "u", "p"), ci.matrix(fa.DIV, "p", "u"),
+                                  ci.matrix(fa.MASS, "p", "p", 0.0),
+                                  mb.curve_tensor_stiffness(cu, "u", dt * mtens)])
+        rhs = fa.assemble_vector(lay, [(cu.local_dofmap("u"), mb.membrane_load(cu, "u", tau))])
+        fa.apply_dirichlet(lay, mat, rhs, self._fixed, self._bc)
+        if self._ksp is None:
+            self._ksp = fa.direct_solver(mat, "membrane_stokes_", self.mesh.comm)
+        else:
+            self._ksp.setOperators(mat)
+        x = lay.create_vec()
+        fa.solve(self._ksp, rhs, x)
+        self.last = {"max_abs_J_minus_1": float(np.abs(jc - 1).max())}
+        return lay.global_to_local(x)
+
+    # -- node motion --------------------------------------------------------------------
+    def _slide_back(self, moved: np.ndarray, labels: np.ndarray):
+        """Slide the nodes along the moved curve back to their rays; remap the labels."""
+        line = LagrangeLine(3)
+        pos_e = moved[self._edge_nodes]                   # (ne, 4, 2)
+        lab_e = self._edge_labels(labels)
+        e = self._home_edge.copy()
+        xi = self._home_xi.copy()
+        ray = self._ray
+        for _ in range(30):
+            phi = line.tabulate(xi)                       # (nn, 4)
+            dphi = line.tabulate_derivatives(xi)
+            y = np.einsum("na,nad->nd", phi, pos_e[e]) - self.center
+            dy = np.einsum("na,nad->nd", dphi, pos_e[e])
+            f = y[:, 0] * ray[:, 1] - y[:, 1] * ray[:, 0]
+            df = dy[:, 0] * ray[:, 1] - dy[:, 1] * ray[:, 0]
+            if np.abs(f).max() < 1e-13 * self.setup.radius:
+                break
+            step = f / df
+            xi = xi - step
+            hi, lo = xi > 1.0, xi < 0.0
+            e = np.where(hi, self._next[e], np.where(lo, self._prev[e], e))
+            xi = np.where(hi, xi - 1.0, np.where(lo, xi + 1.0, xi))
+        else:
+            raise RuntimeError("membrane node sliding did not converge")
+        phi = line.tabulate(xi)
+        new_pos = np.einsum("na,nad->nd", phi, pos_e[e])
+        if np.any(np.einsum("nd,nd->n", new_pos - self.center, ray) <= 0):
+            raise RuntimeError("membrane node left its ray (capsule not star-shaped?)")
+        new_lab = np.einsum("na,na->n", phi, lab_e[e])
+        return new_pos, new_lab
+
+    def _node_normals(self) -> np.ndarray:
+        """Outward unit normals at the interface nodes (averaged at the vertices)."""
+        line = LagrangeLine(3)
+        pos_e = self.interface_nodes()[self._edge_nodes]
+        dx = np.einsum("ma,ead->emd", line.tabulate_derivatives(line.nodes), pos_e)
+        dx /= np.linalg.norm(dx, axis=2)[..., None]
+        tan = np.zeros((len(self._node_ids), 2))
+        np.add.at(tan, self._edge_nodes.ravel(), dx.reshape(-1, 2))
+        tan /= np.linalg.norm(tan, axis=1)[:, None]
+        return mb.outward_normal(tan)
+
+    def step(self, dt: float) -> dict:
+        """Advance by ``dt`` (linearly implicit Euler); returns step information."""
+        loc = self.solve_flow(dt)
+        u_e = self.layout.fields["u"].edge_values(loc)           # (ne, 4, 2)
+        vel = np.zeros((len(self._node_ids), 2))
+        vel[self._edge_nodes.ravel()] = u_e.reshape(-1, 2)
+        x_now = self.interface_nodes()
+        moved = x_now + dt * vel
+        _, new_lab = self._slide_back(moved, self.labels)
+        # positions: along the ray with the normal fluid velocity (u . n) / (n . ray)
+        normal = self._node_normals()
+        un = np.einsum("nd,nd->n", vel, normal)
+        # in polar form about c the enclosed area is int r^2/2 dphi: update r^2/2 with
+        # the rate r v_r = r (u . n) / (n . ray), so that the area changes only through
+        # int u . n dl (zero, the inner pressure contains the constants) at first order
+        rel = x_now - self.center
+        r = np.linalg.norm(rel, axis=1)
+        vr = un / np.einsum("nd,nd->n", normal, self._ray)
+        r2 = r**2 + 2.0 * dt * r * vr
+        if np.any(r2 <= 0):
+            raise RuntimeError("membrane node crossed the capsule centre")
+        new_pos = self.center + np.sqrt(r2)[:, None] * self._ray
+        quality = self.motion.move(new_pos[self._edge_nodes])
+        self.labels = new_lab
+        self.time += dt
+        self.steps += 1
+        self.velocity_local = loc
+        return {"max_velocity": float(np.abs(vel).max()), **quality, **self.last}
+
+    # -- observables --------------------------------------------------------------------
+    def observables(self) -> dict:
+        """D, theta, area, perimeter, elastic energy, max |J_c - 1| (current state)."""
+        cg = fa.CurveIntegrator(self.mesh.geometry_layout, 10)
+        out = observables.shape(self.mesh, self.gi)
+        jc = self.stretch()
+        out["perimeter"] = observables.perimeter(cg)
+        out["energy_elastic"] = observables.elastic_energy(cg, jc, self.es)
+        out["max_abs_J_minus_1"] = float(np.abs(jc - 1).max())
+        out["t"] = self.time
+        return out
