@@ -181,7 +181,7 @@ def solve_stokes(mesh: Mesh, ku: int, kp: int, sol: mms.Manufactured, mu_in: flo
     dofs = [lay.boundary_dofs("u", labels.WALLS), fa.nearest_dof(ci, "p", (0.0, 0.0))]
     fa.apply_dirichlet(lay, mat, rhs, np.concatenate(dofs), bc)
     x = lay.create_vec()
-    ksp = fa.direct_solver(mat, prefix, mesh.comm)
+    ksp = fa.direct_solver(mat, prefix, mesh.comm, refine=True)
     t0 = time.perf_counter()
     fa.solve(ksp, rhs, x)
     elapsed = time.perf_counter() - t0
