@@ -67,9 +67,17 @@ test: lint test-serial test-mpi
 verify: setup
 	$(VENV)/bin/pcaps verify fem
 
-bench: setup
-	$(PY) bench/assembly.py --json bench/results/assembly-1rank.json
-	$(MPIRUN) $(PY) bench/assembly.py --json bench/results/assembly-2rank.json
+# benchmarks (issue 6): the peers (DOLFINx from Debian, scikit-fem in its own venv) are
+# installed here only when missing, never by make test; BENCH_ARGS go to the harness
+# (e.g. BENCH_ARGS="--sizes 0.05 0.025 --skip-solvers")
+BENCH_VENV := build/bench-venv
+BENCH_ARGS ?=
+.PHONY: bench-peers
+bench-peers:
+	@bench/install-peers.sh $(BENCH_VENV)
+
+bench: setup bench-peers
+	$(PY) bench/harness.py --skfem-python $(BENCH_VENV)/bin/python $(BENCH_ARGS)
 
 clean:
 	rm -rf build src/pcaps/_kernels/*.so csrc/*.c

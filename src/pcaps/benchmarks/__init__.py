@@ -1,0 +1,48 @@
+"""Benchmarks of pcaps (issue 6): assembly and solvers; the peers live in ``bench/``.
+
+``run(name, comm, ...)`` runs the pcaps side of one benchmark and returns
+``{"study": name, "machine": {...}, "cases": [...]}``; each case has ``name``, ``passed``
+(True unless the benchmark itself failed) and its timings.  The comparison with DOLFINx
+and scikit-fem, the 2-rank scaling and ``bench/RESULTS.md`` are the harness's
+(``bench/harness.py``, ``make bench``).  Timings are never asserted in tests.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+#: benchmark names accepted by :func:`run`
+STUDIES = ("assembly", "solvers")
+
+
+def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
+    """Run the pcaps side of benchmark ``name`` (collective).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`STUDIES`.
+    comm : petsc4py.PETSc.Comm, optional
+        Communicator (default ``PETSc.COMM_WORLD``).
+    quick : bool
+        Tiny sizes (a smoke check of the harness, not a measurement).
+    **options
+        Passed to :func:`pcaps.benchmarks.assembly.run` or
+        :func:`pcaps.benchmarks.solvers.run` (``sizes``, ``repeat``, ``mesh_dir``, ...).
+
+    Returns
+    -------
+    dict
+        ``{"study": name, "machine": {...}, "cases": [...]}``.
+    """
+    if name == "assembly":
+        from pcaps.benchmarks import assembly as mod
+    elif name == "solvers":
+        from pcaps.benchmarks import solvers as mod
+    else:
+        raise ValueError(f"unknown benchmark {name!r}; choose from {', '.join(STUDIES)}")
+    if quick:
+        options.setdefault("sizes", mod.QUICK_SIZES)
+        if name == "assembly":
+            options.setdefault("repeat", 1)
+    return mod.run(comm, **options)

@@ -1,0 +1,69 @@
+"""The benchmark harness's pcaps side at a tiny size: JSON shape only, never timings."""
+
+import json
+
+import pytest
+from petsc4py import PETSc
+
+from pcaps import benchmarks
+from pcaps.benchmarks import assembly, solvers
+from pcaps.benchmarks.common import copy_bandwidth, traffic_bytes
+
+
+@pytest.fixture(scope="module")
+def mesh_dir(tmp_path_factory):
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    path = str(tmp_path_factory.mktemp("bench")) if comm.rank == 0 else None
+    return comm.bcast(path, root=0)
+
+
+def _check_common(out, study):
+    assert out["study"] == study
+    for key in ("date", "cpu", "cores", "petsc", "ranks"):
+        assert key in out["machine"]
+    json.dumps(out)  # serialisable
+    assert out["cases"]
+    for c in out["cases"]:
+        assert isinstance(c["name"], str)
+        assert c["passed"] is True, c
+
+
+def test_assembly_shape(mesh_dir):
+    out = benchmarks.run("assembly", PETSc.COMM_WORLD, quick=True, mesh_dir=mesh_dir)
+    _check_common(out, "assembly")
+    assert len(out["cases"]) == 2 * len(assembly.OPERATORS)
+    for c in out["cases"]:
+        for key in ("cells", "dofs", "nonzeros", "assembly_s", "kernel_s", "insert_s",
+                    "prealloc_s", "cells_per_s", "dofs_per_s", "nonzeros_per_s",
+                    "bytes_per_s"):
+            assert c[key] > 0, (c["name"], key)
+        assert c["ranks"] == PETSc.COMM_WORLD.getSize()
+
+
+def test_solvers_shape(mesh_dir):
+    out = benchmarks.run("solvers", PETSc.COMM_WORLD, quick=True, mesh_dir=mesh_dir,
+                         direct=["mumps", "umfpack"], fieldsplit=["schur-upper/u-lu"])
+    _check_common(out, "solvers")
+    for c in out["cases"]:
+        if c.get("skipped"):
+            continue
+        assert c["residual"] < 1e-6, c
+        if c["kind"] == "direct":
+            assert c["factor_s"] > 0 and c["solve_s"] > 0
+            if c["solver"] == "mumps":
+                assert set(c["mumps_infog"]) == set(solvers.MUMPS_INFOG.values())
+        else:
+            assert c["converged"] and c["iterations"] > 0
+
+
+def test_unknown_benchmark():
+    with pytest.raises(ValueError, match="unknown benchmark"):
+        benchmarks.run("nope", PETSc.COMM_SELF)
+
+
+def test_traffic_and_bandwidth():
+    assert traffic_bytes(2, 9, 3, 10) == 2 * (16 * 9 + 16 * 3) + 160
+    bw = copy_bandwidth(nbytes=8e6, repeat=1)
+    assert bw["bytes_per_s"] > 0 and bw["array_bytes"] == 8_000_000
