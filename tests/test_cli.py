@@ -34,7 +34,7 @@ def test_help_lists_implemented_commands():
         assert cmd in out
     # nothing that is not implemented is advertised
     listed = re.findall(r"^    (\w+)  ", out, flags=re.M)
-    assert listed == ["info", "mesh", "run", "verify", "demo"]
+    assert listed == ["info", "mesh", "run", "verify", "bench", "demo"]
 
 
 def test_info():
@@ -116,3 +116,11 @@ def test_run_acoustics_small(tmp_path):
     # the resonant cavity: wall pressure of order 0.3 MPa at u0 = 1e-11 m
     assert 1e5 < ac["p1_wall_mid_left_Pa"] < 1e6
     assert (out / "fields.xdmf").exists()
+
+
+def test_bench_assembly_quick_json():
+    res = pcaps("bench", "assembly", "--quick", "--json")
+    assert res.returncode == 0, res.stderr[-2000:]
+    data = json.loads(res.stdout)
+    assert data["study"] == "assembly" and data["cases"]
+    assert all(c["passed"] for c in data["cases"])

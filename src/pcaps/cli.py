@@ -1,4 +1,4 @@
-"""Command line: ``pcaps info | mesh | run | verify | demo``.
+"""Command line: ``pcaps info | mesh | run | verify | bench | demo``.
 
 PETSc options follow a ``--`` separator (``pcaps demo -- -verify_stokes_ksp_view``) and
 are handed to ``petsc4py.init`` before PETSc is imported, so the command line wins over
@@ -63,6 +63,13 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("study", choices=list(STUDIES), help="study name")
     v.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     v.add_argument("--quick", action="store_true", help="coarser meshes (a smoke check)")
+
+    from pcaps.benchmarks import STUDIES as BENCHMARKS
+
+    b = sub.add_parser("bench", help="run a benchmark of pcaps (the peers: make bench)")
+    b.add_argument("name", choices=list(BENCHMARKS), help="benchmark name")
+    b.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    b.add_argument("--quick", action="store_true", help="small sizes (a smoke check)")
 
     d = sub.add_parser("demo", help="mesh a scene and solve a verified Stokes problem on it "
                        "(jumping viscosity), writing fields, summary and plots")
@@ -210,6 +217,24 @@ def cmd_verify(PETSc, args) -> int:
     return 0 if ok else 1
 
 
+def cmd_bench(PETSc, args) -> int:
+    """Run a benchmark of pcaps; JSON on stdout with --json (collective)."""
+    from pcaps.benchmarks import run
+
+    out = run(args.name, PETSc.COMM_WORLD, quick=args.quick)
+    if PETSc.COMM_WORLD.getRank() == 0:
+        if args.json:
+            print(json.dumps(out, indent=1, default=float))
+        else:
+            print(f"benchmark {args.name} on {PETSc.COMM_WORLD.getSize()} rank(s)")
+            for c in out["cases"]:
+                timings = {k: v for k, v in c.items()
+                           if isinstance(v, float) and (k.endswith("_s") or k.endswith("per_s"))}
+                cols = "  ".join(f"{k} {v:.3g}" for k, v in timings.items())
+                print(f"  {c['name']}: {cols}")
+    return 0 if all(c["passed"] for c in out["cases"]) else 1
+
+
 def format_cases(study: str, cases: list[dict]) -> str:
     """Human-readable table of verification cases."""
     rows = [f"study {study}"]
@@ -271,6 +296,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_run(PETSc, args, argv)
         if args.command == "verify":
             return cmd_verify(PETSc, args)
+        if args.command == "bench":
+            return cmd_bench(PETSc, args)
         if args.command == "demo":
             return cmd_demo(PETSc, args, argv)
     except (SceneError, FileExistsError, FileNotFoundError) as err:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 #: benchmark names accepted by :func:`run`
-STUDIES = ("assembly", "solvers")
+STUDIES = ("assembly", "solvers", "acoustics")
 
 
 def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
@@ -27,8 +27,8 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
     quick : bool
         Tiny sizes (a smoke check of the harness, not a measurement).
     **options
-        Passed to :func:`pcaps.benchmarks.assembly.run` or
-        :func:`pcaps.benchmarks.solvers.run` (``sizes``, ``repeat``, ``mesh_dir``, ...).
+        Passed to the ``run`` of :mod:`pcaps.benchmarks.assembly`, ``.solvers`` or
+        ``.acoustics`` (``sizes``, ``repeat``, ``mesh_dir``, ...).
 
     Returns
     -------
@@ -39,6 +39,8 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
         from pcaps.benchmarks import assembly as mod
     elif name == "solvers":
         from pcaps.benchmarks import solvers as mod
+    elif name == "acoustics":
+        from pcaps.benchmarks import acoustics as mod
     else:
         raise ValueError(f"unknown benchmark {name!r}; choose from {', '.join(STUDIES)}")
     if quick:
