@@ -124,3 +124,14 @@ def test_bench_assembly_quick_json():
     data = json.loads(res.stdout)
     assert data["study"] == "assembly" and data["cases"]
     assert all(c["passed"] for c in data["cases"])
+
+
+def test_run_streaming_rigid_small(tmp_path):
+    out = tmp_path / "rigid"
+    res = pcaps("run", "scenes/rigid.toml", "-o", str(out),
+                "--set", "mesh.bulk_size_m=8e-6", "--set", "mesh.wall_layer_cells=2")
+    assert res.returncode == 0, res.stderr[-3000:]
+    st = json.loads((out / "summary.json").read_text())["streaming"]
+    # phi = pi/2: a clockwise rotation of the free rigid cylinder, torque when held fixed
+    assert st["omega_rigid_rad_s"] < 0 and st["torque_N"] < 0
+    assert (out / "plots" / "streaming_speed.png").exists()

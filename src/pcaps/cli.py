@@ -49,7 +49,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
     m.add_argument("--force", action="store_true", help="reuse an existing output directory")
 
-    r = sub.add_parser("run", help="run a scene (implemented physics: acoustics)")
+    r = sub.add_parser("run", help="run a scene (implemented physics: acoustics, "
+                       "acoustics + streaming with a fixed membrane or rigid particle)")
     r.add_argument("scene", type=Path, help="scene TOML file")
     r.add_argument("-o", "--outdir", type=Path, help="output directory "
                    "(default runs/<scene>-<timestamp>)")
@@ -158,7 +159,8 @@ def cmd_mesh(PETSc, args) -> int:
 
 
 #: physics combinations ``pcaps run`` can run today, and the module that runs each
-RUNNERS = {("acoustics",): "pcaps.run_acoustics:run_acoustics"}
+RUNNERS = {("acoustics",): "pcaps.run_acoustics:run_acoustics",
+           ("acoustics", "streaming"): "pcaps.run_streaming:run_streaming"}
 
 
 def check_runnable(scene) -> None:

@@ -43,7 +43,7 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
     return case
 
 
-STUDIES = ("fem", "acoustics", "streaming")
+STUDIES = ("fem", "acoustics", "streaming", "rigid")
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
@@ -60,4 +60,8 @@ def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
         from pcaps.verify.streaming import run as run_streaming
 
         return run_streaming(comm=comm, quick=quick)
+    if name == "rigid":
+        from pcaps.verify.streaming_scene import run as run_rigid
+
+        return run_rigid(comm=comm, quick=quick)
     raise KeyError(f"unknown verification study '{name}'; available: {', '.join(STUDIES)}")
