@@ -86,13 +86,13 @@ class Field:
 
     def cell_values(self, local: np.ndarray) -> np.ndarray:
         """Per-cell nodal values from a local array, shape (ncells, nn, ncomp)."""
-        nc = self.cell_local.shape[0]
-        return local[self.cell_local].reshape(nc, -1, self.ncomp)
+        nc, width = self.cell_local.shape
+        return local[self.cell_local].reshape(nc, width // self.ncomp, self.ncomp)
 
     def edge_values(self, local: np.ndarray) -> np.ndarray:
         """Per-interface-element nodal values, shape (nedges, k+1, ncomp)."""
-        ne = self.edge_local.shape[0]
-        return local[self.edge_local].reshape(ne, -1, self.ncomp)
+        ne, width = self.edge_local.shape
+        return local[self.edge_local].reshape(ne, width // self.ncomp, self.ncomp)
 
 
 class Layout:
@@ -256,10 +256,11 @@ class Layout:
             loc, glo = self._node_dofs(f, cells, zeros + sidx, nc)
             parts_l.append(loc)
             parts_g.append(glo)
+        width = len(parts_l) * nc
         fld.cell_local = np.ascontiguousarray(
-            np.stack(parts_l, axis=1).reshape(ncell, -1), dtype=np.int32)
+            np.stack(parts_l, axis=1).reshape(ncell, width), dtype=np.int32)
         fld.cell_global = np.ascontiguousarray(
-            np.stack(parts_g, axis=1).reshape(ncell, -1), dtype=np.int32)
+            np.stack(parts_g, axis=1).reshape(ncell, width), dtype=np.int32)
         fld.all_local = np.unique(np.concatenate([fld.cell_local.ravel(),
                                                   fld.edge_local.ravel()]))
 
