@@ -11,8 +11,6 @@ printed errors are true errors.  Lengths are scaled by the capsule radius a0 ins
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,21 +25,13 @@ from pcaps.mesh import labels
 from pcaps.mesh.curve import EllipseCurve
 from pcaps.mesh.generate import MeshSpec, generate_msh
 from pcaps.mesh.plex import Mesh
+from pcaps.provenance import write_resolved_scene
 from pcaps.verify import manufactured as mms
 from pcaps.verify.fem import solve_stokes
 
 #: relative L2 errors the demo must reach on the default scene's mesh
 VELOCITY_TOLERANCE = 5e-3
 PRESSURE_TOLERANCE = 1e-2
-
-
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                             text=True, cwd=Path(__file__).parent, timeout=5)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
 
 
 def scene_curve(scene, scale: float = 1.0) -> EllipseCurve | None:
@@ -158,12 +148,6 @@ def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
         "solver": {"stokes_ksp": "preonly+lu(mumps)", "stokes_solve_time_s": res.solve_time_s},
     }
     io.write_summary(outdir, comm, summary)
-    provenance = {"pcaps_version": pcaps.__version__, "git_commit": _git_commit(),
-                  "command_line": " ".join(["pcaps", *command_line]) or " ".join(sys.argv),
-                  "petsc_options": PETSc.Options().getAll(),
-                  "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "ranks": comm.size}
-    if comm.rank == 0:
-        (outdir / "scene.resolved.toml").write_text(scene.to_toml(
-            {k: (str(v) if isinstance(v, dict) else v) for k, v in provenance.items()}))
+    write_resolved_scene(outdir, comm, scene, command_line)
     comm.Barrier()
     return summary

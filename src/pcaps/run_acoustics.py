@@ -9,7 +9,6 @@ paper).  Lengths are scaled by the capsule radius a0 inside (1 um for an empty c
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
@@ -19,10 +18,11 @@ from petsc4py import PETSc
 
 import pcaps
 from pcaps import io, plot
-from pcaps.demo import _git_commit, scene_curve
+from pcaps.demo import scene_curve
 from pcaps.mesh.generate import MeshSpec, generate_msh
 from pcaps.mesh.plex import Mesh
 from pcaps.physics.acoustics import problem_from_scene
+from pcaps.provenance import write_resolved_scene
 
 
 def run_acoustics(scene, outdir: Path, comm, command_line=()) -> dict:
@@ -99,13 +99,7 @@ def run_acoustics(scene, outdir: Path, comm, command_line=()) -> dict:
                    "frequency_Hz": pb.omega / (2 * np.pi), "length_scale_m": scale},
     }
     io.write_summary(outdir, comm, summary)
-    provenance = {"pcaps_version": pcaps.__version__, "git_commit": _git_commit(),
-                  "command_line": " ".join(["pcaps", *command_line]) or " ".join(sys.argv),
-                  "petsc_options": PETSc.Options().getAll(),
-                  "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "ranks": comm.size}
-    if comm.rank == 0:
-        (outdir / "scene.resolved.toml").write_text(scene.to_toml(
-            {k: (str(v) if isinstance(v, dict) else v) for k, v in provenance.items()}))
+    write_resolved_scene(outdir, comm, scene, command_line)
     comm.Barrier()
     return summary
 

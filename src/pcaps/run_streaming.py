@@ -29,7 +29,6 @@ that ``schur_iterations`` is reported; ``-streaming_preset lu`` selects MUMPS in
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +39,7 @@ from petsc4py import PETSc
 
 import pcaps
 from pcaps import io, plot
-from pcaps.demo import _git_commit, scene_curve
+from pcaps.demo import scene_curve
 from pcaps.fem.element import LagrangeTriangle
 from pcaps.mesh.generate import MeshSpec, generate_msh
 from pcaps.mesh.plex import Mesh
@@ -51,6 +50,7 @@ from pcaps.physics.streaming import (
     StreamingSolution,
     acoustic_stress_of,
 )
+from pcaps.provenance import write_resolved_scene
 
 
 def _phase(fluid: Fluid) -> Phase:
@@ -312,13 +312,7 @@ def run_streaming(scene, outdir: Path, comm, command_line=()) -> dict:
                    "frequency_Hz": pb.omega / (2 * np.pi), "length_scale_m": scale},
     }
     io.write_summary(outdir, comm, summary)
-    provenance = {"pcaps_version": pcaps.__version__, "git_commit": _git_commit(),
-                  "command_line": " ".join(["pcaps", *command_line]) or " ".join(sys.argv),
-                  "petsc_options": PETSc.Options().getAll(),
-                  "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "ranks": comm.size}
-    if comm.rank == 0:
-        (outdir / "scene.resolved.toml").write_text(scene.to_toml(
-            {k: (str(v) if isinstance(v, dict) else v) for k, v in provenance.items()}))
+    write_resolved_scene(outdir, comm, scene, command_line)
     st.destroy()
     pb.destroy()
     comm.Barrier()
