@@ -95,3 +95,11 @@ def test_line_rule_exact(degree):
 def test_bad_degree():
     with pytest.raises(ValueError, match="degree"):
         LagrangeTriangle(4)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_output_lattice_uses_the_element_ordering(k):
+    """io.py's sub-triangulation relies on the same node ordering as the elements."""
+    from pcaps import io
+
+    np.testing.assert_allclose(io.lagrange_lattice(k), triangle_nodes(k), atol=1e-15)
