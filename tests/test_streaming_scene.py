@@ -74,3 +74,24 @@ def test_torque_ratio_sweep():
     if MPI.COMM_WORLD.rank == 0:
         print(json.dumps([{k: r[k] for k in ("a_over_delta", "torque_ratio", "omega_ratio")}
                           for r in out]))
+
+
+@pytest.mark.slow
+def test_moment_curve_of_the_ellipse():
+    """Figure 18: M^a(theta) cosine-like; two equilibria (one stable) below phi = 30 pi/64.
+
+    About 2 minutes (8 orientations); the numbers of one run are kept in
+    docs/results/moment_curve_ellipse.json.
+    """
+    from pcaps.verify.streaming_scene import moment_curve
+
+    phases = [0.0, 15 * np.pi / 64, 25 * np.pi / 64, 30 * np.pi / 64]
+    out = moment_curve(PETSc.COMM_SELF, phases=phases, bulk_size_m=8e-6, wall_cells=2)
+    m0 = np.asarray(out["moment_N"][0])
+    assert np.argmax(m0) == 4 and np.argmin(m0) == 0          # max at pi/2, min at 0
+    eq0 = out["equilibria"][0]
+    assert len(eq0) == 2
+    stable = [e["theta_rad"] for e in eq0 if e["stable"]]
+    assert len(stable) == 1 and abs(stable[0] - 3 * np.pi / 4) < 0.02   # nodal line y = -x
+    assert all(len(out["equilibria"][i]) == 2 for i in (1, 2))
+    assert out["equilibria"][3] == []

@@ -189,8 +189,14 @@ def solve_stokes(mesh: Mesh, ku: int, kp: int, sol: mms.Manufactured, mu_in: flo
     mu_q = np.repeat(mu[:, None], ci.nq, axis=1)
     eu0, eu1, usize = _norms(ci, "u", loc, sol.solution, sol.gradient, mu_q)
     ph = ci.evaluate("p", loc)
-    ep = np.sqrt(ci.integrate(np.sum((ph - sol.pressure(xq, inside_cell[:, None])) ** 2,
-                                     axis=-1)))
+    # the pressure error modulo constants (Stokes fixes p up to one): the pinned point
+    # (3.11) only selects the constant, and measuring without it keeps the norm
+    # independent of which node is pinned and of the round-off in that nearly singular
+    # mode (it differed between rank counts by 1e-10 of the pressure norm)
+    perr = (ph - sol.pressure(xq, inside_cell[:, None]))[..., 0]
+    volume = ci.integrate(np.ones_like(perr))
+    perr = perr - ci.integrate(perr) / volume
+    ep = np.sqrt(ci.integrate(perr**2))
     psize = np.sqrt(ci.integrate(np.sum(ph**2, axis=-1)))
     return StokesResult(eu0, eu1, ep, usize, psize, lay, loc, ci, ksp.getIterationNumber(),
                         elapsed)
