@@ -89,6 +89,21 @@ cdef inline void _physical_gradients(const double[:, :, ::1] dphi, Py_ssize_t q,
         g[q, i, 1] = dphi[q, i, 0] * kinv[1] + dphi[q, i, 1] * kinv[3]
 
 
+cdef inline double _gradient_pair(const double *kinv, const double[:, :, :, ::1] ref_s,
+                                  Py_ssize_t i, Py_ssize_t j, Py_ssize_t p,
+                                  Py_ssize_t q) noexcept nogil:
+    """On an affine cell, ``int d_p phi_i d_q phi_j / |det J|`` from reference integrals.
+
+    ``sum_ef Kinv[e, p] Kinv[f, q] S_ef[i, j]`` with ``S_ef = int d_e phi_i d_f phi_j``.
+    """
+    cdef Py_ssize_t e, f
+    cdef double val = 0.0
+    for e in range(2):
+        for f in range(2):
+            val += kinv[e * 2 + p] * kinv[f * 2 + q] * ref_s[e, f, i, j]
+    return val
+
+
 def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] dphig,
              const double[:, ::1] phi_r, const double[:, :, ::1] dphi_r, int ncr,
              const double[:, ::1] phi_c, const double[:, :, ::1] dphi_c, int ncc,
@@ -215,23 +230,15 @@ def bilinear(int form, const double[:, :, ::1] coords, const double[:, :, ::1] d
                                 for a in range(2):
                                     row = (i * 2 + a) * ncol + j * 2
                                     for b in range(2):
-                                        val = 0.0
-                                        for e in range(2):
-                                            for f in range(2):
-                                                val += (kinv[e * 2 + b] * kinv[f * 2 + a]
-                                                        * ref_s[e, f, i, j])
-                                        out[c, row + b] += cst * val
+                                        out[c, row + b] += cst * _gradient_pair(
+                                            kinv, ref_s, i, j, b, a)
                         elif form == _DIVDIV:
                             # d_a phi_i d_b phi_j = sum_ef Kinv[e,a] Kinv[f,b] S_ef
                             for a in range(2):
                                 row = (i * 2 + a) * ncol + j * 2
                                 for b in range(2):
-                                    val = 0.0
-                                    for e in range(2):
-                                        for f in range(2):
-                                            val += (kinv[e * 2 + a] * kinv[f * 2 + b]
-                                                    * ref_s[e, f, i, j])
-                                    out[c, row + b] += cst * val
+                                    out[c, row + b] += cst * _gradient_pair(
+                                        kinv, ref_s, i, j, a, b)
                         elif form == _DIV:
                             for b in range(2):
                                 out[c, i * ncol + j * 2 + b] -= cst * (
