@@ -1,15 +1,16 @@
-"""Capsule in shear flow, first slice of issue 5 (serial, COMM_SELF).
+"""Capsule in shear flow (issue 5): Lagrangian membrane, BDF2, remeshing (serial, COMM_SELF).
 
-Measured (W = 8 a0, 48 curve elements, dt = 0.05 / k, linearly implicit Euler):
+Measured on the 2-core dev VM (Ca = 0.05, 48 curve elements, box W = 16 a0 unless said,
+dt = 0.05 / k, linearly implicit BDF2, Lagrangian membrane nodes):
 * a stress-free circle at rest does not move (velocity ~1e-9); a pre-tensioned one
   only shows the h^3 spurious current;
-* the enclosed area drifts by < 1e-6 relative over 10 steps (3e-8 at k t = 0.5);
-* Ca = 0.05: D(k t = 0.5) = 0.2411 against 0.2308 from the boundary-integral reference
-  (unbounded shear), theta 0.6787 against 0.6648 rad; the difference is the first-order
-  time step plus the confinement of the W = 8 box;
-* the mesh-quality monitor stops the run with MeshQualityError at k t ~ 0.8 (D ~ 0.33),
-  before any cell folds: the harmonic extension compresses the first outer layer at the
-  capsule tips.  Reaching the steady state needs remeshing or a better extension.
+* D(k t = 1) = 0.3566, theta 0.5719 against 0.3500 / 0.5774 from the boundary-integral
+  reference in unbounded shear (confinement of the W = 16 box and dt); k t = 2:
+  D 0.3968 vs 0.3878, theta 0.4804 vs 0.4802, after 2 remeshings;
+* the enclosed area drifts by 2.8e-5 relative at k t = 1 (1.5e-6 per step, BDF2 error);
+* the first-slice scheme (nodes slid back to rays, semi-Lagrangian label remap) with
+  the mesh-quality monitor and remeshing switched off stops with MeshQualityError at
+  k t ~ 0.8, before any cell folds.
 """
 
 import numpy as np
@@ -43,31 +44,55 @@ def test_pretensioned_circle_at_rest():
 
 
 @pytest.fixture(scope="module")
+def bim():
+    return simulate_shear(0.05, N=64, t_end=2.0)
+
+
+@pytest.fixture(scope="module")
 def shear_run():
-    pb = ShearProblem(ShearSetup(capillary=0.05, box=8.0, interface_cells=48))
-    return pb, integrate(pb, DT, 0.5)
+    pb = ShearProblem(ShearSetup(capillary=0.05, box=16.0, bulk_size=2.0, interface_cells=48))
+    return pb, integrate(pb, DT, 2.0)
+
+
+def _at(ref, t):
+    return float(np.interp(t, ref.t, ref.D)), float(np.interp(t, ref.t, ref.theta))
 
 
 def test_area_conserved_in_shear(shear_run):
     _, recs = shear_run
     drift = max(abs(r["area"] / recs[0]["area"] - 1) for r in recs)
-    assert drift < 1e-6
+    assert drift < 1e-4                                  # measured 4.2e-5 at k t = 2
 
 
-def test_early_deformation_against_bim(shear_run):
+def test_deformation_against_bim(shear_run, bim):
     _, recs = shear_run
-    ref = simulate_shear(0.05, N=64, t_end=0.5)
-    i = int(np.argmin(abs(ref.t - 0.5)))
-    d, th = recs[-1]["D"], recs[-1]["theta"]
-    assert abs(recs[-1]["t"] - 0.5) < 1e-12
-    assert abs(d - ref.D[i]) / ref.D[i] < 0.07          # measured 4.5 %
-    assert abs(th - ref.theta[i]) < 0.03                # measured 0.014 rad
+    for t, tol_d, tol_th in ((1.0, 0.03, 0.01), (2.0, 0.04, 0.01)):
+        rec = next(r for r in recs if abs(r["t"] - t) < 1e-9)
+        d_ref, th_ref = _at(bim, t)
+        print(f"k t = {t}: D {rec['D']:.4f} vs {d_ref:.4f}, theta {rec['theta']:.4f} vs "
+              f"{th_ref:.4f}")
+        assert abs(rec["D"] - d_ref) / d_ref < tol_d, (t, rec["D"], d_ref)
+        assert abs(rec["theta"] - th_ref) < tol_th, (t, rec["theta"], th_ref)
     assert recs[-1]["energy_elastic"] > 0
 
 
-def test_mesh_quality_monitor_stops_before_inversion(shear_run):
+def test_remeshing_carries_the_membrane_over(shear_run):
     pb, _ = shear_run
+    assert pb.remeshes >= 1                              # the twisted mesh was renewed
+    x0, lab0, area0 = pb.interface_nodes().copy(), pb.labels.copy(), pb.observables()["area"]
+    pb.remesh()
+    m = pb._remesh_map
+    assert np.abs(pb.interface_nodes() - x0[m]).max() < 1e-12
+    assert np.array_equal(pb.labels, lab0[m])
+    assert abs(pb.observables()["area"] / area0 - 1) < 1e-12
+    assert pb.motion.last_quality["min_scaled_jacobian"] > 0.5
+
+
+def test_mesh_quality_monitor_stops_before_inversion():
+    pb = ShearProblem(ShearSetup(capillary=0.05, box=8.0, interface_cells=48,
+                                 interface_motion="rays", remesh=False))
     with pytest.raises(MeshQualityError, match="quality threshold"):
         integrate(pb, DT, 1.0)
+    assert 0.5 < pb.time < 1.0
     assert pb.motion.last_quality["min_scaled_jacobian"] >= pb.setup.min_scaled_jacobian
     assert pb.motion.last_quality["min_signed_area"] > 0

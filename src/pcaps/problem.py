@@ -1,4 +1,4 @@
-"""Capsule in simple shear: Stokes flow, Hookean membrane, moving mesh (issue 5, slice 1).
+"""Capsule in simple shear: Stokes flow, Hookean membrane, moving mesh, remeshing (issue 5).
 
 Scaled units: ``a0 = 1``, ``mu = 1``, ``k = 1``, so ``Es = 1 / Ca`` and time is in ``1/k``.
 The box ``[0, W]^2`` carries the capsule at its centre ``c``; the velocity
@@ -14,20 +14,29 @@ stress-free reference circle of radius ``a_ref``.  On a curve element,
 interpolant of the labels, unwrapped per element) -- the exact stretch of the discrete
 Lagrangian membrane, no advection equation for ``J_c``.
 
-Node motion (one step, see :meth:`ShearProblem.step`)
------------------------------------------------------
-1. *Lagrangian move*: the nodes move with the full fluid velocity, ``y = x + dt u``,
-   keeping their labels (this is the material description of the paper).
-2. *Sliding back*: each node is then slid along the moved curve to the ray from ``c``
-   through its initial position, and takes the label interpolated (P3) there.  The
-   composition moves the node with the fluid in the normal direction while keeping its
-   polar angle, i.e. a particular tangential ALE velocity ``w . t`` that keeps the curve
-   mesh as spaced as initially and avoids the tank-treading twist of the bulk mesh; the
-   label remap is the semi-Lagrangian form of the advection of the material state by
-   ``(v - w) . t``.  (The issue's general ALE -- ``w . t`` chosen for spacing, ``J_c``
-   and ``h0`` advected as P3 curve fields -- is a later step.)  Radial sliding requires
-   a star-shaped capsule about ``c``, true for the steady shapes at Ca <= 0.1.
-3. The bulk mesh follows by a harmonic extension (:mod:`pcaps.physics.meshmotion`).
+Node motion (``interface_motion``, see :meth:`ShearProblem.step`)
+-----------------------------------------------------------------
+``"lagrangian"`` (default): the interface nodes are material points, ``x' = u(x)``,
+labels fixed -- no remap of the membrane state at all (the ALE advection by
+``(v - w) . t`` is exact with ``w = v``).  The time step is a linearly implicit,
+variable-step BDF2 (:meth:`ShearProblem._step_lagrangian`; ``scheme = "euler"`` for
+implicit Euler).  In steady tank-treading the material points circulate around the
+membrane and their spacing follows the stretch ``J_c`` (bounded), so the curve mesh stays
+well spaced; the bulk mesh is twisted by the rotation, and is remeshed
+(:meth:`ShearProblem.remesh`) whenever its quality falls below ``remesh_below``: the new
+mesh keeps the membrane elements node by node, so the membrane state carries over exactly.
+
+``"rays"`` (the first slice, kept for comparison): after a Lagrangian move each node is
+slid back along the moved curve to the ray from ``c`` through its initial position and
+takes the label interpolated (P3) there (a semi-Lagrangian remap of the material state,
+linearly implicit Euler).  Measured: with 96 curve elements this remap is unstable -- a
+node-to-node oscillation of ``J_c`` grows at k t ~ 0.4 independently of ``dt`` (0.05,
+0.025, 0.0125) -- and it cannot tank-tread without remeshing either.
+
+The bulk mesh follows the interface by a stiffened harmonic extension
+(:mod:`pcaps.physics.meshmotion`); the quality monitor triggers the remeshing, or, with
+``remesh = False``, stops the run with :class:`~pcaps.physics.meshmotion.MeshQualityError`
+before a cell degenerates.
 
 Serial only for now (the curve bookkeeping walks the whole interface on one rank).
 """
@@ -48,7 +57,7 @@ from pcaps.fem.space import FieldSpec, Layout
 from pcaps.mesh.curve import EllipseCurve
 from pcaps.mesh.plex import Mesh
 from pcaps.physics import membrane as mb
-from pcaps.physics.meshmotion import MeshMotion
+from pcaps.physics.meshmotion import MeshMotion, MeshQualityError
 
 
 @dataclass
@@ -65,7 +74,11 @@ class ShearSetup:
     layer: float = 0.3               #: thickness resolved at the interface size
     bulk_size: float = 1.0
     growth: float = 1.4
-    min_scaled_jacobian: float = 0.1
+    min_scaled_jacobian: float = 0.1   #: the quality monitor stops below this
+    remesh_below: float = 0.3          #: remesh when the mesh quality falls below this
+    remesh: bool = True                #: False: stop with MeshQualityError instead
+    interface_motion: str = "lagrangian"   #: "lagrangian" (material nodes) or "rays"
+    scheme: str = "bdf2"               #: "bdf2" or "euler" (Lagrangian motion)
 
     @property
     def shear_modulus(self) -> float:
@@ -73,8 +86,13 @@ class ShearSetup:
         return self.radius / self.capillary
 
 
-def shear_mesh(setup: ShearSetup, comm=None) -> Mesh:
-    """Mesh of the box with the circular capsule at its centre, P3 geometry (collective)."""
+def shear_mesh(setup: ShearSetup, comm=None, interface=None, curve=None) -> Mesh:
+    """Mesh of the box with the capsule at its centre, P3 geometry (collective).
+
+    By default the capsule is the circle of radius ``setup.radius``; ``interface`` (a
+    :class:`~pcaps.mesh.generate.PolygonSpec`) and ``curve`` (its
+    :class:`~pcaps.mesh.curve.NodalCurve`) mesh around a deformed membrane instead.
+    """
     from pcaps.mesh.generate import EllipseSpec, MeshSpec, generate_msh
 
     comm = PETSc.COMM_SELF if comm is None else comm
@@ -82,7 +100,10 @@ def shear_mesh(setup: ShearSetup, comm=None) -> Mesh:
     w, a = setup.box, setup.radius
     h = 2 * np.pi * a / setup.interface_cells
     center = (0.5 * w, 0.5 * w)
-    spec = MeshSpec(Lx=w, Ly=w, interface=EllipseSpec(center=center, a1=a, a2=a),
+    if interface is None:
+        interface = EllipseSpec(center=center, a1=a, a2=a)
+        curve = EllipseCurve(center, a, a)
+    spec = MeshSpec(Lx=w, Ly=w, interface=interface,
                     wall_layer=0.0, interface_size=h, interface_layer=setup.layer,
                     interface_layer_cells=max(1, int(round(setup.layer / h))),
                     wall_layer_thickness=setup.bulk_size, wall_layer_cells=1,
@@ -92,7 +113,12 @@ def shear_mesh(setup: ShearSetup, comm=None) -> Mesh:
     folder = mcomm.bcast(folder, root=0)
     path = Path(folder) / "shear.msh"
     generate_msh(spec, path, order=1, comm=mcomm)
-    return Mesh.from_file(path, comm=comm, order=3, curve=EllipseCurve(center, a, a))
+    mesh = Mesh.from_file(path, comm=comm, order=3, curve=curve)
+    mcomm.Barrier()
+    if mcomm.rank == 0:
+        path.unlink()
+        Path(folder).rmdir()
+    return mesh
 
 
 class ShearProblem:
@@ -107,15 +133,27 @@ class ShearProblem:
 
     def __init__(self, setup: ShearSetup, mesh: Mesh | None = None):
         self.setup = setup
-        self.mesh = mesh = mesh or shear_mesh(setup)
+        self.center = np.array([0.5 * setup.box, 0.5 * setup.box])
+        self.es = setup.shear_modulus
+        self.a_ref = setup.reference_radius or setup.radius
+        self.time = 0.0
+        self.steps = 0
+        self.remeshes = 0
+        self.last = {}
+        self._previous, self._previous_dt = None, None     # x^{n-1} for BDF2
+        self._attach(mesh or shear_mesh(setup))
+        rel = self.interface_nodes() - self.center
+        self.labels = np.arctan2(rel[:, 1], rel[:, 0])      # material angle Theta
+
+    def _attach(self, mesh: Mesh) -> None:
+        """Build everything that depends on the mesh (layout, integrators, topology)."""
+        setup = self.setup
+        self.mesh = mesh
         if mesh.comm.getSize() != 1:
             raise RuntimeError("ShearProblem runs on one rank: its interface bookkeeping "
                                "(material labels along fixed rays) is serial")
         if mesh.order != 3:
             raise ValueError("ShearProblem needs a P3 geometry")
-        self.center = np.array([0.5 * setup.box, 0.5 * setup.box])
-        self.es = setup.shear_modulus
-        self.a_ref = setup.reference_radius or setup.radius
         self.motion = MeshMotion(mesh, setup.min_scaled_jacobian)
         self.layout = lay = Layout(mesh, [FieldSpec("u", 3, 2),
                                           FieldSpec("p", 2, 1, discontinuous=True)])
@@ -153,13 +191,40 @@ class ShearProblem:
         by_end = {int(n): e for e, n in enumerate(end)}
         self._next = np.array([by_start[int(n)] for n in end])
         self._prev = np.array([by_end[int(n)] for n in start])
-        x0 = self.interface_nodes()
-        rel = x0 - self.center
+        rel = self.interface_nodes() - self.center
         self._ray = rel / np.linalg.norm(rel, axis=1)[:, None]
-        self.labels = np.arctan2(rel[:, 1], rel[:, 0])      # material angle Theta
-        self.time = 0.0
-        self.steps = 0
-        self.last = {}
+
+    def remesh(self) -> dict:
+        """Mesh the box anew around the current membrane; keep the membrane state.
+
+        The new mesh has the same interface elements (vertices kept by
+        :class:`~pcaps.mesh.generate.PolygonSpec`, curved nodes reproduced by
+        :class:`~pcaps.mesh.curve.NodalCurve`), so the material labels carry over node
+        by node, exactly; the bulk unknowns are quasi-static (Stokes) and need no transfer.
+        Returns the quality of the new mesh.
+        """
+        from pcaps.mesh.curve import NodalCurve
+        from pcaps.mesh.generate import PolygonSpec
+
+        order = [0]
+        for _ in range(len(self._next) - 1):
+            order.append(int(self._next[order[-1]]))
+        old_nodes = self.interface_nodes()
+        elements = old_nodes[self._edge_nodes[order]]               # (ne, 4, 2), ccw
+        poly = PolygonSpec(center=tuple(self.center), points=elements[:, 0])
+        mesh = shear_mesh(self.setup, interface=poly, curve=NodalCurve(elements))
+        old_labels = self.labels
+        self._attach(mesh)
+        new_nodes = self.interface_nodes()
+        dist = np.linalg.norm(new_nodes[:, None] - old_nodes[None], axis=2)
+        match = np.argmin(dist, axis=1)
+        gap = float(dist[np.arange(len(match)), match].max())
+        if len(np.unique(match)) != len(match) or gap > 1e-9 * self.setup.radius:
+            raise RuntimeError(f"remeshing changed the membrane nodes (gap {gap:.3g})")
+        self.labels = old_labels[match]
+        self._remesh_map = match
+        self.remeshes += 1
+        return self.motion.last_quality
 
     # -- interface data -----------------------------------------------------------------
     def interface_nodes(self) -> np.ndarray:
@@ -183,12 +248,15 @@ class ShearProblem:
         return np.linalg.norm(dx, axis=2) / (self.a_ref * np.abs(dtheta))
 
     # -- Stokes with the membrane ---------------------------------------------------------
-    def solve_flow(self, dt: float) -> np.ndarray:
+    def solve_flow(self, dt: float, offset: np.ndarray | None = None) -> np.ndarray:
         """Stokes solve on the current geometry with the linearly implicit membrane load.
 
         ``(2 mu eps(u), eps(v)) - (p, div v) + dt int_C d_l v . M d_l u dl
-        = -int_C tau t . d_l v dl`` with ``M`` from
-        :func:`~pcaps.physics.membrane.tension_tangent_tensor`; returns the local array.
+        = -int_C tau t . d_l v dl - int_C d_l v . M d_l offset dl`` with ``M`` from
+        :func:`~pcaps.physics.membrane.tension_tangent_tensor`: the membrane load at the
+        end of the step, linearized about the current geometry, when the membrane nodes
+        move to ``current + offset + dt u`` (``offset`` per unique interface node, (nn, 2);
+        none: zero).  Returns the local array.
         """
         lay, ci, cu = self.layout, self.ci, self.cu
         jc = self.stretch()
@@ -199,7 +267,14 @@ class ShearProblem:
                                   ci.matrix(fa.GRAD, "u", "p"), ci.matrix(fa.DIV, "p", "u"),
                                   ci.matrix(fa.MASS, "p", "p", 0.0),
                                   mb.curve_tensor_stiffness(cu, "u", dt * mtens)])
-        rhs = fa.assemble_vector(lay, [(cu.local_dofmap("u"), mb.membrane_load(cu, "u", tau))])
+        load = mb.membrane_load(cu, "u", tau)
+        if offset is not None:
+            kmat = mb.curve_tensor_stiffness(cu, "u", mtens)
+            n = kmat.shape[1]
+            d_e = offset[self._edge_nodes].reshape(len(self._edge_nodes), -1)
+            load = load - np.einsum("eab,eb->ea", kmat.reshape(-1, int(np.sqrt(n)),
+                                                               int(np.sqrt(n))), d_e)
+        rhs = fa.assemble_vector(lay, [(cu.local_dofmap("u"), load)])
         fa.apply_dirichlet(lay, mat, rhs, self._fixed, self._bc)
         if self._ksp is None:
             self._ksp = fa.direct_solver(mat, "membrane_stokes_", self.mesh.comm)
@@ -254,7 +329,14 @@ class ShearProblem:
         return mb.outward_normal(tan)
 
     def step(self, dt: float) -> dict:
-        """Advance by ``dt`` (linearly implicit Euler); returns step information."""
+        """Advance by ``dt``; returns step information.
+
+        ``interface_motion = "lagrangian"``: :meth:`_step_lagrangian` (BDF2 or implicit
+        Euler per ``setup.scheme``); ``"rays"``: the linearly implicit Euler step with
+        the nodes slid back to their rays (module docstring).
+        """
+        if self.setup.interface_motion == "lagrangian":
+            return self._step_lagrangian(dt)
         loc = self.solve_flow(dt)
         u_e = self.layout.fields["u"].edge_values(loc)           # (ne, 4, 2)
         vel = np.zeros((len(self._node_ids), 2))
@@ -275,12 +357,80 @@ class ShearProblem:
         if np.any(r2 <= 0):
             raise RuntimeError("membrane node crossed the capsule centre")
         new_pos = self.center + np.sqrt(r2)[:, None] * self._ray
-        quality = self.motion.move(new_pos[self._edge_nodes])
+        return self._finish_step(dt, loc, vel, new_pos, new_lab)
+
+    def _step_lagrangian(self, dt: float) -> dict:
+        """One linearly implicit BDF2 (or Euler) step of the Lagrangian membrane nodes.
+
+        The nodes are material points (labels fixed) and obey ``x' = u(x)``.  Variable-step
+        BDF2 with step ratio ``w = dt_n / dt_{n-1}``:
+        ``x^{n+1} = x* + beta dt u^{n+1}``, ``x* = ((1+w)^2 x^n - w^2 x^{n-1}) / (1+2w)``,
+        ``beta = (1+w) / (1+2w)`` (``(4 x^n - x^{n-1}) / 3`` and ``2/3`` for equal steps),
+        with the flow solved on the extrapolated geometry ``x_p = x^n + w (x^n - x^{n-1})``
+        (second-order close to ``x^{n+1}``) and the membrane load linearized about
+        ``x_p`` (:meth:`solve_flow` with ``offset = x* - x_p``): one linear Stokes solve
+        per step, second order, implicit in the stiff membrane tension.  The first call
+        starts with implicit Euler on ``dt/16`` and doubles the step (``dt/16, dt/16,
+        dt/8, dt/4, dt/2``, together ``dt``) so that the first-order start costs only
+        ``O((dt/16)^2)``; ``scheme = "euler"`` is implicit Euler throughout.
+        """
+        if self.setup.scheme == "bdf2" and self._previous is None:
+            steps = [dt / 16, dt / 16, dt / 8, dt / 4, dt / 2]
+        else:
+            steps = [dt]
+        info = {}
+        for h in steps:
+            info = self._substep(h)
+        return info
+
+    def _substep(self, dt: float) -> dict:
+        x_now = self.interface_nodes()
+        prev = self._previous if self.setup.scheme == "bdf2" else None
+        if prev is None:
+            x_pred, x_star, beta = x_now, x_now, 1.0
+        else:
+            w = dt / self._previous_dt
+            x_pred = x_now + w * (x_now - prev)
+            x_star = ((1 + w) ** 2 * x_now - w**2 * prev) / (1 + 2 * w)
+            beta = (1 + w) / (1 + 2 * w)
+            self.motion.move(x_pred[self._edge_nodes], check=False)
+        loc = self.solve_flow(beta * dt, offset=x_star - x_pred)
+        u_e = self.layout.fields["u"].edge_values(loc)
+        vel = np.zeros((len(self._node_ids), 2))
+        vel[self._edge_nodes.ravel()] = u_e.reshape(-1, 2)
+        new_pos = x_star + beta * dt * vel
+        if prev is not None:
+            self.motion.move(x_now[self._edge_nodes], check=False)
+        self._previous, self._previous_dt = x_now, dt
+        return self._finish_step(dt, loc, vel, new_pos, self.labels)
+
+    def _finish_step(self, dt, loc, vel, new_pos, new_lab) -> dict:
+        """Move the mesh to the new membrane nodes (remeshing if needed), advance time."""
+        remeshed = 0
+        try:
+            quality = self.motion.move(new_pos[self._edge_nodes])
+        except MeshQualityError:
+            if not self.setup.remesh:
+                raise
+            # the step would degrade the old mesh too far: remesh at the start of the
+            # step and move the new mesh (the node numbering changes with the mesh)
+            self.remesh()
+            remeshed += 1
+            new_pos, new_lab = new_pos[self._remesh_map], new_lab[self._remesh_map]
+            if self._previous is not None:
+                self._previous = self._previous[self._remesh_map]
+            quality = self.motion.move(new_pos[self._edge_nodes])
         self.labels = new_lab
+        if self.setup.remesh and quality["min_scaled_jacobian"] < self.setup.remesh_below:
+            quality = self.remesh()
+            if self._previous is not None:
+                self._previous = self._previous[self._remesh_map]
+            remeshed += 1
         self.time += dt
         self.steps += 1
         self.velocity_local = loc
-        return {"max_velocity": float(np.abs(vel).max()), **quality, **self.last}
+        return {"max_velocity": float(np.abs(vel).max()), **quality, **self.last,
+                "remeshed": remeshed}
 
     # -- observables --------------------------------------------------------------------
     def observables(self) -> dict:

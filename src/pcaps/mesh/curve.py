@@ -99,3 +99,62 @@ class EllipseCurve:
         t = np.pi * (x + 1.0)
         speed = np.hypot(self.a1 * np.sin(t), self.a2 * np.cos(t))
         return float(np.pi * np.sum(w * speed))
+
+
+class NodalCurve:
+    """A closed curve given by its Lagrange elements (the discrete membrane of a mesh).
+
+    Used to remesh around a deformed capsule: the new mesh keeps the element vertices
+    (see :class:`~pcaps.mesh.generate.PolygonSpec`), and its curved interface nodes are
+    placed on this curve, which reproduces the old nodes exactly.  The parameter runs
+    from 0 to ``2 pi`` counter-clockwise, ``t = 2 pi (e + s) / n`` on element ``e`` at
+    local coordinate ``s`` in [0, 1].
+
+    Parameters
+    ----------
+    nodes : array_like, shape (n, k+1, 2)
+        Geometry nodes per element, consecutive elements counter-clockwise
+        (element ``e`` ends where ``e + 1`` starts); node order per element: start vertex,
+        end vertex, interior nodes (:class:`~pcaps.fem.element.LagrangeLine`).
+    """
+
+    def __init__(self, nodes):
+        from pcaps.fem.element import LagrangeLine
+
+        self.nodes = np.ascontiguousarray(nodes, dtype=float)
+        n, m, _ = self.nodes.shape
+        if n < 3 or np.abs(self.nodes[:, 1] - np.roll(self.nodes[:, 0], -1, axis=0)).max() \
+                > 1e-12 * np.abs(self.nodes).max():
+            raise ValueError("NodalCurve needs >= 3 consecutive elements of a closed curve")
+        self.element = LagrangeLine(m - 1)
+        self.center = tuple(self.nodes[:, 0].mean(axis=0))
+
+    def scaled(self, factor: float) -> NodalCurve:
+        """Return the curve with all lengths multiplied by ``factor``."""
+        return NodalCurve(self.nodes * factor)
+
+    def point(self, t: np.ndarray) -> np.ndarray:
+        """Points at parameters ``t`` (any shape, periodic), shape ``t.shape + (2,)``."""
+        t = np.asarray(t, dtype=float)
+        n = len(self.nodes)
+        u = np.mod(t, 2.0 * np.pi).ravel() * n / (2.0 * np.pi)
+        e = np.minimum(np.floor(u).astype(int), n - 1)
+        phi = self.element.tabulate(u - e)
+        return np.einsum("pa,pad->pd", phi, self.nodes[e]).reshape(t.shape + (2,))
+
+    def parameter(self, x: np.ndarray) -> np.ndarray:
+        """Parameter in (-pi, pi] of the nearest element vertex of each point."""
+        x = np.asarray(x, dtype=float)
+        flat = x.reshape(-1, 2)
+        d = np.linalg.norm(flat[:, None, :] - self.nodes[None, :, 0], axis=2)
+        t = 2.0 * np.pi * np.argmin(d, axis=1) / len(self.nodes)
+        return (np.mod(t + np.pi, 2.0 * np.pi) - np.pi).reshape(x.shape[:-1])
+
+    def interpolate_between(self, xa: np.ndarray, xb: np.ndarray,
+                            fractions: np.ndarray) -> np.ndarray:
+        """Points on the curve between vertices ``xa`` and ``xb`` (see EllipseCurve)."""
+        ta = self.parameter(xa)
+        tb = self.parameter(xb)
+        dt = np.mod(tb - ta + np.pi, 2.0 * np.pi) - np.pi
+        t = ta[:, None] + dt[:, None] * np.asarray(fractions)[None, :]
+        return self.point(t)

@@ -66,6 +66,7 @@ from pcaps.mesh.quality import (
 
 __all__ = [
     "EllipseSpec",
+    "PolygonSpec",
     "MeshSpec",
     "MeshStats",
     "WALL_GRADINGS",
@@ -176,6 +177,58 @@ class EllipseSpec:
 
 
 @dataclass(frozen=True)
+class PolygonSpec:
+    """A membrane given by its mesh vertices (a closed polygon, counter-clockwise).
+
+    Used to remesh around a deformed capsule: gmsh meshes each side as exactly one
+    element, so the new mesh has the same interface vertices (and, with the curved nodes
+    of :class:`~pcaps.mesh.curve.NodalCurve`, the same membrane discretization) as the
+    old one.
+
+    Parameters
+    ----------
+    center : tuple of float
+        A point inside the capsule (metres), the centre of the capsule's frame.
+    points : array_like, shape (n, 2)
+        The vertices in counter-clockwise order (metres), ``n >= 3``.
+    """
+
+    center: tuple[float, float]
+    points: tuple[tuple[float, float], ...]
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3:
+            raise ValueError(f"PolygonSpec.points must be (n >= 3, 2), got {pts.shape}")
+        object.__setattr__(self, "points", tuple(map(tuple, pts.tolist())))
+        object.__setattr__(self, "center", tuple(float(v) for v in self.center))
+        if self.area <= 0.0:
+            raise ValueError("PolygonSpec.points must run counter-clockwise")
+
+    @property
+    def is_circle(self) -> bool:
+        """Never a circle (kept for the interface of :class:`EllipseSpec`)."""
+        return False
+
+    def half_extents(self) -> tuple[float, float]:
+        """Half-widths of a box centred at ``center`` that contains the polygon."""
+        d = np.abs(np.asarray(self.points) - np.asarray(self.center))
+        return float(d[:, 0].max()), float(d[:, 1].max())
+
+    @property
+    def area(self) -> float:
+        """Enclosed area of the polygon (shoelace formula)."""
+        x, y = np.asarray(self.points).T
+        return float(0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+    @property
+    def perimeter(self) -> float:
+        """Length of the polygon."""
+        p = np.asarray(self.points)
+        return float(np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1).sum())
+
+
+@dataclass(frozen=True)
 class MeshSpec:
     """Geometry and resolution of a cavity mesh (all lengths in metres).
 
@@ -212,7 +265,7 @@ class MeshSpec:
 
     Lx: float
     Ly: float
-    interface: EllipseSpec | None
+    interface: EllipseSpec | PolygonSpec | None
     wall_layer: float
     interface_size: float
     interface_layer: float
@@ -678,6 +731,23 @@ def _set_options(gmsh: Any, spec: MeshSpec, unit: float) -> None:
     opt.setNumber("Mesh.ScalingFactor", unit)
 
 
+def _add_interface(gmsh: Any, shape: EllipseSpec | PolygonSpec, unit: float) -> list[int]:
+    """Add the membrane curve, counter-clockwise; return the tags of its pieces."""
+    if isinstance(shape, PolygonSpec):
+        return _add_polygon(gmsh, shape, unit)
+    return _add_ellipse(gmsh, shape, unit)
+
+
+def _add_polygon(gmsh: Any, poly: PolygonSpec, unit: float) -> list[int]:
+    """Add the membrane polygon, each side one element (transfinite with 2 nodes)."""
+    geo = gmsh.model.geo
+    p = [geo.addPoint(x / unit, y / unit, 0.0) for x, y in poly.points]
+    lines = [geo.addLine(p[i], p[(i + 1) % len(p)]) for i in range(len(p))]
+    for tag in lines:
+        geo.mesh.setTransfiniteCurve(tag, 2)
+    return lines
+
+
 def _add_ellipse(gmsh: Any, ell: EllipseSpec, unit: float) -> list[int]:
     """Add the membrane as four counter-clockwise arcs; return their tags."""
     geo = gmsh.model.geo
@@ -718,8 +788,8 @@ def _interface_field(gmsh: Any, spec: MeshSpec, arcs: list[int], unit: float) ->
     d = fld.add("Distance")
     fld.setNumbers(d, "CurvesList", arcs)
     # sample spacing <= interface_layer / 20: the distance error is below 2.5 %
-    npts = math.ceil(0.25 * ell.perimeter / (spec.interface_layer / 20.0))
-    fld.setNumber(d, "NumPointsPerCurve", int(min(max(npts, 50), 20000)))
+    npts = math.ceil(ell.perimeter / len(arcs) / (spec.interface_layer / 20.0))
+    fld.setNumber(d, "NumPointsPerCurve", int(min(max(npts, math.ceil(200 / len(arcs))), 20000)))
     return _threshold(
         gmsh,
         d,
@@ -794,7 +864,7 @@ def _build_isotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]:
     else:
         fluid_loop = outer_loop
     if spec.interface is not None:
-        arcs = _add_ellipse(gmsh, spec.interface, unit)
+        arcs = _add_interface(gmsh, spec.interface, unit)
         c_loop = geo.addCurveLoop(arcs)
         surf[labels.OUTER].append(geo.addPlaneSurface([fluid_loop, c_loop]))
         surf[labels.INNER].append(geo.addPlaneSurface([c_loop]))
@@ -866,7 +936,7 @@ def _build_anisotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]
             in_strip = kb > 0 and (i < kb or i >= nx - kb or j < kb or j >= ny - kb)
             region = labels.WALL_STRIP if in_strip else labels.OUTER
             if (i, j) == (ic, jc) and spec.interface is not None:
-                arcs = _add_ellipse(gmsh, spec.interface, unit)
+                arcs = _add_interface(gmsh, spec.interface, unit)
                 c_loop = geo.addCurveLoop(arcs)
                 s = geo.addPlaneSurface([loop, c_loop])
                 surf[labels.INNER].append(geo.addPlaneSurface([c_loop]))
