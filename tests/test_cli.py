@@ -135,3 +135,32 @@ def test_run_streaming_rigid_small(tmp_path):
     # phi = pi/2: a clockwise rotation of the free rigid cylinder, torque when held fixed
     assert st["omega_rigid_rad_s"] < 0 and st["torque_N"] < 0
     assert (out / "plots" / "streaming_speed.png").exists()
+
+
+SHEAR_COLUMNS = ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
+                 "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1",
+                 "newton_iterations", "linear_iterations")
+
+
+def test_run_shear_small(tmp_path):
+    out = tmp_path / "shear"
+    res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=2e-3",
+                "--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
+                "--set", "mesh.bulk_size_m=4e-6")
+    assert res.returncode == 0, res.stderr[-3000:]
+    lines = (out / "timeseries.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert all(c in header for c in SHEAR_COLUMNS)
+    assert len(lines) == 1 + 5                            # initial state + 4 steps
+    ob = json.loads((out / "summary.json").read_text())["observables"]
+    assert 0.05 < ob["D"] < 0.2 and ob["omega_tt_rad_s"] < 0     # clockwise tank-treading
+    assert abs(ob["t_s"] - 2e-3) < 1e-12
+
+
+def test_run_shear_refuses_unequal_viscosities(tmp_path):
+    out = tmp_path / "shear"
+    res = pcaps("run", "scenes/shear.toml", "-o", str(out),
+                "--set", "fluid.inner.viscosity_Pa_s=6e-3")
+    assert res.returncode == 2
+    assert "fluid.inner.viscosity_Pa_s" in res.stderr
+    assert not out.exists()

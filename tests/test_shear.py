@@ -96,3 +96,11 @@ def test_mesh_quality_monitor_stops_before_inversion():
     assert 0.5 < pb.time < 1.0
     assert pb.motion.last_quality["min_scaled_jacobian"] >= pb.setup.min_scaled_jacobian
     assert pb.motion.last_quality["min_signed_area"] > 0
+
+
+@pytest.mark.slow
+def test_verify_shear_quick():
+    from pcaps.verify.shear import run
+
+    cases = run(quick=True)
+    assert all(c["passed"] for c in cases), [c for c in cases if not c["passed"]]

@@ -160,14 +160,19 @@ def cmd_mesh(PETSc, args) -> int:
 
 #: physics combinations ``pcaps run`` can run today, and the module that runs each
 RUNNERS = {("acoustics",): "pcaps.run_acoustics:run_acoustics",
-           ("acoustics", "streaming"): "pcaps.run_streaming:run_streaming"}
+           ("acoustics", "streaming"): "pcaps.run_streaming:run_streaming",
+           ("membrane", "mesh_motion"): "pcaps.run_shear:run_shear"}
 
 
-def check_runnable(scene) -> None:
-    """Raise SceneError when no runner exists for the scene's physics (before any MPI)."""
+def check_runnable(scene, ranks: int = 1) -> None:
+    """Raise SceneError when no runner can run the scene as asked (before any MPI)."""
     from pcaps.scene import SceneError
 
     key = tuple(scene.physics)
+    if key == ("membrane", "mesh_motion"):
+        from pcaps.run_shear import check_shear_scene
+
+        check_shear_scene(scene, ranks)
     if key not in RUNNERS:
         known = ", ".join("[" + ", ".join(k) + "]" for k in RUNNERS)
         raise SceneError([f"scene.physics = {list(key)} cannot be run yet: pcaps run "
@@ -183,7 +188,7 @@ def cmd_run(PETSc, args, argv) -> int:
     from pcaps.scene import load_scene
 
     scene = load_scene(args.scene, args.set)
-    check_runnable(scene)
+    check_runnable(scene, PETSc.COMM_WORLD.getSize())
     comm = PETSc.COMM_WORLD.tompi4py()
     outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
     module, func = RUNNERS[tuple(scene.physics)].split(":")

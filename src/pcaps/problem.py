@@ -222,6 +222,9 @@ class ShearProblem:
         if len(np.unique(match)) != len(match) or gap > 1e-9 * self.setup.radius:
             raise RuntimeError(f"remeshing changed the membrane nodes (gap {gap:.3g})")
         self.labels = old_labels[match]
+        for name in ("_previous", "node_velocity"):       # other per-node state
+            if getattr(self, name, None) is not None:
+                setattr(self, name, getattr(self, name)[match])
         self._remesh_map = match
         self.remeshes += 1
         return self.motion.last_quality
@@ -407,6 +410,7 @@ class ShearProblem:
     def _finish_step(self, dt, loc, vel, new_pos, new_lab) -> dict:
         """Move the mesh to the new membrane nodes (remeshing if needed), advance time."""
         remeshed = 0
+        self.node_velocity = vel
         try:
             quality = self.motion.move(new_pos[self._edge_nodes])
         except MeshQualityError:
@@ -417,18 +421,14 @@ class ShearProblem:
             self.remesh()
             remeshed += 1
             new_pos, new_lab = new_pos[self._remesh_map], new_lab[self._remesh_map]
-            if self._previous is not None:
-                self._previous = self._previous[self._remesh_map]
             quality = self.motion.move(new_pos[self._edge_nodes])
         self.labels = new_lab
         if self.setup.remesh and quality["min_scaled_jacobian"] < self.setup.remesh_below:
             quality = self.remesh()
-            if self._previous is not None:
-                self._previous = self._previous[self._remesh_map]
             remeshed += 1
         self.time += dt
         self.steps += 1
-        self.velocity_local = loc
+        self.velocity_local = None if remeshed else loc      # (old layout after a remesh)
         return {"max_velocity": float(np.abs(vel).max()), **quality, **self.last,
                 "remeshed": remeshed}
 
@@ -441,5 +441,20 @@ class ShearProblem:
         out["perimeter"] = observables.perimeter(cg)
         out["energy_elastic"] = observables.elastic_energy(cg, jc, self.es)
         out["max_abs_J_minus_1"] = float(np.abs(jc - 1).max())
+        out["omega_tt"] = self.tank_treading_rate(np.asarray(out["centroid"]))
         out["t"] = self.time
         return out
+
+    def tank_treading_rate(self, centroid: np.ndarray) -> float:
+        """Mean angular velocity of the membrane nodes about ``centroid`` (markers).
+
+        With Lagrangian nodes the interface nodes are material markers; as in
+        :mod:`pcaps.reference.bim`, ``omega_tt`` is the node average of
+        ``(r x u) / |r|^2`` (NaN before the first step).
+        """
+        vel = getattr(self, "node_velocity", None)
+        if vel is None:
+            return float("nan")
+        r = self.interface_nodes() - centroid
+        return float(np.mean((r[:, 0] * vel[:, 1] - r[:, 1] * vel[:, 0])
+                             / np.einsum("nd,nd->n", r, r)))

@@ -43,7 +43,7 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
     return case
 
 
-STUDIES = ("fem", "acoustics", "streaming", "rigid")
+STUDIES = ("fem", "acoustics", "streaming", "rigid", "shear")
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
@@ -64,4 +64,8 @@ def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
         from pcaps.verify.streaming_scene import run as run_rigid
 
         return run_rigid(comm=comm, quick=quick)
+    if name == "shear":
+        from pcaps.verify.shear import run as run_shear
+
+        return run_shear(comm=comm, quick=quick)
     raise KeyError(f"unknown verification study '{name}'; available: {', '.join(STUDIES)}")

@@ -1,0 +1,179 @@
+"""``pcaps run SCENE`` for scenes whose physics is ``["membrane", "mesh_motion"]``.
+
+A capsule in simple shear without acoustics (paper, section 4.1): the scene is mapped to
+the scaled :class:`~pcaps.problem.ShearSetup` (lengths in ``a0``, time in ``1/k``,
+stresses in ``mu k``, so ``Es = 1 / Ca`` with ``Ca = mu k a0 / Es``), integrated with the
+Lagrangian-membrane BDF2 step of :class:`~pcaps.problem.ShearProblem` (remeshing when the
+mesh quality drops), and written as ``timeseries.csv`` (one row per step, SI units; 2-D
+quantities per unit length), ``summary.json`` (group ``observables``: the final values)
+and ``scene.resolved.toml``; with plots on, ``plots/shape.png`` (D and theta against
+``k t``).
+
+What this runner refuses (a clear SceneError before any work): unequal inner and outer
+viscosities, a bending modulus ``Eb > 0``, an elliptical rest shape, an off-centre
+capsule, a rectangular box, a shear rate of zero and more than one MPI rank -- the
+membrane bookkeeping is serial (issue 5 has these as open items).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import pcaps
+from pcaps import io
+from pcaps.problem import ShearProblem, ShearSetup
+from pcaps.provenance import write_resolved_scene
+
+
+def check_shear_scene(scene, ranks: int = 1) -> None:
+    """Raise SceneError when the shear runner cannot run ``scene`` as asked (not collective)."""
+    from pcaps.scene import SceneError
+
+    errors = []
+    mu_out, mu_in = scene["fluid.outer.viscosity_Pa_s"], scene["fluid.inner.viscosity_Pa_s"]
+    if not np.isclose(mu_in, mu_out, rtol=1e-12):
+        errors.append(f"fluid.inner.viscosity_Pa_s = {mu_in} differs from "
+                      f"fluid.outer.viscosity_Pa_s = {mu_out}: the shear runner supports "
+                      f"equal viscosities only (section 4.1)")
+    if scene["membrane.bending_modulus_J"] != 0.0:
+        errors.append("membrane.bending_modulus_J must be 0 for the shear runner "
+                      "(bending is not implemented yet)")
+    if scene["capsule.aspect_ratio"] != 1.0:
+        errors.append("capsule.aspect_ratio must be 1 (circular rest shape) for the shear "
+                      "runner")
+    lx, ly = scene.derived["Lx_m"], scene.derived["Ly_m"]
+    if lx != ly:
+        errors.append(f"domain.size_m must be a square for the shear runner, got "
+                      f"[{lx}, {ly}]")
+    c = scene["capsule.center_m"]
+    if c is not None and not np.allclose(c, [lx / 2, ly / 2], rtol=1e-12):
+        errors.append("capsule.center_m must be the box centre for the shear runner")
+    if scene["flow.shear_rate_1_s"] <= 0.0:
+        errors.append("flow.shear_rate_1_s must be > 0 for the shear runner")
+    if scene["drive.amplitude_m"] != 0.0:
+        errors.append("drive.amplitude_m must be 0: the physics [membrane, mesh_motion] "
+                      "has no acoustic field")
+    if ranks != 1:
+        errors.append(f"the shear runner is serial (its membrane bookkeeping walks the "
+                      f"whole interface on one rank); run it without mpirun, not on {ranks}")
+    if errors:
+        raise SceneError(errors)
+
+
+def setup_from_scene(scene) -> tuple[ShearSetup, dict]:
+    """Scaled setup of a shear scene and the scales (``a0_m``, ``k_1_s``, ``mu_Pa_s``)."""
+    a0 = scene["capsule.radius_m"]
+    k = scene["flow.shear_rate_1_s"]
+    mu = scene["fluid.outer.viscosity_Pa_s"]
+    es = scene["membrane.shear_modulus_N_m"]
+    law = "hooke" if scene["membrane.law"] == "hooke" else "neo-hookean"
+    setup = ShearSetup(capillary=mu * k * a0 / es, box=scene.derived["Lx_m"] / a0,
+                       law=law,
+                       interface_cells=int(round(2 * np.pi * a0
+                                                 / scene["mesh.interface_size_m"])),
+                       layer=scene["mesh.interface_layer_m"] / a0,
+                       bulk_size=scene["mesh.bulk_size_m"] / a0,
+                       growth=scene["mesh.growth"])
+    return setup, {"a0_m": a0, "k_1_s": k, "mu_Pa_s": mu}
+
+
+def run_shear(scene, outdir: Path, comm, command_line=()) -> dict:
+    """Integrate the capsule in shear of ``scene`` and write the outputs (serial).
+
+    Parameters
+    ----------
+    scene : pcaps.scene.Scene
+        Resolved scene with ``scene.physics == ["membrane", "mesh_motion"]``.
+    outdir : Path
+        Output folder.
+    comm : mpi4py.MPI.Comm
+        Communicator of the run (one rank).
+    command_line : sequence of str
+        The command line, recorded in ``scene.resolved.toml``.
+
+    Returns
+    -------
+    dict
+        The summary (also written to ``summary.json``).
+    """
+    t_start = time.perf_counter()
+    outdir = Path(outdir)
+    check_shear_scene(scene, comm.size)
+    setup, sc = setup_from_scene(scene)
+    a0, k, mu = sc["a0_m"], sc["k_1_s"], sc["mu_Pa_s"]
+    energy_scale = mu * k * a0**2                # tension mu k a0 times length a0 (J/m)
+    pb = ShearProblem(setup)
+    dt = scene["time.dt_s"] * k
+    nsteps = max(1, int(round(scene["time.end_s"] / scene["time.dt_s"])))
+    rows = [_row(pb.observables(), {}, a0, k, energy_scale, 0.0)]
+    every = max(1, nsteps // 100)
+    for n in range(nsteps):
+        t0 = time.perf_counter()
+        info = pb.step(dt)
+        rows.append(_row(pb.observables(), info, a0, k, energy_scale,
+                         time.perf_counter() - t0))
+        if n % every == 0 or n + 1 == nsteps:
+            elapsed = time.perf_counter() - t_start
+            eta = elapsed / (n + 1) * (nsteps - n - 1)
+            sys.stderr.write(f"\r  step {n + 1}/{nsteps}  k t = {pb.time:.3f}  "
+                             f"D = {rows[-1]['D']:.4f}  ETA {eta:6.1f} s ")
+            sys.stderr.flush()
+    sys.stderr.write("\n")
+    io.write_timeseries(outdir, comm, rows)
+    final = rows[-1]
+    if scene["output.plots"]:
+        _plot(outdir, rows, k)
+    summary = {
+        "pcaps_version": pcaps.__version__, "scene": scene.name, "ranks": comm.size,
+        "wall_time_s": time.perf_counter() - t_start, "steps": nsteps,
+        "observables": {key: final[key] for key in (
+            "t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
+            "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1")},
+        "shear": {"capillary_number": setup.capillary, "box_over_a0": setup.box,
+                  "interface_cells": setup.interface_cells, "dt_kt": dt,
+                  "scheme": setup.scheme, "remeshes": pb.remeshes,
+                  "area_drift": final["area_m2"] / rows[0]["area_m2"] - 1.0,
+                  "mean_step_s": float(np.mean([r["step_s"] for r in rows[1:]]))},
+    }
+    io.write_summary(outdir, comm, summary)
+    write_resolved_scene(outdir, comm, scene, command_line)
+    return summary
+
+
+def _row(ob: dict, info: dict, a0: float, k: float, energy_scale: float,
+         step_s: float) -> dict:
+    """One ``timeseries.csv`` row in SI units (per unit length in 2-D)."""
+    return {"t_s": ob["t"] / k, "D": ob["D"], "theta_rad": ob["theta"],
+            "omega_tt_rad_s": ob["omega_tt"] * k, "area_m2": ob["area"] * a0**2,
+            "perimeter_m": ob["perimeter"] * a0,
+            "energy_elastic_J": ob["energy_elastic"] * energy_scale,
+            "energy_bending_J": 0.0, "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
+            # one linear Stokes solve per step (linearly implicit BDF2: no Newton loop)
+            "newton_iterations": 1 if info else 0, "linear_iterations": 1 if info else 0,
+            "remeshed": int(info.get("remeshed", 0)),
+            "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
+            "step_s": step_s}
+
+
+def _plot(outdir: Path, rows: list[dict], k: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = np.array([r["t_s"] for r in rows]) * k
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax[0].plot(t, [r["D"] for r in rows])
+    ax[0].set_xlabel("k t")
+    ax[0].set_ylabel("D")
+    ax[1].plot(t, [r["theta_rad"] / np.pi for r in rows])
+    ax[1].set_xlabel("k t")
+    ax[1].set_ylabel("theta / pi")
+    fig.tight_layout()
+    (outdir / "plots").mkdir(parents=True, exist_ok=True)
+    fig.savefig(outdir / "plots" / "shape.png", dpi=120)
+    plt.close(fig)

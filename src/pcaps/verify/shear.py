@@ -1,0 +1,72 @@
+"""Capsule in shear against the boundary-integral reference; confinement study.
+
+``pcaps verify shear`` runs :class:`~pcaps.problem.ShearProblem` (Lagrangian membrane,
+BDF2, remeshing; Hooke's law, equal viscosities, no bending) for Ca = 0.0125, 0.025,
+0.05, 0.1 in square boxes of side W = 8, 16, 32 a0 to ``k t = 8`` and compares the
+final D and theta with the steady state of the spectral boundary-integral solver
+:func:`pcaps.reference.bim.simulate_shear` (unbounded shear, a second, independent
+method).  The box walls carry the imposed shear velocity, so W is a confinement
+parameter: the difference must shrink as W grows.  Cases:
+
+* ``shear_D_W{W}_Ca{Ca}`` / ``shear_theta_W{W}_Ca{Ca}``: comparison with the reference
+  (tolerances: D 10 % at W = 8, 5 % at 16, 3 % at 32; theta 0.03 rad);
+* ``shear_confinement_Ca{Ca}``: the D difference decreases monotonically with W.
+
+Every row records its wall time and cost per step (the 2-core dev VM numbers are in the
+closing note of issue 5).  ``quick`` runs Ca = 0.05 at W = 8, 16 only.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from pcaps.problem import ShearProblem, ShearSetup
+from pcaps.reference.bim import simulate_shear
+from pcaps.solvers import integrate
+from pcaps.verify import comparison_case
+
+CAPILLARY = (0.0125, 0.025, 0.05, 0.1)
+BOXES = (8.0, 16.0, 32.0)
+D_TOL = {8.0: 0.10, 16.0: 0.05, 32.0: 0.03}
+
+
+def shear_row(ca: float, box: float, dt: float = 0.05, t_end: float = 8.0,
+              interface_cells: int = 48) -> dict:
+    """Run one capsule in shear (serial) and return its final state and cost."""
+    t0 = time.perf_counter()
+    pb = ShearProblem(ShearSetup(capillary=ca, box=box, bulk_size=box / 8,
+                                 interface_cells=interface_cells))
+    recs = integrate(pb, dt, t_end, every=max(1, int(round(0.5 / dt))))
+    wall = time.perf_counter() - t0
+    last = recs[-1]
+    return {"Ca": ca, "W_over_a0": box, "dt_kt": dt, "t_end_kt": t_end,
+            "interface_cells": interface_cells, "D": last["D"], "theta_rad": last["theta"],
+            "omega_tt": last["omega_tt"], "area_drift": last["area"] / recs[0]["area"] - 1,
+            "max_abs_J_minus_1": last["max_abs_J_minus_1"], "remeshes": pb.remeshes,
+            "wall_s": wall, "step_s": wall / max(pb.steps, 1),
+            "cells": int(pb.mesh.global_num_cells())}
+
+
+def run(comm=None, quick: bool = False) -> list[dict]:
+    """All cases (serial; ``comm`` is ignored: the shear problem runs on one rank)."""
+    cas = (0.05,) if quick else CAPILLARY
+    boxes = BOXES[:2] if quick else BOXES
+    cases = []
+    for ca in cas:
+        ref = simulate_shear(ca, N=64)
+        diffs = []
+        for box in boxes:
+            row = shear_row(ca, box)
+            row.update(reference_D=ref.steady_D, reference_theta_rad=ref.steady_theta)
+            diffs.append(row["D"] - ref.steady_D)
+            tag = f"W{box:g}_Ca{ca:g}"
+            cases.append(comparison_case(f"shear_D_{tag}", row["D"], ref.steady_D,
+                                         D_TOL[box], row=row))
+            cases.append(comparison_case(f"shear_theta_{tag}", row["theta_rad"],
+                                         ref.steady_theta, 0.03, absolute=True))
+        shrink = bool(np.all(np.diff(np.abs(diffs)) < 0))
+        cases.append({"name": f"shear_confinement_Ca{ca:g}", "W_over_a0": list(boxes),
+                      "D_minus_reference": diffs, "passed": shrink})
+    return cases
