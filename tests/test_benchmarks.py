@@ -67,3 +67,15 @@ def test_traffic_and_bandwidth():
     assert traffic_bytes(2, 9, 3, 10) == 2 * (16 * 9 + 16 * 3) + 160
     bw = copy_bandwidth(nbytes=8e6, repeat=1)
     assert bw["bytes_per_s"] > 0 and bw["array_bytes"] == 8_000_000
+
+
+def test_shear_shape():
+    from pcaps.benchmarks import shear
+
+    out = benchmarks.run("shear", quick=True)
+    assert out["study"] == "shear" and len(out["cases"]) == len(shear.QUICK_SIZES)
+    for c in out["cases"]:
+        for key in ("D", "wall_s", "step_s", "D_error_discretization", "D_error_unbounded"):
+            assert key in c
+    assert out["cases"][-1]["D_error_discretization"] == 0.0     # the finest is the reference
+    assert "| curve elements |" in shear.table(out["cases"])

@@ -164,3 +164,29 @@ def test_run_shear_refuses_unequal_viscosities(tmp_path):
     assert res.returncode == 2
     assert "fluid.inner.viscosity_Pa_s" in res.stderr
     assert not out.exists()
+
+
+def test_run_shear_resume_continues_the_run(tmp_path):
+    small = ["--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
+             "--set", "mesh.bulk_size_m=4e-6"]
+    out, ref = tmp_path / "a", tmp_path / "b"
+    assert pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=1e-3",
+                 *small).returncode == 0
+    assert (out / "checkpoint" / "state.npz").is_file()
+    res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--resume",
+                "--set", "time.end_s=2e-3", *small)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert pcaps("run", "scenes/shear.toml", "-o", str(ref), "--set", "time.end_s=2e-3",
+                 *small).returncode == 0
+    resumed = json.loads((out / "summary.json").read_text())["observables"]
+    straight = json.loads((ref / "summary.json").read_text())["observables"]
+    assert resumed["t_s"] == pytest.approx(2e-3, abs=1e-12)
+    # the resumed run continues on a new mesh around the saved membrane: same result to
+    # the bulk-mesh dependence of the solution (measured 8e-9 in D)
+    assert abs(resumed["D"] - straight["D"]) < 1e-6
+    times = [line.split(",")[0] for line in (out / "timeseries.csv").read_text().splitlines()]
+    assert len(times) == 1 + 1 + 4, times               # header, initial state, 4 steps
+    # a changed scene (other than time.end_s) is refused, naming the difference
+    res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--resume",
+                "--set", "time.end_s=3e-3")
+    assert res.returncode == 2 and "interface_cells" in res.stderr

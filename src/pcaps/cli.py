@@ -57,6 +57,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key")
     r.add_argument("--force", action="store_true", help="reuse an existing output directory")
+    r.add_argument("--resume", action="store_true",
+                   help="continue a time-dependent run from OUTDIR/checkpoint (needs -o)")
 
     from pcaps.verify import STUDIES
 
@@ -180,6 +182,22 @@ def check_runnable(scene, ranks: int = 1) -> None:
                           f"(use 'pcaps demo' for the verified Stokes problem)"])
 
 
+def _resume_outdir(args, scene) -> Path:
+    """Return the folder of a run to resume; SceneError if it cannot be (before MPI)."""
+    from pcaps.scene import SceneError
+
+    if tuple(scene.physics) != ("membrane", "mesh_motion"):
+        raise SceneError([f"--resume continues time-dependent runs ([membrane, "
+                          f"mesh_motion]); scene.physics = {list(scene.physics)} is a "
+                          f"single quasi-static solve: run it again instead"])
+    if args.outdir is None:
+        raise SceneError(["--resume needs -o OUTDIR, the folder of the run to continue"])
+    if not (args.outdir / "checkpoint" / "state.npz").is_file():
+        raise SceneError([f"--resume: no checkpoint {args.outdir / 'checkpoint' / 'state.npz'}"
+                          f" (run without --resume first)"])
+    return args.outdir
+
+
 def cmd_run(PETSc, args, argv) -> int:
     """Run a scene with the runner of its physics (collective)."""
     import importlib
@@ -190,10 +208,14 @@ def cmd_run(PETSc, args, argv) -> int:
     scene = load_scene(args.scene, args.set)
     check_runnable(scene, PETSc.COMM_WORLD.getSize())
     comm = PETSc.COMM_WORLD.tompi4py()
-    outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
     module, func = RUNNERS[tuple(scene.physics)].split(":")
     runner = getattr(importlib.import_module(module), func)
-    summary = runner(scene, outdir, comm, command_line=argv)
+    if args.resume:
+        outdir = _resume_outdir(args, scene)
+        summary = runner(scene, outdir, comm, command_line=argv, resume=True)
+    else:
+        outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
+        summary = runner(scene, outdir, comm, command_line=argv)
     if comm.rank == 0:
         groups = {k: v for k, v in summary.items() if isinstance(v, dict)}
         print(f"scene '{scene.name}' ({', '.join(scene.physics)}): wrote {outdir}/")

@@ -121,6 +121,34 @@ def shear_mesh(setup: ShearSetup, comm=None, interface=None, curve=None) -> Mesh
     return mesh
 
 
+def membrane_mesh(setup: ShearSetup, center, elements: np.ndarray) -> Mesh:
+    """Mesh of the box around a membrane given by its curve elements (serial)."""
+    from pcaps.mesh.curve import NodalCurve
+    from pcaps.mesh.generate import PolygonSpec
+
+    poly = PolygonSpec(center=tuple(center), points=elements[:, 0])
+    return shear_mesh(setup, interface=poly, curve=NodalCurve(elements))
+
+
+def _unique_rows(points: np.ndarray) -> np.ndarray:
+    """Points with duplicates (shared element ends, to round-off) removed, in first order."""
+    return points[_first_index(points, None)]
+
+
+def _first_index(points: np.ndarray, unique: np.ndarray | None) -> np.ndarray:
+    """Index of the first occurrence of each distinct point (of ``unique`` if given)."""
+    scale = np.abs(points).max()
+    keep: list[int] = []
+    for i, p in enumerate(points):
+        if not keep or np.min(np.linalg.norm(points[keep] - p, axis=1)) > 1e-12 * scale:
+            keep.append(i)
+    idx = np.array(keep)
+    if unique is None:
+        return idx
+    d = np.linalg.norm(unique[:, None] - points[idx][None], axis=2)
+    return idx[np.argmin(d, axis=1)]
+
+
 class ShearProblem:
     """State and one time step of the capsule in shear (serial, collective on COMM_SELF).
 
@@ -203,31 +231,68 @@ class ShearProblem:
         by node, exactly; the bulk unknowns are quasi-static (Stokes) and need no transfer.
         Returns the quality of the new mesh.
         """
-        from pcaps.mesh.curve import NodalCurve
-        from pcaps.mesh.generate import PolygonSpec
-
-        order = [0]
-        for _ in range(len(self._next) - 1):
-            order.append(int(self._next[order[-1]]))
         old_nodes = self.interface_nodes()
-        elements = old_nodes[self._edge_nodes[order]]               # (ne, 4, 2), ccw
-        poly = PolygonSpec(center=tuple(self.center), points=elements[:, 0])
-        mesh = shear_mesh(self.setup, interface=poly, curve=NodalCurve(elements))
-        old_labels = self.labels
-        self._attach(mesh)
+        per_node = {"labels": self.labels, "_previous": self._previous,
+                    "node_velocity": getattr(self, "node_velocity", None)}
+        self._attach(membrane_mesh(self.setup, self.center, self.membrane_elements()))
+        match = self._match_nodes(old_nodes)
+        for name, values in per_node.items():
+            if values is not None:
+                setattr(self, name, values[match])
+        self._remesh_map = match
+        self.remeshes += 1
+        return self.motion.last_quality
+
+    def _match_nodes(self, old_nodes: np.ndarray) -> np.ndarray:
+        """Index of the old node at each current interface node (they must coincide)."""
         new_nodes = self.interface_nodes()
         dist = np.linalg.norm(new_nodes[:, None] - old_nodes[None], axis=2)
         match = np.argmin(dist, axis=1)
         gap = float(dist[np.arange(len(match)), match].max())
-        if len(np.unique(match)) != len(match) or gap > 1e-9 * self.setup.radius:
-            raise RuntimeError(f"remeshing changed the membrane nodes (gap {gap:.3g})")
-        self.labels = old_labels[match]
-        for name in ("_previous", "node_velocity"):       # other per-node state
-            if getattr(self, name, None) is not None:
-                setattr(self, name, getattr(self, name)[match])
-        self._remesh_map = match
-        self.remeshes += 1
-        return self.motion.last_quality
+        if len(np.unique(match)) != len(match) or len(match) != len(old_nodes) \
+                or gap > 1e-9 * self.setup.radius:
+            raise RuntimeError(f"the new mesh changed the membrane nodes (gap {gap:.3g})")
+        return match
+
+    def membrane_elements(self, values: np.ndarray | None = None) -> np.ndarray:
+        """Per-node ``values`` (default: positions) per curve element, counter-clockwise.
+
+        Returns shape (ne, 4, ...) with consecutive elements in order around the
+        membrane, node order start, end, interior (as :class:`NodalCurve` expects).
+        """
+        order = [0]
+        for _ in range(len(self._next) - 1):
+            order.append(int(self._next[order[-1]]))
+        values = self.interface_nodes() if values is None else values
+        return values[self._edge_nodes[order]]
+
+    # -- checkpoints --------------------------------------------------------------------
+    def state(self) -> dict:
+        """Return the time-dependent state as arrays per membrane element (see restore)."""
+        out = {"elements": self.membrane_elements(),
+               "labels": self.membrane_elements(self.labels),
+               "time": self.time, "steps": self.steps, "remeshes": self.remeshes}
+        if self._previous is not None:
+            out["previous"] = self.membrane_elements(self._previous)
+            out["previous_dt"] = self._previous_dt
+        return out
+
+    @classmethod
+    def restore(cls, setup: ShearSetup, state: dict) -> ShearProblem:
+        """Rebuild a problem from :meth:`state` (a new mesh around the saved membrane)."""
+        center = np.array([0.5 * setup.box, 0.5 * setup.box])
+        elements = np.asarray(state["elements"], float)
+        pb = cls(setup, membrane_mesh(setup, center, elements))
+        flat = elements.reshape(-1, 2)
+        match = pb._match_nodes(_unique_rows(flat))
+        first = _first_index(flat, _unique_rows(flat))
+        pb.labels = np.asarray(state["labels"], float).reshape(-1)[first][match]
+        if "previous" in state:
+            pb._previous = np.asarray(state["previous"], float).reshape(-1, 2)[first][match]
+            pb._previous_dt = float(state["previous_dt"])
+        pb.time, pb.steps = float(state["time"]), int(state["steps"])
+        pb.remeshes = int(state["remeshes"])
+        return pb
 
     # -- interface data -----------------------------------------------------------------
     def interface_nodes(self) -> np.ndarray:
@@ -338,6 +403,7 @@ class ShearProblem:
         Euler per ``setup.scheme``); ``"rays"``: the linearly implicit Euler step with
         the nodes slid back to their rays (module docstring).
         """
+        self.steps += 1
         if self.setup.interface_motion == "lagrangian":
             return self._step_lagrangian(dt)
         loc = self.solve_flow(dt)
@@ -427,7 +493,6 @@ class ShearProblem:
             quality = self.remesh()
             remeshed += 1
         self.time += dt
-        self.steps += 1
         self.velocity_local = None if remeshed else loc      # (old layout after a remesh)
         return {"max_velocity": float(np.abs(vel).max()), **quality, **self.last,
                 "remeshed": remeshed}

@@ -7,7 +7,10 @@ Lagrangian-membrane BDF2 step of :class:`~pcaps.problem.ShearProblem` (remeshing
 mesh quality drops), and written as ``timeseries.csv`` (one row per step, SI units; 2-D
 quantities per unit length), ``summary.json`` (group ``observables``: the final values)
 and ``scene.resolved.toml``; with plots on, ``plots/shape.png`` (D and theta against
-``k t``).
+``k t``).  ``checkpoint/state.npz`` (the membrane state and the rows so far) is written
+every tenth of the run and at its end; ``pcaps run SCENE -o OUTDIR --resume`` continues
+from it (a new mesh around the saved membrane, see :meth:`ShearProblem.restore`), also
+to a later ``time.end_s``.
 
 What this runner refuses (a clear SceneError before any work): unequal inner and outer
 viscosities, a bending modulus ``Eb > 0``, an elliptical rest shape, an off-centre
@@ -17,8 +20,11 @@ membrane bookkeeping is serial (issue 5 has these as open items).
 
 from __future__ import annotations
 
+import json
+import os
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +87,40 @@ def setup_from_scene(scene) -> tuple[ShearSetup, dict]:
     return setup, {"a0_m": a0, "k_1_s": k, "mu_Pa_s": mu}
 
 
-def run_shear(scene, outdir: Path, comm, command_line=()) -> dict:
+CHECKPOINT = Path("checkpoint") / "state.npz"
+
+
+def write_checkpoint(outdir: Path, pb: ShearProblem, rows: list[dict]) -> Path:
+    """Write ``outdir/checkpoint/state.npz`` atomically (the state and the rows so far)."""
+    path = Path(outdir) / CHECKPOINT
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name("state.tmp.npz")
+    np.savez(tmp, setup=json.dumps(asdict(pb.setup)), rows=json.dumps(rows),
+             **{k: np.asarray(v) for k, v in pb.state().items()})
+    os.replace(tmp, path)
+    return path
+
+
+def read_checkpoint(outdir: Path, setup: ShearSetup) -> tuple[dict, list[dict]]:
+    """Read a checkpoint; raise SceneError if missing or made with another setup."""
+    from pcaps.scene import SceneError
+
+    path = Path(outdir) / CHECKPOINT
+    if not path.is_file():
+        raise SceneError([f"--resume: no checkpoint {path} (run without --resume first)"])
+    with np.load(path) as data:
+        saved = json.loads(str(data["setup"]))
+        state = {k: data[k] for k in data.files if k not in ("setup", "rows")}
+        rows = json.loads(str(data["rows"]))
+    diff = [f"{k}: checkpoint {saved[k]!r}, scene {v!r}" for k, v in asdict(setup).items()
+            if saved.get(k) != v]
+    if diff:
+        raise SceneError([f"--resume: the scene differs from the checkpoint {path} "
+                          f"(only time.end_s may change): " + "; ".join(diff)])
+    return state, rows
+
+
+def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) -> dict:
     """Integrate the capsule in shear of ``scene`` and write the outputs (serial).
 
     Parameters
@@ -94,6 +133,10 @@ def run_shear(scene, outdir: Path, comm, command_line=()) -> dict:
         Communicator of the run (one rank).
     command_line : sequence of str
         The command line, recorded in ``scene.resolved.toml``.
+    resume : bool
+        Continue from ``outdir/checkpoint/state.npz`` (written every tenth of the run
+        and at its end) up to the scene's ``time.end_s``; the scene must be the one
+        the checkpoint was made with, except for ``time.end_s``.
 
     Returns
     -------
@@ -106,30 +149,39 @@ def run_shear(scene, outdir: Path, comm, command_line=()) -> dict:
     setup, sc = setup_from_scene(scene)
     a0, k, mu = sc["a0_m"], sc["k_1_s"], sc["mu_Pa_s"]
     energy_scale = mu * k * a0**2                # tension mu k a0 times length a0 (J/m)
-    pb = ShearProblem(setup)
     dt = scene["time.dt_s"] * k
     nsteps = max(1, int(round(scene["time.end_s"] / scene["time.dt_s"])))
-    rows = [_row(pb.observables(), {}, a0, k, energy_scale, 0.0)]
+    if resume:
+        state, rows = read_checkpoint(outdir, setup)
+        pb = ShearProblem.restore(setup, state)
+    else:
+        pb = ShearProblem(setup)
+        rows = [_row(pb.observables(), {}, a0, k, energy_scale, 0.0)]
     every = max(1, nsteps // 100)
-    for n in range(nsteps):
+    first = pb.steps
+    save_every = max(1, nsteps // 10)
+    for n in range(pb.steps, nsteps):
         t0 = time.perf_counter()
         info = pb.step(dt)
         rows.append(_row(pb.observables(), info, a0, k, energy_scale,
                          time.perf_counter() - t0))
         if n % every == 0 or n + 1 == nsteps:
             elapsed = time.perf_counter() - t_start
-            eta = elapsed / (n + 1) * (nsteps - n - 1)
+            eta = elapsed / (n + 1 - first) * (nsteps - n - 1)
             sys.stderr.write(f"\r  step {n + 1}/{nsteps}  k t = {pb.time:.3f}  "
                              f"D = {rows[-1]['D']:.4f}  ETA {eta:6.1f} s ")
             sys.stderr.flush()
+        if (n + 1) % save_every == 0:
+            write_checkpoint(outdir, pb, rows)
     sys.stderr.write("\n")
+    write_checkpoint(outdir, pb, rows)
     io.write_timeseries(outdir, comm, rows)
     final = rows[-1]
     if scene["output.plots"]:
         _plot(outdir, rows, k)
     summary = {
         "pcaps_version": pcaps.__version__, "scene": scene.name, "ranks": comm.size,
-        "wall_time_s": time.perf_counter() - t_start, "steps": nsteps,
+        "wall_time_s": time.perf_counter() - t_start, "steps": nsteps, "resumed": resume,
         "observables": {key: final[key] for key in (
             "t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
             "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1")},

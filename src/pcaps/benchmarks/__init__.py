@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 #: benchmark names accepted by :func:`run`
-STUDIES = ("assembly", "solvers", "acoustics")
+STUDIES = ("assembly", "solvers", "acoustics", "shear")
 
 
 def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
@@ -41,10 +41,14 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
         from pcaps.benchmarks import solvers as mod
     elif name == "acoustics":
         from pcaps.benchmarks import acoustics as mod
+    elif name == "shear":
+        from pcaps.benchmarks import shear as mod
     else:
         raise ValueError(f"unknown benchmark {name!r}; choose from {', '.join(STUDIES)}")
     if quick:
         options.setdefault("sizes", mod.QUICK_SIZES)
         if name == "assembly":
             options.setdefault("repeat", 1)
+        if name == "shear":
+            options.setdefault("t_end", 0.5)
     return mod.run(comm, **options)

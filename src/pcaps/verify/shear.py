@@ -9,8 +9,11 @@ method).  The box walls carry the imposed shear velocity, so W is a confinement
 parameter: the difference must shrink as W grows.  Cases:
 
 * ``shear_D_W{W}_Ca{Ca}`` / ``shear_theta_W{W}_Ca{Ca}``: comparison with the reference
-  (tolerances: D 10 % at W = 8, 5 % at 16, 3 % at 32; theta 0.03 rad);
-* ``shear_confinement_Ca{Ca}``: the D difference decreases monotonically with W.
+  (tolerances: D 12 % at W = 8, 4 % at 16, 1 % at 32; theta 0.02 rad);
+* ``shear_confinement_Ca{Ca}``: the D difference decreases monotonically with W, and its
+  fitted power of W (measured: -2.1, a 1/W^2 confinement law);
+* ``shear_D_unconfined_Ca{Ca}``: the Richardson extrapolation ``W -> inf`` of D from the
+  two largest boxes under that 1/W^2 law, against the reference (tolerance 0.5 %).
 
 Every row records its wall time and cost per step (the 2-core dev VM numbers are in the
 closing note of issue 5).  ``quick`` runs Ca = 0.05 at W = 8, 16 only.
@@ -29,7 +32,7 @@ from pcaps.verify import comparison_case
 
 CAPILLARY = (0.0125, 0.025, 0.05, 0.1)
 BOXES = (8.0, 16.0, 32.0)
-D_TOL = {8.0: 0.10, 16.0: 0.05, 32.0: 0.03}
+D_TOL = {8.0: 0.12, 16.0: 0.04, 32.0: 0.01}
 
 
 def shear_row(ca: float, box: float, dt: float = 0.05, t_end: float = 8.0,
@@ -56,17 +59,24 @@ def run(comm=None, quick: bool = False) -> list[dict]:
     cases = []
     for ca in cas:
         ref = simulate_shear(ca, N=64)
-        diffs = []
+        diffs, values = [], []
         for box in boxes:
             row = shear_row(ca, box)
             row.update(reference_D=ref.steady_D, reference_theta_rad=ref.steady_theta)
             diffs.append(row["D"] - ref.steady_D)
+            values.append(row["D"])
             tag = f"W{box:g}_Ca{ca:g}"
             cases.append(comparison_case(f"shear_D_{tag}", row["D"], ref.steady_D,
                                          D_TOL[box], row=row))
             cases.append(comparison_case(f"shear_theta_{tag}", row["theta_rad"],
-                                         ref.steady_theta, 0.03, absolute=True))
+                                         ref.steady_theta, 0.02, absolute=True))
         shrink = bool(np.all(np.diff(np.abs(diffs)) < 0))
+        power = float(np.polyfit(np.log(boxes), np.log(np.abs(diffs)), 1)[0])
         cases.append({"name": f"shear_confinement_Ca{ca:g}", "W_over_a0": list(boxes),
-                      "D_minus_reference": diffs, "passed": shrink})
+                      "D_minus_reference": diffs, "power_of_W": power, "passed": shrink})
+        # 1/W^2 law: D(W) = D_inf + c / W^2, from the two largest boxes
+        (w1, w2), (d1, d2) = boxes[-2:], values[-2:]
+        d_inf = (d2 * w2**2 - d1 * w1**2) / (w2**2 - w1**2)
+        cases.append(comparison_case(f"shear_D_unconfined_Ca{ca:g}", d_inf, ref.steady_D,
+                                     0.005, boxes=[w1, w2]))
     return cases
