@@ -43,7 +43,7 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
     return case
 
 
-STUDIES = ("fem", "acoustics", "streaming", "rigid", "shear")
+STUDIES = ("fem", "acoustics", "streaming", "rigid", "shear", "rayleigh")
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
@@ -64,6 +64,10 @@ def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
         from pcaps.verify.streaming_scene import run as run_rigid
 
         return run_rigid(comm=comm, quick=quick)
+    if name == "rayleigh":
+        from pcaps.verify.rayleigh import run as run_rayleigh
+
+        return run_rayleigh(comm=comm, quick=quick)
     if name == "shear":
         from pcaps.verify.shear import run as run_shear
 
