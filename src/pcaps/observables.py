@@ -6,8 +6,8 @@
   inclination ``theta`` in (-pi/2, pi/2] of the equivalent ellipse (same moments:
   ``L/B = sqrt(l1/l2)`` for the eigenvalues ``l1 >= l2`` of the central moment tensor),
   as in :mod:`pcaps.reference.bim`.
-* :func:`perimeter` and :func:`elastic_energy` ``Es/2 int (J_c - 1)^2 dS``
-  (``dS = dl / J_c``, Hooke's law) from a curve integrator.
+* :func:`perimeter` and :func:`elastic_energy` ``int W(J_c) dS`` of the tension law
+  (``dS = dl / J_c``) from a curve integrator.
 """
 
 from __future__ import annotations
@@ -54,7 +54,13 @@ def perimeter(curve_integrator: fa.CurveIntegrator) -> float:
 
 
 def elastic_energy(curve_integrator: fa.CurveIntegrator, stretch_q: np.ndarray,
-                   shear_modulus: float) -> float:
-    """Hooke elastic energy ``Es/2 int (J_c - 1)^2 dS``, ``dS = dl / J_c`` (collective)."""
+                   shear_modulus: float, law: str = "hooke") -> float:
+    """Elastic energy ``int_C W(J_c) dS``, ``dS = dl / J_c`` (collective).
+
+    ``W`` is the strain energy of the tension law
+    (:func:`pcaps.physics.membrane.strain_energy`; Hooke: ``Es (J_c - 1)^2 / 2``).
+    """
+    from pcaps.physics.membrane import strain_energy
+
     j = np.asarray(stretch_q)
-    return curve_integrator.integrate(0.5 * shear_modulus * (j - 1.0) ** 2 / j)
+    return curve_integrator.integrate(strain_energy(law, j, shear_modulus) / j)

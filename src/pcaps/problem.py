@@ -172,6 +172,9 @@ class ShearProblem:
         self._attach(mesh or shear_mesh(setup))
         rel = self.interface_nodes() - self.center
         self.labels = np.arctan2(rel[:, 1], rel[:, 0])      # material angle Theta
+        #: material index of each interface node (a permutation; remeshing renumbers
+        #: the nodes, the material index stays): the node order of PETSc TS states
+        self.material = np.arange(len(self.labels))
 
     def _attach(self, mesh: Mesh) -> None:
         """Build everything that depends on the mesh (layout, integrators, topology)."""
@@ -233,7 +236,8 @@ class ShearProblem:
         """
         old_nodes = self.interface_nodes()
         per_node = {"labels": self.labels, "_previous": self._previous,
-                    "node_velocity": getattr(self, "node_velocity", None)}
+                    "node_velocity": getattr(self, "node_velocity", None),
+                    "material": getattr(self, "material", None)}
         self._attach(membrane_mesh(self.setup, self.center, self.membrane_elements()))
         match = self._match_nodes(old_nodes)
         for name, values in per_node.items():
@@ -504,7 +508,7 @@ class ShearProblem:
         out = observables.shape(self.mesh, self.gi)
         jc = self.stretch()
         out["perimeter"] = observables.perimeter(cg)
-        out["energy_elastic"] = observables.elastic_energy(cg, jc, self.es)
+        out["energy_elastic"] = observables.elastic_energy(cg, jc, self.es, self.setup.law)
         out["max_abs_J_minus_1"] = float(np.abs(jc - 1).max())
         out["omega_tt"] = self.tank_treading_rate(np.asarray(out["centroid"]))
         out["t"] = self.time

@@ -7,7 +7,9 @@ vertices and edges only, see :mod:`pcaps.fem.space`).  Implemented here:
   ``int_C h . dh dl = int_C i_c : grad_c dh dl = int_C t . d_l dh dl``, which needs only
   first derivatives of the (isoparametric) geometry, and ``h = h . n`` (2.17);
 * tension laws: neo-Hookean (2.14) ``tau = Es (J^(3/2) - J^(-3/2))`` and Hooke's law
-  ``tau = Es (J - 1)``; the bending moment (2.16) ``m = Eb (h - h0)``;
+  ``tau = Es (J - 1)``, with their strain energies per reference length ``W(J)``
+  (``tau = dW/dJ``); the bending moment (2.16) ``m = Eb (h - h0)``, made a P3 curve
+  field by an L2 projection (:class:`CurveProjection`) so that ``d_l m`` exists;
 * the membrane term of the momentum balance (3.6),
   ``-int_C (tau t (x) t + n (x) grad_c m) : grad dv dl
   = -int_C (tau t + (d_l m) n) . d_l dv dl``, as element vectors on the velocity field.
@@ -20,6 +22,7 @@ is the outward normal ``(t_y, -t_x)``; for a circle of radius R, ``h = n / R`` a
 from __future__ import annotations
 
 import numpy as np
+from petsc4py import PETSc
 
 from pcaps.fem import assemble as fa
 
@@ -44,9 +47,53 @@ def tension(law: str, stretch: np.ndarray, shear_modulus: float) -> np.ndarray:
     raise ValueError(f"membrane.law must be 'neo-hookean' or 'hooke', got {law!r}")
 
 
+def strain_energy(law: str, stretch: np.ndarray, shear_modulus: float) -> np.ndarray:
+    """Strain energy per unit reference length ``W(J_c)`` of a tension law.
+
+    ``tau = dW/dJ`` and ``W(1) = 0``: Hooke ``W = Es (J - 1)^2 / 2``; neo-Hookean (2.14)
+    ``W = Es (2/5 J^(5/2) + 2 J^(-1/2) - 12/5)``.  The membrane energy is
+    ``int_C W(J_c) dS = int_C W(J_c) / J_c dl``.
+    """
+    j = np.asarray(stretch, float)
+    if law == "neo-hookean":
+        return shear_modulus * (0.4 * j**2.5 + 2.0 * j**-0.5 - 2.4)
+    if law == "hooke":
+        return 0.5 * shear_modulus * (j - 1.0) ** 2
+    raise ValueError(f"membrane.law must be 'neo-hookean' or 'hooke', got {law!r}")
+
+
+def bending_moment(curvature: np.ndarray, reference_curvature: np.ndarray,
+                   bending_modulus: float) -> np.ndarray:
+    """Helfrich bending moment (2.16) ``m = Eb (h - h0)`` (scalar curvatures, any points)."""
+    return bending_modulus * (np.asarray(curvature, float)
+                              - np.asarray(reference_curvature, float))
+
+
 def outward_normal(tangent: np.ndarray) -> np.ndarray:
     """Outward normal ``(t_y, -t_x)`` of a counter-clockwise curve."""
     return np.stack([tangent[..., 1], -tangent[..., 0]], axis=-1)
+
+
+class _CurveMass:
+    """Curve mass matrix of one interface field, identity on the other DOFs (collective).
+
+    The other fields' DOFs (bulk fields, other curve fields) have no curve entries; they
+    get a unit diagonal in the pattern itself (a ``zeroRowsColumns`` on rows missing
+    from the pattern fails), so that the layout-wide system is regular.
+    """
+
+    def __init__(self, layout, field: str, integrator: fa.CurveIntegrator):
+        self.layout, self.field, self.integrator = layout, field, integrator
+        dmap = integrator.dofmap(field)
+        others = np.setdiff1d(layout.owned_local, layout.fields[field].owned_local)
+        other_rows = layout.local_to_global[others].astype(dmap.dtype)[:, None]
+        self._ones = np.ones((len(others), 1))
+        self._coo = fa.CooMatrix(layout, [(dmap, dmap), (other_rows, other_rows)])
+
+    def assemble(self) -> PETSc.Mat:
+        """Assemble on the current geometry."""
+        return self._coo.assemble([self.integrator.matrix(fa.CURVE_MASS, self.field),
+                                   self._ones])
 
 
 class CurvatureSolver:
@@ -72,28 +119,17 @@ class CurvatureSolver:
         if fld.spec.support != "interface" or fld.ncomp != 2:
             raise ValueError("CurvatureSolver needs a 2-component interface field")
         self.integrator = fa.CurveIntegrator(layout, 2 * fld.degree + 2 * layout.mesh.order)
-        dmap = self.integrator.dofmap(field)
-        self._coo = fa.CooMatrix(layout, [(dmap, dmap)])
+        self._mass = _CurveMass(layout, field, self.integrator)
         self.prefix = prefix
         self._ksp = None
         self._assemble()
 
     def _assemble(self) -> None:
-        mat = self._coo.assemble([self.integrator.matrix(fa.CURVE_MASS, self.field)])
-        self._mat = self._fill_unused_rows(mat)
+        self._mat = self._mass.assemble()
         if self._ksp is None:
             self._ksp = fa.direct_solver(self._mat, self.prefix, self.layout.mesh.comm)
         else:
             self._ksp.setOperators(self._mat)
-
-    def _fill_unused_rows(self, mat):
-        """Put ones on the diagonal of DOFs of other fields (they have no curve entries)."""
-        lay = self.layout
-        others = np.setdiff1d(lay.owned_local, lay.fields[self.field].owned_local)
-        if len(others):
-            rows = lay.local_to_global[others].astype(np.int32)
-            mat.zeroRowsColumns(rows, 1.0)
-        return mat
 
     def solve(self, reassemble: bool = False) -> np.ndarray:
         """Return the local array of the layout with ``h`` filled in (collective)."""
@@ -113,6 +149,57 @@ class CurvatureSolver:
         _, _, tangent = ci.geometry()
         hvec = ci.evaluate(self.field, local)
         return np.sum(hvec * outward_normal(tangent), axis=-1)
+
+
+class CurveProjection:
+    """L2 projection of values at curve quadrature points onto an interface field.
+
+    Collective.  ``project(values_q)`` solves ``int_C f v dl = int_C values v dl`` for the
+    field ``f`` (scalar or vector, ``support="interface"``) and returns the local array of
+    the layout with ``f`` filled in (other fields zero).  Used for ``h0`` and the bending
+    moment ``m`` (a P3 field, so that ``d_l m`` of (3.6) is defined).
+
+    Parameters
+    ----------
+    layout : pcaps.fem.space.Layout
+    field : str
+        Name of the interface field.
+    integrator : CurveIntegrator, optional
+        Quadrature of the values (default: exact for the mass matrix on the geometry).
+    prefix : str
+        Options prefix of the mass solve.
+    """
+
+    def __init__(self, layout, field: str, integrator: fa.CurveIntegrator | None = None,
+                 prefix: str = "membrane_projection_"):
+        fld = layout.fields[field]
+        if fld.spec.support != "interface":
+            raise ValueError("CurveProjection needs an interface field")
+        self.layout, self.field, self.ncomp = layout, field, fld.ncomp
+        self.integrator = integrator or fa.CurveIntegrator(
+            layout, 2 * fld.degree + 2 * layout.mesh.order)
+        self._mass = _CurveMass(layout, field, self.integrator)
+        self.prefix = prefix
+        self._ksp = None
+        self.assemble()
+
+    def assemble(self) -> None:
+        """(Re)assemble the curve mass matrix on the current geometry (collective)."""
+        mat = self._mass.assemble()
+        if self._ksp is None:
+            self._ksp = fa.direct_solver(mat, self.prefix, self.layout.mesh.comm)
+        else:
+            self._ksp.setOperators(mat)
+        self._mat = mat
+
+    def project(self, values_q: np.ndarray) -> np.ndarray:
+        """Local array with the projection of ``values_q`` (ne, nq[, ncomp]) (collective)."""
+        ci = self.integrator
+        rhs = fa.assemble_vector(self.layout, [(ci.local_dofmap(self.field),
+                                                ci.source(self.field, values_q))])
+        x = self.layout.create_vec()
+        fa.solve(self._ksp, rhs, x)
+        return self.layout.global_to_local(x)
 
 
 def membrane_load(integrator: fa.CurveIntegrator, velocity: str, tension_q: np.ndarray,

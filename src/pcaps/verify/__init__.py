@@ -43,7 +43,7 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
     return case
 
 
-STUDIES = ("fem", "acoustics", "streaming", "rigid", "shear", "rayleigh")
+STUDIES = ("fem", "acoustics", "streaming", "rigid", "shear", "rayleigh", "membrane")
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
@@ -68,6 +68,10 @@ def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
         from pcaps.verify.rayleigh import run as run_rayleigh
 
         return run_rayleigh(comm=comm, quick=quick)
+    if name == "membrane":
+        from pcaps.verify.membrane import run as run_membrane
+
+        return run_membrane(comm=comm, quick=quick)
     if name == "shear":
         from pcaps.verify.shear import run as run_shear
 
