@@ -157,12 +157,12 @@ def test_run_shear_small(tmp_path):
     assert abs(ob["t_s"] - 2e-3) < 1e-12
 
 
-def test_run_shear_refuses_unequal_viscosities(tmp_path):
+def test_run_shear_refuses_bending(tmp_path):
     out = tmp_path / "shear"
     res = pcaps("run", "scenes/shear.toml", "-o", str(out),
-                "--set", "fluid.inner.viscosity_Pa_s=6e-3")
+                "--set", "membrane.bending_modulus_J=6e-19")
     assert res.returncode == 2
-    assert "fluid.inner.viscosity_Pa_s" in res.stderr
+    assert "membrane.bending_modulus_J" in res.stderr
     assert not out.exists()
 
 

@@ -104,3 +104,23 @@ def test_verify_shear_quick():
 
     cases = run(quick=True)
     assert all(c["passed"] for c in cases), [c for c in cases if not c["passed"]]
+
+
+def test_very_viscous_capsule_turns_like_a_rigid_cylinder():
+    """Lambda = 1000: the capsule hardly deforms and turns at -k/2 (free rigid cylinder)."""
+    pb = ShearProblem(ShearSetup(capillary=0.05, box=16.0, bulk_size=2.0,
+                                 interface_cells=32, viscosity_ratio=1000.0))
+    recs = integrate(pb, DT, 1.0)
+    assert recs[-1]["D"] < 0.01                          # measured 0.0019 at k t = 4
+    assert abs(recs[-1]["omega_tt"] / -0.5 - 1) < 0.01    # measured -0.4984 k at k t = 4
+
+
+def test_inner_viscosity_lowers_the_inclination():
+    """Paper, section 4: a higher inner viscosity lowers theta (here at k t = 1)."""
+    th = []
+    for lam in (1.0, 5.0):
+        pb = ShearProblem(ShearSetup(capillary=0.05, box=16.0, bulk_size=2.0,
+                                     interface_cells=32, viscosity_ratio=lam))
+        th.append(integrate(pb, DT, 1.0)[-1]["theta"])
+    assert th[1] < th[0] - 0.01         # measured 0.552 vs 0.572; k t = 4: 0.239 vs 0.449
+

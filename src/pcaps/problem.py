@@ -3,7 +3,8 @@
 Scaled units: ``a0 = 1``, ``mu = 1``, ``k = 1``, so ``Es = 1 / Ca`` and time is in ``1/k``.
 The box ``[0, W]^2`` carries the capsule at its centre ``c``; the velocity
 ``u = (k (y - c_y), 0)`` is imposed on the walls, and the pressure (P2, discontinuous
-across C) is pinned at the corner ``(0, 0)`` (3.11).
+across C) is pinned at the corner ``(0, 0)`` (3.11).  The inner fluid has the viscosity
+``lambda = viscosity_ratio`` (the outer one is 1).
 
 Membrane state (material description)
 -------------------------------------
@@ -54,6 +55,7 @@ from pcaps import observables
 from pcaps.fem import assemble as fa
 from pcaps.fem.element import LagrangeLine
 from pcaps.fem.space import FieldSpec, Layout
+from pcaps.mesh import labels
 from pcaps.mesh.curve import EllipseCurve
 from pcaps.mesh.plex import Mesh
 from pcaps.physics import membrane as mb
@@ -70,6 +72,7 @@ class ShearSetup:
     radius: float = 1.0              #: a0, the initial (mesh) radius
     reference_radius: float | None = None   #: stress-free radius (default a0)
     law: str = "hooke"
+    viscosity_ratio: float = 1.0     #: lambda = mu_in / mu_out (mu_out = 1)
     interface_cells: int = 48        #: curve elements around the capsule
     layer: float = 0.3               #: thickness resolved at the interface size
     bulk_size: float = 1.0
@@ -190,6 +193,9 @@ class ShearProblem:
                                           FieldSpec("p", 2, 1, discontinuous=True)])
         u, p = lay.fields["u"], lay.fields["p"]
         self.ci = fa.CellIntegrator(lay, 8)
+        #: viscosity per cell: 1 outside, lambda inside the capsule
+        self.viscosity = fa.region_coefficient(
+            mesh, {labels.INNER: setup.viscosity_ratio}, default=1.0)
         self.cu = fa.CurveIntegrator(lay, 10)
         self.gi = fa.CellIntegrator(mesh.geometry_layout, 8)
         udof = self.cu.dofmap("u")
@@ -335,7 +341,7 @@ class ShearProblem:
         _, _, tangent = cu.geometry()
         tau = mb.tension(self.setup.law, jc, self.es)
         mtens = mb.tension_tangent_tensor(self.setup.law, jc, self.es, tangent)
-        mat = self._coo.assemble([ci.matrix(fa.SYMGRAD, "u", "u", 1.0),
+        mat = self._coo.assemble([ci.matrix(fa.SYMGRAD, "u", "u", self.viscosity),
                                   ci.matrix(fa.GRAD, "u", "p"), ci.matrix(fa.DIV, "p", "u"),
                                   ci.matrix(fa.MASS, "p", "p", 0.0),
                                   mb.curve_tensor_stiffness(cu, "u", dt * mtens)])

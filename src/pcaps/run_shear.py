@@ -12,10 +12,11 @@ every tenth of the run and at its end; ``pcaps run SCENE -o OUTDIR --resume`` co
 from it (a new mesh around the saved membrane, see :meth:`ShearProblem.restore`), also
 to a later ``time.end_s``.
 
-What this runner refuses (a clear SceneError before any work): unequal inner and outer
-viscosities, a bending modulus ``Eb > 0``, an elliptical rest shape, an off-centre
-capsule, a rectangular box, a shear rate of zero and more than one MPI rank -- the
-membrane bookkeeping is serial (issue 5 has these as open items).
+The inner and outer viscosities may differ (``lambda = mu_in / mu_out``).  What this
+runner refuses (a clear SceneError before any work): a bending modulus ``Eb > 0``, an
+elliptical rest shape, an off-centre capsule, a rectangular box, a shear rate of zero
+and more than one MPI rank -- the membrane bookkeeping is serial (issue 5 has these as
+open items).
 """
 
 from __future__ import annotations
@@ -40,11 +41,6 @@ def check_shear_scene(scene, ranks: int = 1) -> None:
     from pcaps.scene import SceneError
 
     errors = []
-    mu_out, mu_in = scene["fluid.outer.viscosity_Pa_s"], scene["fluid.inner.viscosity_Pa_s"]
-    if not np.isclose(mu_in, mu_out, rtol=1e-12):
-        errors.append(f"fluid.inner.viscosity_Pa_s = {mu_in} differs from "
-                      f"fluid.outer.viscosity_Pa_s = {mu_out}: the shear runner supports "
-                      f"equal viscosities only (section 4.1)")
     if scene["membrane.bending_modulus_J"] != 0.0:
         errors.append("membrane.bending_modulus_J must be 0 for the shear runner "
                       "(bending is not implemented yet)")
@@ -78,7 +74,7 @@ def setup_from_scene(scene) -> tuple[ShearSetup, dict]:
     es = scene["membrane.shear_modulus_N_m"]
     law = "hooke" if scene["membrane.law"] == "hooke" else "neo-hookean"
     setup = ShearSetup(capillary=mu * k * a0 / es, box=scene.derived["Lx_m"] / a0,
-                       law=law,
+                       law=law, viscosity_ratio=scene["fluid.inner.viscosity_Pa_s"] / mu,
                        interface_cells=int(round(2 * np.pi * a0
                                                  / scene["mesh.interface_size_m"])),
                        layer=scene["mesh.interface_layer_m"] / a0,
@@ -186,6 +182,7 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
             "t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
             "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1")},
         "shear": {"capillary_number": setup.capillary, "box_over_a0": setup.box,
+                  "viscosity_ratio": setup.viscosity_ratio,
                   "interface_cells": setup.interface_cells, "dt_kt": dt,
                   "scheme": setup.scheme, "remeshes": pb.remeshes,
                   "area_drift": final["area_m2"] / rows[0]["area_m2"] - 1.0,
