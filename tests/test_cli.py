@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -151,7 +152,10 @@ def test_run_shear_small(tmp_path):
     lines = (out / "timeseries.csv").read_text().splitlines()
     header = lines[0].split(",")
     assert all(c in header for c in SHEAR_COLUMNS)
-    assert len(lines) == 1 + 5                            # initial state + 4 steps
+    times = [float(line.split(",")[0]) for line in lines[1:]]
+    # BDF start dt/16, dt/8, dt/4, dt/2, then dt: more rows than steps, up to the end
+    assert len(times) >= 1 + 4 and np.all(np.diff(times) > 0)
+    assert times[-1] == pytest.approx(2e-3, abs=1e-12)
     ob = json.loads((out / "summary.json").read_text())["observables"]
     assert 0.05 < ob["D"] < 0.2 and ob["omega_tt_rad_s"] < 0     # clockwise tank-treading
     assert abs(ob["t_s"] - 2e-3) < 1e-12
@@ -181,11 +185,13 @@ def test_run_shear_resume_continues_the_run(tmp_path):
     resumed = json.loads((out / "summary.json").read_text())["observables"]
     straight = json.loads((ref / "summary.json").read_text())["observables"]
     assert resumed["t_s"] == pytest.approx(2e-3, abs=1e-12)
-    # the resumed run continues on a new mesh around the saved membrane: same result to
-    # the bulk-mesh dependence of the solution (measured 8e-9 in D)
-    assert abs(resumed["D"] - straight["D"]) < 1e-6
-    times = [line.split(",")[0] for line in (out / "timeseries.csv").read_text().splitlines()]
-    assert len(times) == 1 + 1 + 4, times               # header, initial state, 4 steps
+    # the resumed run continues on a new mesh around the saved membrane and starts the
+    # BDF again (dt/16, ...): measured 3.2e-5 from the uninterrupted run (D ~ 0.109)
+    assert abs(resumed["D"] - straight["D"]) < 1e-4
+    times = [float(line.split(",")[0])
+             for line in (out / "timeseries.csv").read_text().splitlines()[1:]]
+    assert np.all(np.diff(times) > 0) and times[-1] == pytest.approx(2e-3, abs=1e-12)
+    assert any(abs(t - 1e-3) < 1e-12 for t in times)      # the rows up to the checkpoint
     # a changed scene (other than time.end_s) is refused, naming the difference
     res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--resume",
                 "--set", "time.end_s=3e-3")

@@ -2,15 +2,18 @@
 
 A capsule in simple shear without acoustics (paper, section 4.1): the scene is mapped to
 the scaled :class:`~pcaps.problem.ShearSetup` (lengths in ``a0``, time in ``1/k``,
-stresses in ``mu k``, so ``Es = 1 / Ca`` with ``Ca = mu k a0 / Es``), integrated with the
-Lagrangian-membrane BDF2 step of :class:`~pcaps.problem.ShearProblem` (remeshing when the
-mesh quality drops), and written as ``timeseries.csv`` (one row per step, SI units; 2-D
+stresses in ``mu k``, so ``Es = 1 / Ca`` with ``Ca = mu k a0 / Es``), integrated by PETSc
+TS (:class:`~pcaps.timestepper.MembraneTS`: BDF2 by default, ``-membrane_ts_type beuler``
+for implicit Euler, Newton with the exact Jacobian, failed steps retried smaller and
+logged; the Lagrangian membrane of :class:`~pcaps.problem.ShearProblem`, remeshing when
+the mesh quality drops), and written as ``timeseries.csv`` (one row per step, SI units; 2-D
 quantities per unit length), ``summary.json`` (group ``observables``: the final values)
 and ``scene.resolved.toml``; with plots on, ``plots/shape.png`` (D and theta against
-``k t``).  ``checkpoint/state.npz`` (the membrane state and the rows so far) is written
-every tenth of the run and at its end; ``pcaps run SCENE -o OUTDIR --resume`` continues
-from it (a new mesh around the saved membrane, see :meth:`ShearProblem.restore`), also
-to a later ``time.end_s``.
+``k t``).  The first steps are ``dt/16, dt/8, dt/4, dt/2`` (the BDF start), so the
+first rows are not on the ``dt`` grid.  ``checkpoint/state.npz`` (the membrane state and
+the rows so far) is written every tenth of the run and at its end; ``pcaps run SCENE -o
+OUTDIR --resume`` continues from it (a new mesh around the saved membrane, see
+:meth:`ShearProblem.restore`; the BDF start again), also to a later ``time.end_s``.
 
 The inner and outer viscosities may differ (``lambda = mu_in / mu_out``).  What this
 runner refuses (a clear SceneError before any work): a bending modulus ``Eb > 0``, an
@@ -34,6 +37,7 @@ import pcaps
 from pcaps import io
 from pcaps.problem import ShearProblem, ShearSetup
 from pcaps.provenance import write_resolved_scene
+from pcaps.timestepper import MembraneTS
 
 
 def check_shear_scene(scene, ranks: int = 1) -> None:
@@ -146,29 +150,38 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
     a0, k, mu = sc["a0_m"], sc["k_1_s"], sc["mu_Pa_s"]
     energy_scale = mu * k * a0**2                # tension mu k a0 times length a0 (J/m)
     dt = scene["time.dt_s"] * k
-    nsteps = max(1, int(round(scene["time.end_s"] / scene["time.dt_s"])))
     if resume:
         state, rows = read_checkpoint(outdir, setup)
         pb = ShearProblem.restore(setup, state)
     else:
         pb = ShearProblem(setup)
         rows = [_row(pb.observables(), {}, a0, k, energy_scale, 0.0)]
-    every = max(1, nsteps // 100)
-    first = pb.steps
-    save_every = max(1, nsteps // 10)
-    for n in range(pb.steps, nsteps):
-        t0 = time.perf_counter()
-        info = pb.step(dt)
-        rows.append(_row(pb.observables(), info, a0, k, energy_scale,
-                         time.perf_counter() - t0))
-        if n % every == 0 or n + 1 == nsteps:
-            elapsed = time.perf_counter() - t_start
-            eta = elapsed / (n + 1 - first) * (nsteps - n - 1)
-            sys.stderr.write(f"\r  step {n + 1}/{nsteps}  k t = {pb.time:.3f}  "
-                             f"D = {rows[-1]['D']:.4f}  ETA {eta:6.1f} s ")
+    t_end = scene["time.end_s"] * k
+    t_first, wall0 = pb.time, time.perf_counter()
+    marks = {"save": pb.time + 0.1 * t_end, "show": 0.0, "rejected": 0}
+
+    def record(problem, info):
+        rows.append(_row(problem.observables(), info, a0, k, energy_scale, info["step_s"]))
+        now = time.perf_counter()
+        if problem.time >= marks["save"] - 1e-12 * t_end:
+            write_checkpoint(outdir, problem, rows)
+            marks["save"] += 0.1 * t_end
+        rejected = mts.ts.getStepRejections()
+        if rejected > marks["rejected"]:
+            sys.stderr.write(f"\n  step rejected at k t = {problem.time:.4f} (Newton "
+                             f"failed), retried with k dt = {info['dt']:.3g}\n")
+            marks["rejected"] = rejected
+        if now - marks["show"] > 0.5 or problem.time >= t_end - 1e-12 * t_end:
+            done = (problem.time - t_first) / max(t_end - t_first, 1e-300)
+            eta = (now - wall0) * (1 - done) / max(done, 1e-12)
+            sys.stderr.write(f"\r  k t = {problem.time:.3f} / {t_end:.3f}  "
+                             f"D = {rows[-1]['D']:.4f}  Newton {info['newton_iterations']}  "
+                             f"ETA {eta:6.1f} s ")
             sys.stderr.flush()
-        if (n + 1) % save_every == 0:
-            write_checkpoint(outdir, pb, rows)
+            marks["show"] = now
+
+    mts = MembraneTS(pb, dt, scheme="bdf2", callback=record)
+    mts.solve(t_end)
     sys.stderr.write("\n")
     write_checkpoint(outdir, pb, rows)
     io.write_timeseries(outdir, comm, rows)
@@ -177,14 +190,15 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
         _plot(outdir, rows, k)
     summary = {
         "pcaps_version": pcaps.__version__, "scene": scene.name, "ranks": comm.size,
-        "wall_time_s": time.perf_counter() - t_start, "steps": nsteps, "resumed": resume,
+        "wall_time_s": time.perf_counter() - t_start, "steps": pb.steps, "resumed": resume,
         "observables": {key: final[key] for key in (
             "t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
             "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1")},
         "shear": {"capillary_number": setup.capillary, "box_over_a0": setup.box,
                   "viscosity_ratio": setup.viscosity_ratio,
                   "interface_cells": setup.interface_cells, "dt_kt": dt,
-                  "scheme": setup.scheme, "remeshes": pb.remeshes,
+                  "ts_type": mts.ts.getType(), "remeshes": pb.remeshes,
+                  "rejected_steps": mts.ts.getStepRejections(),
                   "area_drift": final["area_m2"] / rows[0]["area_m2"] - 1.0,
                   "mean_step_s": float(np.mean([r["step_s"] for r in rows[1:]]))},
     }
@@ -201,8 +215,8 @@ def _row(ob: dict, info: dict, a0: float, k: float, energy_scale: float,
             "perimeter_m": ob["perimeter"] * a0,
             "energy_elastic_J": ob["energy_elastic"] * energy_scale,
             "energy_bending_J": 0.0, "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
-            # one linear Stokes solve per step (linearly implicit BDF2: no Newton loop)
-            "newton_iterations": 1 if info else 0, "linear_iterations": 1 if info else 0,
+            "newton_iterations": info.get("newton_iterations", 0),
+            "linear_iterations": info.get("linear_iterations", 0),
             "remeshed": int(info.get("remeshed", 0)),
             "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
             "step_s": step_s}
