@@ -25,11 +25,12 @@ exact; the SNES converges in 2-3 iterations at the default tolerances.
 
 A failed Newton solve makes TS retry the step with half the step (counted by
 ``ts.getStepRejections()``; :func:`pcaps.run_shear.run_shear` logs it); after a retry, as
-after the start at ``dt / 16`` (a cheap BDF start), the step doubles back to ``dt``; ``-membrane_ts_adapt_type basic`` switches on the error
-estimate of TSBDF for adaptive steps.  After each accepted step the mesh follows the
+after the start at ``dt / 16`` (a cheap BDF start), the step doubles back to ``dt``.
+Otherwise the step is fixed (``TSAdapt`` none: error-controlled adaptive steps are not
+wired yet).  After each accepted step the mesh follows the
 membrane (harmonic extension) and is remeshed when its quality is too low.  Options
 prefix ``membrane_`` (``-membrane_ts_type bdf|beuler``, ``-membrane_ts_bdf_order``,
-``-membrane_snes_*``, ``-membrane_ts_adapt_*``).  Serial, like the shear problem.
+``-membrane_snes_*``).  Serial, like the shear problem.
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ class MembraneTS:
         if scheme == "bdf2" and not opts.hasName("ts_bdf_order"):
             opts.setValue("ts_bdf_order", 2)
         if not opts.hasName("ts_adapt_type"):
-            opts.setValue("ts_adapt_type", "none")        # fixed steps unless asked
+            opts.setValue("ts_adapt_type", "none")        # fixed steps (see above)
         if not opts.hasName("snes_linesearch_type"):
             opts.setValue("snes_linesearch_type", "basic")   # exact Newton: full steps
         ts = PETSc.TS().create(comm=comm)
