@@ -10,6 +10,8 @@ parameter: the difference must shrink as W grows.  Cases:
 
 * ``shear_D_W{W}_Ca{Ca}`` / ``shear_theta_W{W}_Ca{Ca}``: comparison with the reference
   (tolerances: D 12 % at W = 8, 4 % at 16, 1 % at 32; theta 0.02 rad);
+* ``shear_omega_tt_W{W}_Ca{Ca}``: the tank-treading rate (marker average of the angular
+  velocity, as in the reference; tolerances 5 / 2 / 1 %);
 * ``shear_confinement_Ca{Ca}``: the D difference decreases monotonically with W, and its
   fitted power of W (measured: -2.1, a 1/W^2 confinement law);
 * ``shear_D_unconfined_Ca{Ca}``: the Richardson extrapolation ``W -> inf`` of D from the
@@ -33,6 +35,7 @@ from pcaps.verify import comparison_case
 CAPILLARY = (0.0125, 0.025, 0.05, 0.1)
 BOXES = (8.0, 16.0, 32.0)
 D_TOL = {8.0: 0.12, 16.0: 0.04, 32.0: 0.01}
+OMEGA_TOL = {8.0: 0.05, 16.0: 0.02, 32.0: 0.01}
 
 
 def shear_row(ca: float, box: float, dt: float = 0.05, t_end: float = 8.0,
@@ -62,7 +65,8 @@ def run(comm=None, quick: bool = False) -> list[dict]:
         diffs, values = [], []
         for box in boxes:
             row = shear_row(ca, box)
-            row.update(reference_D=ref.steady_D, reference_theta_rad=ref.steady_theta)
+            row.update(reference_D=ref.steady_D, reference_theta_rad=ref.steady_theta,
+                       reference_omega_tt=ref.steady_omega_tt)
             diffs.append(row["D"] - ref.steady_D)
             values.append(row["D"])
             tag = f"W{box:g}_Ca{ca:g}"
@@ -70,6 +74,8 @@ def run(comm=None, quick: bool = False) -> list[dict]:
                                          D_TOL[box], row=row))
             cases.append(comparison_case(f"shear_theta_{tag}", row["theta_rad"],
                                          ref.steady_theta, 0.02, absolute=True))
+            cases.append(comparison_case(f"shear_omega_tt_{tag}", row["omega_tt"],
+                                         ref.steady_omega_tt, OMEGA_TOL[box]))
         shrink = bool(np.all(np.diff(np.abs(diffs)) < 0))
         power = float(np.polyfit(np.log(boxes), np.log(np.abs(diffs)), 1)[0])
         cases.append({"name": f"shear_confinement_Ca{ca:g}", "W_over_a0": list(boxes),
