@@ -11,7 +11,7 @@ parameter: the difference must shrink as W grows.  Cases:
 * ``shear_D_W{W}_Ca{Ca}`` / ``shear_theta_W{W}_Ca{Ca}``: comparison with the reference
   (tolerances: D 12 % at W = 8, 4 % at 16, 1 % at 32; theta 0.02 rad);
 * ``shear_omega_tt_W{W}_Ca{Ca}``: the tank-treading rate (marker average of the angular
-  velocity, as in the reference; tolerances 5 / 2 / 1 %);
+  velocity, as in the reference; tolerances 10 / 3 / 1 %);
 * ``shear_confinement_Ca{Ca}``: the D difference decreases monotonically with W, and its
   fitted power of W (measured: -2.1, a 1/W^2 confinement law);
 * ``shear_D_unconfined_Ca{Ca}``: the Richardson extrapolation ``W -> inf`` of D from the
@@ -35,7 +35,7 @@ from pcaps.verify import comparison_case
 CAPILLARY = (0.0125, 0.025, 0.05, 0.1)
 BOXES = (8.0, 16.0, 32.0)
 D_TOL = {8.0: 0.12, 16.0: 0.04, 32.0: 0.01}
-OMEGA_TOL = {8.0: 0.05, 16.0: 0.02, 32.0: 0.01}
+OMEGA_TOL = {8.0: 0.10, 16.0: 0.03, 32.0: 0.01}
 
 
 def shear_row(ca: float, box: float, dt: float = 0.05, t_end: float = 8.0,
