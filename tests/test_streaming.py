@@ -48,10 +48,19 @@ def test_manufactured_rates(mms_cases):
     assert mms_cases["streaming_mms_moment"]["rel_error"] < 1e-4
 
 
-def test_schur_iterations(mms_cases):
-    c = mms_cases["streaming_schur_iterations"]
+@pytest.mark.parametrize("name", ["streaming_schur_iterations",
+                                  "streaming_schur_krylov_iterations"])
+def test_schur_iterations(mms_cases, name):
+    """Outer FGMRES counts within +-20 % over 3 refinements; same solution as LU."""
+    c = mms_cases[name]
     assert c["passed"], c
     assert max(c["lu_difference"]) < 1e-7
+    its = np.asarray(c["iterations"])
+    assert np.all(np.abs(its - its.mean()) <= 0.2 * its.mean()), its
+    if name == "streaming_schur_krylov_iterations":
+        # an inner Krylov solve per outer iteration, converged in a few AMG-CG steps
+        assert all(i > 0 for i in c["inner_iterations"]), c
+        assert max(c["inner_per_outer"]) < 30, c
 
 
 def test_one_d_standing_wave_has_no_lagrangian_flow():

@@ -76,22 +76,60 @@ def test_torque_ratio_sweep():
                           for r in out]))
 
 
+def test_trigonometric_equilibria_of_a_known_curve():
+    """Zeros and stability of a pi-periodic curve from 8 equispaced samples."""
+    from scipy.optimize import brentq
+
+    def f(t):
+        return -np.cos(2 * t) + 0.3 * np.sin(4 * t) + 0.2
+
+    th = np.pi * np.arange(8) / 8
+    eq = ss.trigonometric_equilibria(th, f(th))
+    assert [e["stable"] for e in eq] == [False, True]
+    assert eq[0]["theta_rad"] == pytest.approx(brentq(f, 0.0, 1.5), abs=1e-10)
+    assert eq[1]["theta_rad"] == pytest.approx(brentq(f, 1.6, 3.1), abs=1e-10)
+    assert ss.trigonometric_equilibria(th, f(th) - 2.0) == []
+
+
+PHASES_64 = (0, 15, 25, 30, 32)         # phi in units of pi/64 (figure 18 of the paper)
+
+
+def _assert_qualitative(out):
+    """Figure 18: two equilibria (one stable) for phi < 30 pi/64, none from 30 pi/64 on."""
+    m0 = np.asarray(out["moment_N"][0])
+    n = len(m0)
+    assert np.argmax(m0) == n // 2 and np.argmin(m0) == 0      # max at pi/2, min at 0
+    for phi, eq in zip(np.asarray(out["phases_rad"]) * 64 / np.pi, out["equilibria"],
+                       strict=True):
+        if phi < 30 - 1e-9:
+            assert len(eq) == 2, (phi, eq)
+            assert sorted(e["stable"] for e in eq) == [False, True], (phi, eq)
+        else:
+            assert eq == [], (phi, eq)
+    stable0 = [e["theta_rad"] for e in out["equilibria"][0] if e["stable"]]
+    assert abs(stable0[0] - 3 * np.pi / 4) < 0.02                # nodal line y = -x
+
+
+def test_stored_moment_curve_is_qualitatively_right():
+    """The stored M^a(theta) (docs/results/moment_curve_ellipse.json), every mesh."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "docs/results/moment_curve_ellipse.json"
+    data = json.loads(path.read_text())
+    for level in data.get("meshes", [data]):
+        assert [round(p * 64 / np.pi) for p in level["phases_rad"]] == list(PHASES_64)
+        _assert_qualitative(level)
+
+
 @pytest.mark.slow
 def test_moment_curve_of_the_ellipse():
-    """Figure 18: M^a(theta) cosine-like; two equilibria (one stable) below phi = 30 pi/64.
+    """Figure 18 on the coarse mesh: M^a(theta) cosine-like; equilibria per phase.
 
-    About 2 minutes (8 orientations); the numbers of one run are kept in
+    About 2 minutes (8 orientations, 5 phases); the converged-mesh numbers are kept in
     docs/results/moment_curve_ellipse.json.
     """
     from pcaps.verify.streaming_scene import moment_curve
 
-    phases = [0.0, 15 * np.pi / 64, 25 * np.pi / 64, 30 * np.pi / 64]
+    phases = [k * np.pi / 64 for k in PHASES_64]
     out = moment_curve(PETSc.COMM_SELF, phases=phases, bulk_size_m=8e-6, wall_cells=2)
-    m0 = np.asarray(out["moment_N"][0])
-    assert np.argmax(m0) == 4 and np.argmin(m0) == 0          # max at pi/2, min at 0
-    eq0 = out["equilibria"][0]
-    assert len(eq0) == 2
-    stable = [e["theta_rad"] for e in eq0 if e["stable"]]
-    assert len(stable) == 1 and abs(stable[0] - 3 * np.pi / 4) < 0.02   # nodal line y = -x
-    assert all(len(out["equilibria"][i]) == 2 for i in (1, 2))
-    assert out["equilibria"][3] == []
+    _assert_qualitative(out)

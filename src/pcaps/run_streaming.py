@@ -24,7 +24,10 @@ angle, figure 17).  Lengths are scaled by the capsule radius ``a0`` inside.
 
 The streaming solver is the ``PCFIELDSPLIT`` Schur preset of
 :class:`~pcaps.physics.streaming.StreamingProblem` (options prefix ``streaming_``), so
-that ``schur_iterations`` is reported; ``-streaming_preset lu`` selects MUMPS instead.
+that ``schur_iterations`` is reported; ``-streaming_preset lu`` selects MUMPS instead,
+``-streaming_preset schur-krylov`` the inner CG + AMG velocity solve (its summed inner
+iterations are ``velocity_inner_iterations``).  ``summary.json`` group ``timings``
+splits the wall time into ``mesh_s``, ``acoustics_s``, ``streaming_s`` and ``output_s``.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from pcaps.mesh.generate import MeshSpec, generate_msh
 from pcaps.mesh.plex import Mesh
 from pcaps.physics.acoustics import AcousticProblem, Fluid, problem_from_scene
 from pcaps.physics.streaming import (
+    SOLVERS,
     Phase,
     StreamingProblem,
     StreamingSolution,
@@ -69,8 +73,8 @@ def streaming_problem(pb: AcousticProblem, center_m, solver: str = "lu",
         ``rigid`` flag selects a rigid particle (INNER cells left out of B').
     center_m : sequence of float
         Capsule centre (m): the pole of moments and rotations.
-    solver : {"lu", "schur"}
-        Linear solver preset.
+    solver : {"lu", "schur", "schur-krylov"}
+        Linear solver preset (:data:`pcaps.physics.streaming.SOLVERS`).
     prefix : str
         Options prefix.
 
@@ -194,12 +198,9 @@ def _gather(comm, *arrays):
 def traction_curve(st: StreamingProblem, sol: StreamingSolution, comm) -> dict:
     """``Delta f^a`` normal/tangential against the position angle, sorted (all ranks).
 
-    Returns ``None`` (on every rank) when some rank holds no interface element: the
-    curve projection of :meth:`StreamingProblem.traction_jump` needs one on each rank.
+    Collective; ranks that hold no interface element contribute empty arrays (the curve
+    projection of :meth:`StreamingProblem.traction_jump` works with them).
     """
-    ne = st.layout.fields["v"].edge_local.shape[0]
-    if comm.allreduce(int(ne > 0), op=MPI.MIN) == 0:
-        return None
     tj = st.traction_jump(sol)
     ang, fn, ft, fraw, w = _gather(comm, tj["angle_rad"].ravel(), tj["normal_Pa"].ravel(),
                                    tj["tangential_Pa"].ravel(), tj["normal_raw_Pa"].ravel(),
@@ -236,24 +237,34 @@ def run_streaming(scene, outdir: Path, comm, command_line=()) -> dict:
         raise ValueError("run_streaming: the scene needs a capsule ('capsule.kind' elastic "
                          "or rigid) for the fixed-capsule streaming problem")
     scale = scene["capsule.radius_m"]
+    phases = {}
+    t0 = time.perf_counter()
     mspec = MeshSpec.from_scene(scene)
     msh = outdir / "mesh.msh"
     stats = generate_msh(mspec, msh, order=1, comm=comm)
     pcomm = PETSc.COMM_WORLD if comm.size > 1 else PETSc.COMM_SELF
     mesh = Mesh.from_file(msh, comm=pcomm, order=int(scene["mesh.order"]),
                           curve=scene_curve(scene), scale=scale)
-    pb = problem_from_scene(scene, mesh, scale)
+    phases["mesh_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    pb = problem_from_scene(scene, mesh, scale)
+    t1 = time.perf_counter()
     pb.solve()
-    acoustic_time = time.perf_counter() - t0
+    acoustic_time = time.perf_counter() - t1
+    phases["acoustics_s"] = time.perf_counter() - t0
     lx, ly = scene.derived["Lx_m"], scene.derived["Ly_m"]
     centre = list(scene["capsule.center_m"] or [lx / 2, ly / 2])
     _, p1 = pb.point_values([[0.0, ly / 2]])
     preset = PETSc.Options().getString("streaming_preset", "schur")
-    st = streaming_problem(pb, centre, solver=preset)
+    if preset not in SOLVERS:
+        raise ValueError(f"-streaming_preset {preset}: expected one of {', '.join(SOLVERS)}")
     t0 = time.perf_counter()
+    st = streaming_problem(pb, centre, solver=preset)
+    t1 = time.perf_counter()
     res = solve_streaming(pb, st)
-    streaming_time = time.perf_counter() - t0
+    streaming_time = time.perf_counter() - t1
+    phases["streaming_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     curve_data = traction_curve(st, res.fixed, comm)
     v_nodes = st.integrator.node_coordinates("v") * scale
     v2, p2 = _nodal(st, res.fixed.local)
@@ -279,7 +290,9 @@ def run_streaming(scene, outdir: Path, comm, command_line=()) -> dict:
         "moment_acoustic_N": None if rigid else res.moment_N,
         "torque_N": res.moment_N if rigid else None,
         "omega_rigid_rad_s": res.omega_rad_s,
-        "schur_iterations": res.fixed.iterations if preset == "schur" else None,
+        "schur_iterations": res.fixed.iterations if preset != "lu" else None,
+        "velocity_inner_iterations": res.fixed.inner_iterations
+        if preset == "schur-krylov" else None,
         "dofs": st.layout.global_size,
         "solve_time_s": streaming_time,
     }
@@ -300,6 +313,7 @@ def run_streaming(scene, outdir: Path, comm, command_line=()) -> dict:
             "v2_max_free_m_s": v_free_max,
             "background_v1_m_s": [[float(u.real), float(u.imag)] for u in u_bg],
         })
+    phases["output_s"] = time.perf_counter() - t0
     summary = {
         "pcaps_version": pcaps.__version__, "scene": scene.name, "ranks": comm.size,
         "wall_time_s": time.perf_counter() - t_start, "steps": 0,
@@ -309,7 +323,11 @@ def run_streaming(scene, outdir: Path, comm, command_line=()) -> dict:
         "solver": {"acoustics_ksp": "preonly+lu(mumps)",
                    **{f"acoustics_{k}": v for k, v in pb.timings.items()},
                    **{f"streaming_{k}": v for k, v in st.timings.items()},
-                   "frequency_Hz": pb.omega / (2 * np.pi), "length_scale_m": scale},
+                   "frequency_Hz": pb.omega / (2 * np.pi), "length_scale_m": scale,
+                   "streaming_preset": preset},
+        # wall time per phase: mesh (gmsh + DMPlex), acoustics (assembly + factorization
+        # + solve), streaming (assembly + solver set-up + solves), output (fields, plots)
+        "timings": {k: comm.allreduce(v, op=MPI.MAX) for k, v in phases.items()},
     }
     io.write_summary(outdir, comm, summary)
     write_resolved_scene(outdir, comm, scene, command_line)

@@ -52,11 +52,20 @@ viscosities in ``mu_ref`` (the outer fluid), velocities in ``U = S0 l / mu_ref``
 
 Solver
 ------
-Options prefix ``streaming_``.  ``solver="lu"``: MUMPS.  ``solver="schur"``: FGMRES with
-``PCFIELDSPLIT`` Schur (splits ``v`` | ``p`` from :meth:`Layout.field_is`), upper
+Options prefix ``streaming_`` (:data:`SOLVERS`).  ``solver="lu"``: MUMPS.
+``solver="schur"``: FGMRES (rtol 1e-12) with ``PCFIELDSPLIT`` Schur (splits ``v`` | ``p``
+from :meth:`Layout.field_is`, the velocity split with block size 2), upper
 factorization, Schur preconditioner ``-M_p / mu`` (pressure mass scaled by the phase's
-viscosity), velocity block by LU; every default can be overridden on the command line
-(``-streaming_fieldsplit_v_ksp_type cg -streaming_fieldsplit_v_pc_type gamg`` ...).
+viscosity, applied by LU), velocity block by LU.  ``solver="schur-krylov"``: the same,
+with the velocity block solved by an inner CG to rtol 1e-6 preconditioned by hypre
+BoomerAMG (GAMG where PETSc has no hypre; the rigid-body modes are composed on the
+velocity index set as its near null space), since one AMG cycle is not enough for P3
+(REFERENCES.md).  The outer iterations and the summed inner ones are
+:attr:`StreamingSolution.iterations` / ``inner_iterations``.  Every default can be
+overridden on the command line (``-streaming_fieldsplit_v_ksp_rtol 1e-8``,
+``-streaming_fieldsplit_v_pc_type gamg`` ...); the defaults are put into the options
+database only until the first solve, so problems with other presets and the same prefix
+do not inherit them.
 """
 
 from __future__ import annotations
@@ -73,6 +82,9 @@ from pcaps.fem import assemble as fa
 from pcaps.fem.space import FieldSpec, Layout
 from pcaps.mesh import labels
 from pcaps.physics.membrane import outward_normal
+
+#: linear-solver presets of :class:`StreamingProblem` (module docstring, "Solver")
+SOLVERS = ("lu", "schur", "schur-krylov")
 
 
 def _mean(a: np.ndarray, b: np.ndarray, subscripts: str) -> np.ndarray:
@@ -183,7 +195,13 @@ class StreamingSolution:
     iterations : int
         Outer Krylov iterations (0 for LU).
     solve_s : float
-        Solve time.
+        Solve time (for the first solve of a problem, including the set-up of the
+        solver: factorizations, AMG hierarchy).
+    inner_iterations : int
+        ``solver="schur-krylov"``: velocity-block Krylov iterations summed over the outer
+        iterations of this solve (0 otherwise).
+    inner_solves : int
+        Number of velocity-block solves of this solve (``schur-krylov``).
     """
 
     local: np.ndarray
@@ -193,6 +211,8 @@ class StreamingSolution:
     iterations: int
     solve_s: float
     reaction: PETSc.Vec | None = None
+    inner_iterations: int = 0
+    inner_solves: int = 0
 
 
 class StreamingProblem:
@@ -219,8 +239,8 @@ class StreamingProblem:
         Velocity degree (pressure ``degree - 1``).
     quadrature_degree : int or None
         Rule exactness (default ``2 degree + 4``).
-    solver : {"lu", "schur"}
-        Preset of the linear solver (options prefix ``prefix``).
+    solver : {"lu", "schur", "schur-krylov"}
+        Preset of the linear solver (options prefix ``prefix``; module docstring).
     center_m : sequence or None
         Capsule centre for moments and rotation (default: the centroid of the INNER cells,
         or the interface nodes for a rigid body).
@@ -234,8 +254,9 @@ class StreamingProblem:
         if interface not in ("fixed", "free"):
             raise ValueError(f"StreamingProblem: interface must be 'fixed' or 'free', "
                              f"got {interface!r}")
-        if solver not in ("lu", "schur"):
-            raise ValueError(f"StreamingProblem: solver must be 'lu' or 'schur', got {solver!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"StreamingProblem: solver must be one of {', '.join(SOLVERS)}, "
+                             f"got {solver!r}")
         self.mesh = mesh
         self.comm = mesh.comm
         self.length_scale = float(length_scale_m)
@@ -266,6 +287,8 @@ class StreamingProblem:
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
         self._assemble()
         self.ksp: PETSc.KSP | None = None
+        self._defaults: list[str] = []
+        self._inner = {"solves": 0, "iterations": 0}
 
     # -- set-up -----------------------------------------------------------------------
     def _center(self, center_m) -> np.ndarray:
@@ -397,9 +420,75 @@ class StreamingProblem:
 
     # -- solver -----------------------------------------------------------------------
     def _set_default(self, key: str, value: str) -> None:
+        """Put a preset value into the options database unless the user gave one.
+
+        The keys set here are removed again after the first solve (when every sub-solver
+        has read them), so that another problem with the same prefix and another preset
+        is not configured by this one's defaults.
+        """
         opts = PETSc.Options()
         if not opts.hasName(self.prefix + key):
             opts[self.prefix + key] = value
+            self._defaults.append(self.prefix + key)
+
+    def _clear_defaults(self) -> None:
+        opts = PETSc.Options()
+        for key in self._defaults:
+            opts.delValue(key)
+        self._defaults = []
+
+    def _velocity_near_nullspace(self, is_v: PETSc.IS) -> PETSc.NullSpace:
+        """Rigid-body modes ``(1, 0), (0, 1), (-y, x)`` on the velocity DOFs (collective).
+
+        Composed on the velocity index set as ``"nearnullspace"``, so that PCFIELDSPLIT
+        attaches it to the velocity block (used by GAMG's smoothed aggregation).
+        """
+        lay = self.layout
+        fld = lay.fields["v"]
+        xn = self.integrator.node_coordinates("v")              # (nc, nn, 2)
+        nn = xn.shape[1]
+        coords = np.zeros((lay.local_size, 2))
+        comp = np.zeros(lay.local_size, dtype=int)
+        dofs = fld.cell_local.reshape(-1, nn, 2)
+        for c in range(2):
+            coords[dofs[..., c].ravel()] = xn.reshape(-1, 2)
+            comp[dofs[..., c].ravel()] = c
+        x = coords - self.center
+        modes = [(comp == 0).astype(float), (comp == 1).astype(float),
+                 np.where(comp == 0, -x[:, 1], x[:, 0])]
+        vecs = []
+        for m in modes:
+            full = lay.create_vec()
+            full.zeroEntries()
+            lay.local_to_global_insert(m, full)
+            sub = full.getSubVector(is_v)
+            vec = sub.copy()
+            full.restoreSubVector(is_v, sub)
+            full.destroy()
+            vecs.append(vec)
+        # orthonormalize (MatNullSpaceCreate wants orthonormal vectors)
+        for i, v in enumerate(vecs):
+            for w in vecs[:i]:
+                v.axpy(-v.dot(w), w)
+            v.normalize()
+        return PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+
+    def _velocity_defaults(self) -> tuple[tuple[str, str], ...]:
+        """Preset options of the velocity block (``fieldsplit_v_``) of the Schur solvers."""
+        if self.solver == "schur":
+            return (("ksp_type", "preonly"), ("pc_type", "lu"),
+                    ("pc_factor_mat_solver_type", "mumps"))
+        # "schur-krylov": an inner Krylov solve to a relative tolerance (one AMG cycle is
+        # not enough for P3: REFERENCES.md, solver facts), AMG-preconditioned CG
+        # BoomerAMG with its defaults (Falgout coarsening, classical interpolation):
+        # on the wall-graded anisotropic scene meshes it beat HMIS/ext+i (2x fewer inner
+        # iterations) and GAMG with the rigid-body near null space (3x), which is the
+        # fallback where PETSc has no hypre; rtol 1e-4 instead of 1e-6 costs 1.5x outer
+        # iterations there (docs/results/streaming_solvers.json)
+        amg = (("pc_type", "hypre"), ("pc_hypre_type", "boomeramg")) \
+            if PETSc.Sys.hasExternalPackage("hypre") else (("pc_type", "gamg"),)
+        return (("ksp_type", "cg"), ("ksp_rtol", "1e-6"), ("ksp_atol", "1e-50"),
+                ("ksp_max_it", "500"), ("ksp_norm_type", "unpreconditioned"), *amg)
 
     def _ensure_ksp(self) -> PETSc.KSP:
         if self.ksp is not None:
@@ -424,18 +513,34 @@ class StreamingProblem:
         self.matrix.setNullSpace(self._nullspace)
         pc = ksp.getPC()
         pc.setType("fieldsplit")
-        self._is = (self.layout.field_is("v"), self.layout.field_is("p"))
+        is_v = self.layout.field_is("v")
+        is_v.setBlockSize(2)
+        self._is = (is_v, self.layout.field_is("p"))
+        if self.solver == "schur-krylov":
+            self._near_null = self._velocity_near_nullspace(is_v)
+            is_v.compose("nearnullspace", self._near_null)
         pc.setFieldSplitIS(("v", self._is[0]), ("p", self._is[1]))
         pc.setFieldSplitType(PETSc.PC.CompositeType.SCHUR)
         pc.setFieldSplitSchurFactType(PETSc.PC.SchurFactType.UPPER)
         self._schur_sub = self.schur_pre.createSubMatrix(self._is[1], self._is[1])
         pc.setFieldSplitSchurPreType(PETSc.PC.SchurPreType.USER, self._schur_sub)
-        for key, val in (("fieldsplit_v_ksp_type", "preonly"), ("fieldsplit_v_pc_type", "lu"),
-                         ("fieldsplit_v_pc_factor_mat_solver_type", "mumps"),
-                         ("fieldsplit_p_ksp_type", "preonly"), ("fieldsplit_p_pc_type", "lu"),
+        for key, val in self._velocity_defaults():
+            self._set_default("fieldsplit_v_" + key, val)
+        for key, val in (("fieldsplit_p_ksp_type", "preonly"), ("fieldsplit_p_pc_type", "lu"),
                          ("fieldsplit_p_pc_factor_mat_solver_type", "mumps")):
             self._set_default(key, val)
         ksp.setFromOptions()
+        ksp.setUp()
+        self._inner = {"solves": 0, "iterations": 0}
+        sub = pc.getFieldSplitSubKSP()[0]
+        self._velocity_ksp = sub
+        if self.solver == "schur-krylov":
+            def count(k, it, rnorm, state=self._inner):
+                if it == 0:
+                    state["solves"] += 1
+                else:
+                    state["iterations"] += 1
+            sub.setMonitor(count)
         self.ksp = ksp
         return ksp
 
@@ -532,10 +637,12 @@ class StreamingProblem:
         r0 = rhs.getOwnershipRange()[0]
         rhs.getArray()[self._rows - r0] = xbc.getArray(readonly=True)[self._rows - r0]
         self.timings["assembly_s"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
         ksp = self._ensure_ksp()
         x = self.layout.create_vec()
-        t0 = time.perf_counter()
+        inner0 = dict(self._inner)
         fa.solve(ksp, rhs, x)
+        self._clear_defaults()
         elapsed = time.perf_counter() - t0
         self.timings["solve_s"] += elapsed
         if self.solver != "lu":
@@ -548,7 +655,10 @@ class StreamingProblem:
         res = StreamingSolution(local=local, v_max_m_s=self.velocity_max(local),
                                 moment_N=0.0, force_N_m=np.zeros(2),
                                 iterations=ksp.getIterationNumber() if self.solver != "lu"
-                                else 0, solve_s=elapsed, reaction=reaction)
+                                else 0, solve_s=elapsed, reaction=reaction,
+                                inner_iterations=self._inner["iterations"]
+                                - inner0["iterations"],
+                                inner_solves=self._inner["solves"] - inner0["solves"])
         res.moment_N, res.force_N_m = self._moment_and_force(reaction)
         for vec in (forcing, xbc, rhs, x):
             vec.destroy()
@@ -652,7 +762,12 @@ class StreamingProblem:
 
     def destroy(self) -> None:
         """Free the solver and matrices (collective)."""
-        for obj in (self.ksp, self.matrix, self.operator, self.schur_pre):
+        self._clear_defaults()
+        for obj in (self.ksp, self.matrix, self.operator, self.schur_pre,
+                    getattr(self, "_near_null", None), getattr(self, "_nullspace", None),
+                    getattr(self, "_schur_sub", None)):
             if obj is not None:
                 obj.destroy()
+        for obj in getattr(self, "_is", ()):
+            obj.destroy()
         self.ksp = None

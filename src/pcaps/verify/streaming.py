@@ -22,12 +22,17 @@ Cases (DESIGN.md section 5 shapes):
   density ``f0 n`` on a free (unconstrained) interface with a viscosity jump 10 gives
   the exact pressure jump ``p_in - p_out = -f0`` and a velocity below 1e-8 of
   ``f0 R / mu_out``.
-* ``streaming_schur_iterations``: the manufactured problem with PCFIELDSPLIT Schur
-  (velocity LU, ``-M_p/mu`` Schur preconditioner) on three meshes: iteration counts
-  within +-20 % of their mean, and the solution equal to the LU one.
+* ``streaming_schur_iterations`` / ``streaming_schur_krylov_iterations``: the
+  manufactured problem with PCFIELDSPLIT Schur (``-M_p/mu`` Schur preconditioner), the
+  velocity block by LU (``solver="schur"``) or by an inner CG + BoomerAMG solve to
+  rtol 1e-6 (``solver="schur-krylov"``), on three meshes: outer iteration counts within
+  +-20 % of their mean, the solution equal to the LU one; inner iterations and times
+  are reported.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import sympy as sp
@@ -37,7 +42,7 @@ from petsc4py import PETSc
 from pcaps.fem import assemble as fa
 from pcaps.mesh.generate import MeshSpec
 from pcaps.physics.membrane import outward_normal
-from pcaps.physics.streaming import Phase, StreamingProblem, acoustic_stress
+from pcaps.physics.streaming import SOLVERS, Phase, StreamingProblem, acoustic_stress
 from pcaps.verify import comparison_case, convergence_case
 from pcaps.verify import manufactured as mms
 from pcaps.verify.fem import CENTER, RADIUS, _mesh_h, disk_mesh
@@ -129,11 +134,17 @@ def _cell_phase_values(inner_cells: np.ndarray, f_in, f_out):
     return np.where(inner_cells[:, None, None], f_in, f_out)
 
 
-def mms_errors(mesh, forcing: ManufacturedForcing, solver: str = "lu") -> dict:
-    """Solve the manufactured problem on ``mesh`` and return errors and the solution."""
+def mms_errors(mesh, forcing: ManufacturedForcing, solver: str = "lu",
+               repeats: int = 1) -> dict:
+    """Solve the manufactured problem on ``mesh`` and return errors and the solution.
+
+    With ``repeats > 1`` the same system is solved again (``repeat_solve_s``: the times
+    with the solver set up; ``solve_s`` is the first solve, set-up included).
+    """
     sol = mms.stokes(CENTER, RADIUS, p_jump=P_JUMP)
+    t0 = time.perf_counter()
     pb = StreamingProblem(mesh, 1.0, OUTER, INNER, interface="fixed", solver=solver,
-                          prefix=f"verify_streaming_{solver}_")
+                          prefix=f"verify_streaming_{solver.replace('-', '_')}_")
     ci = pb.integrator
     xq, _, _ = ci.geometry()
     inner = pb.inner_cells
@@ -152,9 +163,19 @@ def mms_errors(mesh, forcing: ManufacturedForcing, solver: str = "lu") -> dict:
         return sol.source(x) - _cell_phase_values(inner, forcing.div[INNER](x),
                                                   forcing.div[OUTER](x))
 
-    res = pb.solve(stress_Pa=stress, body_force=body,
-                   boundary_velocity=lambda x: sol.solution(x, OUTER.viscosity),
-                   pressure_value=sol.pressure)
+    t_build = time.perf_counter() - t0
+
+    def solve():
+        return pb.solve(stress_Pa=stress, body_force=body,
+                        boundary_velocity=lambda x: sol.solution(x, OUTER.viscosity),
+                        pressure_value=sol.pressure)
+
+    res = solve()
+    repeat = []
+    for _ in range(repeats - 1):
+        again = solve()
+        repeat.append(again.solve_s)
+        again.reaction.destroy()
     loc = res.local
     val = ci.evaluate("v", loc)
     ev = np.sqrt(ci.integrate(np.sum((val - sol.solution(xq, mu_c)) ** 2, axis=-1)))
@@ -184,8 +205,10 @@ def mms_errors(mesh, forcing: ManufacturedForcing, solver: str = "lu") -> dict:
     out = {"h": _mesh_h(mesh), "velocity_L2": ev, "velocity_norm": vn, "pressure_L2": ep,
            "pressure_norm": pn, "traction_L2": ef, "traction_norm": fn,
            "moment": res.moment_N, "moment_exact": moment_exact,
-           "iterations": res.iterations, "stress_transcription_diff": stress_check,
+           "iterations": res.iterations, "inner_iterations": res.inner_iterations,
+           "inner_solves": res.inner_solves, "stress_transcription_diff": stress_check,
            "dofs": pb.layout.global_size, "solve_s": res.solve_s,
+           "repeat_solve_s": repeat, "assembly_s": t_build,
            "v_local": pb.layout.fields["v"].cell_values(loc)}
     pb.destroy()
     return out
@@ -214,21 +237,79 @@ def mms_cases(comm=None, sizes=SIZES) -> list[dict]:
                         max(r["stress_transcription_diff"] for r in rows), 0.0, 1e-12,
                         absolute=True, scale=1.0),
     ]
-    # PCFIELDSPLIT Schur on the same three meshes
-    its, diffs = [], []
-    for mesh, lu in zip(meshes, rows, strict=True):
-        sc = mms_errors(mesh, forcing, solver="schur")
-        its.append(sc["iterations"])
-        diff = np.max(np.abs(sc["v_local"] - lu["v_local"])) if lu["v_local"].size else 0.0
-        diffs.append(comm.tompi4py().allreduce(float(diff), op=MPI.MAX)
-                     / max(lu["velocity_norm"], 1e-300))
-    mean = float(np.mean(its))
-    spread = float(max(abs(i - mean) for i in its) / mean)
-    cases.append(comparison_case("streaming_schur_iterations", spread, 0.0, 0.2, absolute=True,
-                                 iterations=its, h=hs, lu_difference=diffs,
-                                 scale=1.0, passed_lu=bool(max(diffs) < 1e-7)))
-    cases[-1]["passed"] = bool(cases[-1]["passed"] and max(diffs) < 1e-7)
+    cases += solver_cases(comm, meshes, rows, forcing)
     return cases
+
+
+def solver_cases(comm, meshes, lu_rows, forcing: ManufacturedForcing | None = None
+                 ) -> list[dict]:
+    """Outer/inner iterations and times of the Schur presets on the LU meshes (collective).
+
+    For ``solver`` in ``"schur"`` (velocity block by LU) and ``"schur-krylov"`` (velocity
+    block by CG + AMG to a relative tolerance): the outer FGMRES counts must lie within
+    +-20 % of their mean over the refinements, and the velocity must equal the LU one
+    (max nodal difference below 1e-7 of the velocity L2 norm).  Times are the first solve
+    on each mesh, set-up (factorizations, AMG hierarchy) included.
+    """
+    forcing = ManufacturedForcing() if forcing is None else forcing
+    mcomm = comm.tompi4py()
+    hs = [r["h"] for r in lu_rows]
+    cases = []
+    for solver in ("schur", "schur-krylov"):
+        its, inner, diffs, times = [], [], [], []
+        for mesh, lu in zip(meshes, lu_rows, strict=True):
+            sc = mms_errors(mesh, forcing, solver=solver)
+            its.append(sc["iterations"])
+            inner.append(sc["inner_iterations"])
+            times.append(mcomm.allreduce(sc["solve_s"], op=MPI.MAX))
+            diff = np.max(np.abs(sc["v_local"] - lu["v_local"])) if lu["v_local"].size \
+                else 0.0
+            diffs.append(mcomm.allreduce(float(diff), op=MPI.MAX)
+                         / max(lu["velocity_norm"], 1e-300))
+        mean = float(np.mean(its))
+        spread = float(max(abs(i - mean) for i in its) / mean)
+        name = "streaming_schur_iterations" if solver == "schur" else \
+            "streaming_schur_krylov_iterations"
+        case = comparison_case(name, spread, 0.0, 0.2, absolute=True, solver=solver,
+                               iterations=its, inner_iterations=inner,
+                               inner_per_outer=list(np.divide(inner, np.maximum(its, 1))),
+                               solve_s=times, h=hs, dofs=[r["dofs"] for r in lu_rows],
+                               lu_solve_s=[mcomm.allreduce(r["solve_s"], op=MPI.MAX)
+                                           for r in lu_rows],
+                               lu_difference=diffs, scale=1.0,
+                               passed_lu=bool(max(diffs) < 1e-7))
+        case["passed"] = bool(case["passed"] and max(diffs) < 1e-7)
+        cases.append(case)
+    return cases
+
+
+def solver_table(comm=None, sizes=SIZES, solvers=SOLVERS, repeats: int = 2) -> list[dict]:
+    """Measure iterations and times of each solver preset on the MMS problem (collective).
+
+    Rows per mesh and preset: DOFs, outer (FGMRES) and summed inner (velocity CG)
+    iterations, the time of the first solve (set-up included), of the repeated solves,
+    and the relative velocity error (the same for all presets).  Times are the maximum
+    over ranks.
+    """
+    comm = _comm(comm)
+    mcomm = comm.tompi4py()
+    forcing = ManufacturedForcing()
+    rows = []
+    for h in sizes:
+        mesh = disk_mesh(h, order=3, comm=comm)
+        for solver in solvers:
+            r = mms_errors(mesh, forcing, solver=solver, repeats=repeats)
+            rows.append({"h": r["h"], "mesh_size": h, "solver": solver, "dofs": r["dofs"],
+                         "ranks": mcomm.size, "iterations": r["iterations"],
+                         "inner_iterations": r["inner_iterations"],
+                         "inner_per_outer": r["inner_iterations"] / max(r["iterations"], 1),
+                         "assembly_s": mcomm.allreduce(r["assembly_s"], op=MPI.MAX),
+                         "first_solve_s": mcomm.allreduce(r["solve_s"], op=MPI.MAX),
+                         "repeat_solve_s": [mcomm.allreduce(t, op=MPI.MAX)
+                                            for t in r["repeat_solve_s"]],
+                         "velocity_rel_L2": r["velocity_L2"] / r["velocity_norm"],
+                         "pressure_rel_L2": r["pressure_L2"] / r["pressure_norm"]})
+    return rows
 
 
 # -------------------------------------------------------------------------- 1-D wave

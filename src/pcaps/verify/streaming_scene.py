@@ -64,9 +64,11 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps.physics.acoustics import Fluid, problem_from_scene
+from pcaps.physics.streaming import SOLVERS
 from pcaps.run_streaming import background_velocity, solve_streaming, streaming_problem
 from pcaps.verify import acoustics as va
 from pcaps.verify import comparison_case
@@ -122,7 +124,7 @@ def _scene(capsule: str, radius_m: float, bulk_size_m: float, wall_cells: int,
 
 def rigid_rows(comm=None, radius_m: float = 3.1e-6, phases=(np.pi / 4, np.pi / 2),
                bulk_size_m: float = 8e-6, wall_cells: int = 2,
-               solver: str = "lu") -> list[dict]:
+               solver: str = "lu", mesh_overrides=()) -> list[dict]:
     """Held torque ``T0``, ``T1`` and ``Omega*`` of a rigid cylinder per phase (collective).
 
     One mesh and one acoustic factorization for all phases; the ``Omega = 1`` streaming
@@ -130,7 +132,7 @@ def rigid_rows(comm=None, radius_m: float = 3.1e-6, phases=(np.pi / 4, np.pi / 2
     """
     comm = _comm(comm)
     t0 = time.perf_counter()
-    sc = _scene("rigid", radius_m, bulk_size_m, wall_cells)
+    sc = _scene("rigid", radius_m, bulk_size_m, wall_cells, mesh_overrides)
     mesh = va.scene_mesh(sc, comm)
     pb = problem_from_scene(sc, mesh, MICRON, prefix="verify_streaming_scene_acoustics_")
     st = streaming_problem(pb, CENTRE, solver=solver, prefix="verify_streaming_scene_")
@@ -164,14 +166,19 @@ def rigid_rows(comm=None, radius_m: float = 3.1e-6, phases=(np.pi / 4, np.pi / 2
 
 def elastic_moments(comm=None, phases=(0.0, np.pi / 4), aspect_ratio: float = 1.0,
                     orientation_rad: float = np.pi / 2, amplitude_m: float = 1e-11,
-                    bulk_size_m: float = 8e-6, wall_cells: int = 2) -> list[dict]:
-    """``M^a`` (N, per unit length) of the fixed elastic capsule for each phase (collective)."""
+                    bulk_size_m: float = 8e-6, wall_cells: int = 2,
+                    mesh_overrides=()) -> list[dict]:
+    """``M^a`` (N, per unit length) of the fixed elastic capsule for each phase (collective).
+
+    ``mesh_overrides``: further ``section.key=value`` scene overrides (e.g. the interface
+    resolution ``mesh.interface_layer_cells``).
+    """
     comm = _comm(comm)
     t0 = time.perf_counter()
     sc = _scene("elastic", 3.1e-6, bulk_size_m, wall_cells,
                 (f"capsule.aspect_ratio={aspect_ratio}",
                  f"capsule.orientation_rad={orientation_rad}",
-                 f"drive.amplitude_m={amplitude_m}"))
+                 f"drive.amplitude_m={amplitude_m}", *mesh_overrides))
     mesh = va.scene_mesh(sc, comm)
     pb = problem_from_scene(sc, mesh, MICRON, prefix="verify_streaming_scene_acoustics_")
     st = streaming_problem(pb, CENTRE, prefix="verify_streaming_scene_")
@@ -182,7 +189,7 @@ def elastic_moments(comm=None, phases=(0.0, np.pi / 4), aspect_ratio: float = 1.
         res = solve_streaming(pb, st)
         rows.append({"phase_rad": float(phi), "moment_N": res.moment_N,
                      "force_N_m": [float(f) for f in res.fixed.force_N_m],
-                     "v2_max_m_s": res.fixed.v_max_m_s,
+                     "v2_max_m_s": res.fixed.v_max_m_s, "cells": mesh.global_num_cells(),
                      "orientation_rad": orientation_rad, "aspect_ratio": aspect_ratio})
     elapsed = time.perf_counter() - t0
     for r in rows:
@@ -192,32 +199,144 @@ def elastic_moments(comm=None, phases=(0.0, np.pi / 4), aspect_ratio: float = 1.
     return rows
 
 
+def scene_solver_rows(comm=None, scene_path: str = "scenes/streaming.toml", overrides=(),
+                      solvers=SOLVERS, repeats: int = 2) -> list[dict]:
+    """Solve the streaming of a scene with each solver preset (collective).
+
+    One mesh and one acoustic solve; per preset a fresh :class:`StreamingProblem` solved
+    ``repeats`` times with the same forcing (the first solve includes the set-up:
+    factorizations, AMG hierarchy; the later ones reuse it).  Reports outer and inner
+    iterations, times, ``M^a`` and ``max |<v2>|`` (their difference to the first preset
+    measures the solver error).
+    """
+    from pcaps.scene import load_scene
+
+    comm = _comm(comm)
+    mcomm = comm.tompi4py()
+    sc = load_scene(scene_path, overrides)
+    t0 = time.perf_counter()
+    mesh = va.scene_mesh(sc, comm)
+    t_mesh = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    pb = problem_from_scene(sc, mesh, MICRON, prefix="verify_solvers_acoustics_")
+    pb.solve()
+    t_ac = time.perf_counter() - t0
+    centre = list(sc["capsule.center_m"] or [sc.derived["Lx_m"] / 2, sc.derived["Ly_m"] / 2])
+    rows = []
+    for solver in solvers:
+        t0 = time.perf_counter()
+        st = streaming_problem(pb, centre, solver=solver,
+                               prefix=f"verify_solvers_{solver.replace('-', '_')}_")
+        t_setup = time.perf_counter() - t0
+        sols = [solve_streaming(pb, st) for _ in range(repeats)]
+        first = sols[0].fixed
+        rows.append({"solver": solver, "dofs": st.layout.global_size,
+                     "cells": mesh.global_num_cells(),
+                     "iterations": first.iterations, "inner_iterations": first.inner_iterations,
+                     "inner_per_outer": first.inner_iterations / max(first.iterations, 1),
+                     "assembly_s": mcomm.allreduce(t_setup, op=MPI.MAX),
+                     "first_solve_s": mcomm.allreduce(first.solve_s, op=MPI.MAX),
+                     "repeat_solve_s": [mcomm.allreduce(r.fixed.solve_s, op=MPI.MAX)
+                                        for r in sols[1:]],
+                     "moment_N": first.moment_N, "v2_max_m_s": first.v_max_m_s,
+                     "mesh_s": t_mesh, "acoustics_s": t_ac, "ranks": mcomm.size})
+        st.destroy()
+    ref = rows[0]
+    for r in rows:
+        r["moment_rel_diff"] = abs(r["moment_N"] - ref["moment_N"]) / abs(ref["moment_N"])
+        r["v2_max_rel_diff"] = abs(r["v2_max_m_s"] - ref["v2_max_m_s"]) / ref["v2_max_m_s"]
+    pb.destroy()
+    return rows
+
+
+def _linear_equilibria(thetas: np.ndarray, m: np.ndarray) -> list[dict]:
+    """Zeros of the periodic (period pi) polygon through the samples ``(thetas, m)``."""
+    eq = []
+    n = len(thetas)
+    for j in range(n):
+        t1, t2 = thetas[j], thetas[(j + 1) % n] + (np.pi if j + 1 == n else 0.0)
+        m1, m2 = m[j], m[(j + 1) % n]
+        if m1 == 0.0 or m1 * m2 < 0:
+            tz = t1 - m1 * (t2 - t1) / (m2 - m1)
+            eq.append({"theta_rad": float(np.mod(tz, np.pi)), "stable": bool(m2 < m1)})
+    return eq
+
+
+def trigonometric_equilibria(thetas, m) -> list[dict]:
+    """Zeros of the trigonometric interpolant of ``M^a(theta)`` (period pi).
+
+    The samples must be equispaced on ``[0, pi)``.  ``M^a`` is smooth and pi-periodic in
+    the orientation, so its interpolant ``sum_k c_k e^{2 i k theta}`` (``|k| <= n/2``,
+    the Nyquist term split evenly) converges spectrally; its zeros are bracketed on a
+    fine grid and refined by bisection.  Stable where ``dM^a/dtheta < 0``.
+    """
+    thetas = np.asarray(thetas, float)
+    m = np.asarray(m, float)
+    n = len(thetas)
+    if not np.allclose(thetas, np.pi * np.arange(n) / n, atol=1e-12):
+        return _linear_equilibria(thetas, m)
+    c = np.fft.fft(m) / n
+    k = np.fft.fftfreq(n, 1.0 / n)
+    if n % 2 == 0:                        # split the Nyquist term into +-n/2 halves
+        c = np.append(c, c[n // 2] / 2)
+        c[n // 2] /= 2
+        k = np.append(k, -k[n // 2])
+
+    def f(t):
+        t = np.asarray(t, float)
+        return np.real(np.exp(2j * np.outer(t, k)) @ c)
+
+    def df(t):
+        t = np.asarray(t, float)
+        return np.real(np.exp(2j * np.outer(t, k)) @ (2j * k * c))
+
+    grid = np.linspace(0.0, np.pi, 64 * n + 1)
+    vals = f(grid)
+    eq = []
+    for j in np.flatnonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0):
+        a, b, fa_ = grid[j], grid[j + 1], vals[j]
+        for _ in range(60):
+            mid = 0.5 * (a + b)
+            fm = f([mid])[0]
+            if np.sign(fm) == np.sign(fa_):
+                a, fa_ = mid, fm
+            else:
+                b = mid
+        tz = 0.5 * (a + b)
+        eq.append({"theta_rad": float(np.mod(tz, np.pi)), "stable": bool(df([tz])[0] < 0)})
+    return eq
+
+
 def moment_curve(comm=None, thetas=None, phases=(0.0,), aspect_ratio: float = 0.8,
-                 amplitude_m: float = 0.32e-11, **kw) -> dict:
+                 amplitude_m: float = 0.32e-11, bulk_size_m: float = 8e-6,
+                 wall_cells: int = 2, mesh_overrides=()) -> dict:
     """``M^a(theta)`` of the fixed elliptical capsule and its equilibria (collective).
 
-    An equilibrium is a zero of ``M^a(theta)`` (linear interpolation between samples of
-    the periodic curve, period ``pi``); it is stable where ``dM^a/dtheta < 0`` (a turn
-    away from it is turned back).
+    An equilibrium is a zero of ``M^a(theta)``; it is stable where ``dM^a/dtheta < 0``
+    (a turn away from it is turned back).  ``equilibria`` are the zeros of the
+    trigonometric interpolant of equispaced samples (:func:`trigonometric_equilibria`),
+    ``equilibria_linear`` those of the polygon through the samples (the only ones for
+    samples that are not equispaced on ``[0, pi)``).
     """
     thetas = np.linspace(0, np.pi, 9)[:-1] if thetas is None else np.asarray(thetas)
     m = np.zeros((len(phases), len(thetas)))
+    times, cells = [], None
     for j, th in enumerate(thetas):
-        rows = elastic_moments(comm, phases, aspect_ratio, float(th), amplitude_m, **kw)
+        rows = elastic_moments(comm, phases, aspect_ratio, float(th), amplitude_m,
+                               bulk_size_m=bulk_size_m, wall_cells=wall_cells,
+                               mesh_overrides=mesh_overrides)
         m[:, j] = [r["moment_N"] for r in rows]
+        times.append(rows[0]["time_s"])
+        cells = rows[0].get("cells", cells)
     out = {"theta_rad": thetas.tolist(), "phases_rad": list(map(float, phases)),
-           "moment_N": m.tolist(), "equilibria": []}
-    for i in range(len(phases)):
-        eq = []
-        n = len(thetas)
-        for j in range(n):
-            t1, t2 = thetas[j], thetas[(j + 1) % n] + (np.pi if j + 1 == n else 0.0)
-            m1, m2 = m[i, j], m[i, (j + 1) % n]
-            if m1 == 0.0 or m1 * m2 < 0:
-                tz = t1 - m1 * (t2 - t1) / (m2 - m1)
-                eq.append({"theta_rad": float(np.mod(tz, np.pi)),
-                           "stable": bool(m2 < m1)})
-        out["equilibria"].append(eq)
+           "moment_N": m.tolist(),
+           "equilibria": [trigonometric_equilibria(thetas, m[i]) for i in range(len(phases))],
+           "equilibria_linear": [_linear_equilibria(thetas, m[i])
+                                 for i in range(len(phases))],
+           "mesh": {"bulk_size_m": bulk_size_m, "wall_layer_cells": wall_cells,
+                    "overrides": list(mesh_overrides), "cells": cells},
+           "aspect_ratio": aspect_ratio, "amplitude_m": amplitude_m,
+           "time_per_orientation_s": times, "time_s": float(np.sum(times))}
     return out
 
 
@@ -258,4 +377,36 @@ def run(comm=None, quick: bool = False) -> list[dict]:
                                      a_over_delta=last["a_over_delta"],
                                      ratio=last["omega_ratio"],
                                      ratio_corrected=last["omega_ratio_corrected"]))
+    if not quick:
+        cases.append(small_radius_case(comm, bulk, wall))
     return cases
+
+
+#: the particle of the a ~ delta row and the interface layer its mesh resolves (the
+#: default layer, delta_in = 0.47 um, does not fit into a2/2 = 0.25 um)
+SMALL_RADIUS_M = 0.5e-6
+SMALL_RADIUS_LAYER_M = 0.2e-6
+
+
+def small_radius_case(comm=None, bulk_size_m: float = 4e-6, wall_cells: int = 4) -> dict:
+    """Solve the rigid cylinder at ``a / delta ~ 2.6``: torque, rotation sense (collective).
+
+    Reported, not held to the thin-layer theory (it needs ``a >> delta``); ``passed``
+    only requires finite numbers.  ``sense_vs_leading`` is the sign of ``Omega*`` over
+    that of the leading-order theory (``-1``: the rotation sense has inverted).
+    """
+    row = rigid_rows(comm, SMALL_RADIUS_M, (np.pi / 2,), bulk_size_m=bulk_size_m,
+                     wall_cells=wall_cells,
+                     mesh_overrides=(f"mesh.interface_layer_m={SMALL_RADIUS_LAYER_M}",))[0]
+    th = row["theory"]
+    return {"name": "streaming_scene_torque_small_radius", "radius_m": SMALL_RADIUS_M,
+            "a_over_delta": row["a_over_delta"], "torque_N": row["torque_N"],
+            "omega_rad_s": row["omega_rad_s"], "torque_theory_N": th["torque_N"],
+            "torque_corrected_N": th["torque_corrected_N"],
+            "omega_theory_rad_s": th["omega_rad_s"],
+            "omega_corrected_rad_s": th["omega_corrected_rad_s"],
+            "torque_ratio": row["torque_ratio"], "omega_ratio": row["omega_ratio"],
+            "rotlet_ratio": row["rotlet_ratio"],
+            "sense_vs_leading": float(np.sign(row["omega_rad_s"] * th["omega_rad_s"])),
+            "reported_only": True, "time_s": row["time_s"],
+            "passed": bool(np.isfinite(row["torque_N"]) and np.isfinite(row["omega_rad_s"]))}
