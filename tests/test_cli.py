@@ -161,12 +161,12 @@ def test_run_shear_small(tmp_path):
     assert abs(ob["t_s"] - 2e-3) < 1e-12
 
 
-def test_run_shear_refuses_bending(tmp_path):
+def test_run_shear_refuses_an_elliptical_rest_shape(tmp_path):
     out = tmp_path / "shear"
     res = pcaps("run", "scenes/shear.toml", "-o", str(out),
-                "--set", "membrane.bending_modulus_J=6e-19")
+                "--set", "capsule.aspect_ratio=0.8")
     assert res.returncode == 2
-    assert "membrane.bending_modulus_J" in res.stderr
+    assert "capsule.aspect_ratio" in res.stderr
     assert not out.exists()
 
 

@@ -73,6 +73,7 @@ class ShearSetup:
     reference_radius: float | None = None   #: stress-free radius (default a0)
     law: str = "hooke"
     viscosity_ratio: float = 1.0     #: lambda = mu_in / mu_out (mu_out = 1)
+    bending_modulus: float = 0.0     #: Eb / (mu k a0^3); h0 = the initial curvature
     interface_cells: int = 48        #: curve elements around the capsule
     layer: float = 0.3               #: thickness resolved at the interface size
     bulk_size: float = 1.0
@@ -175,6 +176,9 @@ class ShearProblem:
         self._attach(mesh or shear_mesh(setup))
         rel = self.interface_nodes() - self.center
         self.labels = np.arctan2(rel[:, 1], rel[:, 0])      # material angle Theta
+        #: reference curvature h0 per node (the initial curvature; material, (3.9))
+        self.h0 = self._node_average(self.bending.curvature_nodes()) \
+            if self.bending is not None else None
         #: material index of each interface node (a permutation; remeshing renumbers
         #: the nodes, the material index stays): the node order of PETSc TS states
         self.material = np.arange(len(self.labels))
@@ -198,6 +202,8 @@ class ShearProblem:
             mesh, {labels.INNER: setup.viscosity_ratio}, default=1.0)
         self.cu = fa.CurveIntegrator(lay, 10)
         self.gi = fa.CellIntegrator(mesh.geometry_layout, 8)
+        self.bending = (mb.BendingLoad(mesh, self.cu) if setup.bending_modulus > 0
+                        else None)
         udof = self.cu.dofmap("u")
         self._coo = fa.CooMatrix(lay, [(u.cell_global, u.cell_global),
                                        (u.cell_global, p.cell_global),
@@ -242,6 +248,7 @@ class ShearProblem:
         """
         old_nodes = self.interface_nodes()
         per_node = {"labels": self.labels, "_previous": self._previous,
+                    "h0": getattr(self, "h0", None),
                     "node_velocity": getattr(self, "node_velocity", None),
                     "material": getattr(self, "material", None)}
         self._attach(membrane_mesh(self.setup, self.center, self.membrane_elements()))
@@ -252,6 +259,32 @@ class ShearProblem:
         self._remesh_map = match
         self.remeshes += 1
         return self.motion.last_quality
+
+    def _node_average(self, per_element: np.ndarray) -> np.ndarray:
+        """Per-node values from per-element nodal values (ne, 4), averaged where shared."""
+        total = np.zeros(len(self._node_ids))
+        count = np.zeros(len(self._node_ids))
+        np.add.at(total, self._edge_nodes.ravel(), per_element.ravel())
+        np.add.at(count, self._edge_nodes.ravel(), 1.0)
+        return total / count
+
+    def membrane_force(self, field: str = "u") -> tuple[np.ndarray, np.ndarray]:
+        """Element load vectors of (3.6) on the current curve and the tension tangent.
+
+        Returns the load (tension (2.14) and, with ``Eb > 0``, the bending moment
+        (2.13)/(2.16)) and the tangent tensor of the tension at the curve points.
+        """
+        cu = self.cu
+        jc = self.stretch()
+        _, _, tangent = cu.geometry()
+        tau = mb.tension(self.setup.law, jc, self.es)
+        mtens = mb.tension_tangent_tensor(self.setup.law, jc, self.es, tangent)
+        load = mb.membrane_load(cu, field, tau)
+        if self.bending is not None:
+            load = load + self.bending.load(field, self.h0[self._edge_nodes],
+                                            self.setup.bending_modulus)
+        self.last = {"max_abs_J_minus_1": float(np.abs(jc - 1).max())}
+        return load, mtens
 
     def _match_nodes(self, old_nodes: np.ndarray) -> np.ndarray:
         """Index of the old node at each current interface node (they must coincide)."""
@@ -282,6 +315,8 @@ class ShearProblem:
         out = {"elements": self.membrane_elements(),
                "labels": self.membrane_elements(self.labels),
                "time": self.time, "steps": self.steps, "remeshes": self.remeshes}
+        if self.h0 is not None:
+            out["h0"] = self.membrane_elements(self.h0)
         if self._previous is not None:
             out["previous"] = self.membrane_elements(self._previous)
             out["previous_dt"] = self._previous_dt
@@ -297,6 +332,8 @@ class ShearProblem:
         match = pb._match_nodes(_unique_rows(flat))
         first = _first_index(flat, _unique_rows(flat))
         pb.labels = np.asarray(state["labels"], float).reshape(-1)[first][match]
+        if "h0" in state:
+            pb.h0 = np.asarray(state["h0"], float).reshape(-1)[first][match]
         if "previous" in state:
             pb._previous = np.asarray(state["previous"], float).reshape(-1, 2)[first][match]
             pb._previous_dt = float(state["previous_dt"])
@@ -337,15 +374,11 @@ class ShearProblem:
         none: zero).  Returns the local array.
         """
         lay, ci, cu = self.layout, self.ci, self.cu
-        jc = self.stretch()
-        _, _, tangent = cu.geometry()
-        tau = mb.tension(self.setup.law, jc, self.es)
-        mtens = mb.tension_tangent_tensor(self.setup.law, jc, self.es, tangent)
+        load, mtens = self.membrane_force()
         mat = self._coo.assemble([ci.matrix(fa.SYMGRAD, "u", "u", self.viscosity),
                                   ci.matrix(fa.GRAD, "u", "p"), ci.matrix(fa.DIV, "p", "u"),
                                   ci.matrix(fa.MASS, "p", "p", 0.0),
                                   mb.curve_tensor_stiffness(cu, "u", dt * mtens)])
-        load = mb.membrane_load(cu, "u", tau)
         if offset is not None:
             kmat = mb.curve_tensor_stiffness(cu, "u", mtens)
             n = kmat.shape[1]
@@ -360,7 +393,6 @@ class ShearProblem:
             self._ksp.setOperators(mat)
         x = lay.create_vec()
         fa.solve(self._ksp, rhs, x)
-        self.last = {"max_abs_J_minus_1": float(np.abs(jc - 1).max())}
         return lay.global_to_local(x)
 
     # -- node motion --------------------------------------------------------------------
@@ -515,6 +547,9 @@ class ShearProblem:
         jc = self.stretch()
         out["perimeter"] = observables.perimeter(cg)
         out["energy_elastic"] = observables.elastic_energy(cg, jc, self.es, self.setup.law)
+        out["energy_bending"] = (self.bending.energy(self.h0[self._edge_nodes],
+                                                     self.setup.bending_modulus)
+                                 if self.bending is not None else 0.0)
         out["max_abs_J_minus_1"] = float(np.abs(jc - 1).max())
         out["omega_tt"] = self.tank_treading_rate(np.asarray(out["centroid"]))
         out["t"] = self.time

@@ -15,11 +15,12 @@ the rows so far) is written every tenth of the run and at its end; ``pcaps run S
 OUTDIR --resume`` continues from it (a new mesh around the saved membrane, see
 :meth:`ShearProblem.restore`; the BDF start again), also to a later ``time.end_s``.
 
-The inner and outer viscosities may differ (``lambda = mu_in / mu_out``).  What this
-runner refuses (a clear SceneError before any work): a bending modulus ``Eb > 0``, an
-elliptical rest shape, an off-centre capsule, a rectangular box, a shear rate of zero
-and more than one MPI rank -- the membrane bookkeeping is serial (issue 5 has these as
-open items).
+The inner and outer viscosities may differ (``lambda = mu_in / mu_out``), and a bending
+modulus ``Eb > 0`` adds the Helfrich moment (2.16) with ``h0`` the initial curvature
+(Newton-Krylov, see :mod:`pcaps.timestepper`).  What this runner refuses (a clear
+SceneError before any work): an elliptical rest shape, an off-centre capsule, a
+rectangular box, a shear rate of zero and more than one MPI rank -- the membrane
+bookkeeping is serial (issue 5 has these as open items).
 """
 
 from __future__ import annotations
@@ -45,9 +46,6 @@ def check_shear_scene(scene, ranks: int = 1) -> None:
     from pcaps.scene import SceneError
 
     errors = []
-    if scene["membrane.bending_modulus_J"] != 0.0:
-        errors.append("membrane.bending_modulus_J must be 0 for the shear runner "
-                      "(bending is not implemented yet)")
     if scene["capsule.aspect_ratio"] != 1.0:
         errors.append("capsule.aspect_ratio must be 1 (circular rest shape) for the shear "
                       "runner")
@@ -79,6 +77,8 @@ def setup_from_scene(scene) -> tuple[ShearSetup, dict]:
     law = "hooke" if scene["membrane.law"] == "hooke" else "neo-hookean"
     setup = ShearSetup(capillary=mu * k * a0 / es, box=scene.derived["Lx_m"] / a0,
                        law=law, viscosity_ratio=scene["fluid.inner.viscosity_Pa_s"] / mu,
+                       bending_modulus=scene["membrane.bending_modulus_J"]
+                       / (mu * k * a0**3),
                        interface_cells=int(round(2 * np.pi * a0
                                                  / scene["mesh.interface_size_m"])),
                        layer=scene["mesh.interface_layer_m"] / a0,
@@ -214,7 +214,8 @@ def _row(ob: dict, info: dict, a0: float, k: float, energy_scale: float,
             "omega_tt_rad_s": ob["omega_tt"] * k, "area_m2": ob["area"] * a0**2,
             "perimeter_m": ob["perimeter"] * a0,
             "energy_elastic_J": ob["energy_elastic"] * energy_scale,
-            "energy_bending_J": 0.0, "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
+            "energy_bending_J": ob["energy_bending"] * energy_scale,
+            "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
             "newton_iterations": info.get("newton_iterations", 0),
             "linear_iterations": info.get("linear_iterations", 0),
             "remeshed": int(info.get("remeshed", 0)),

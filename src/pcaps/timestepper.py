@@ -102,7 +102,16 @@ class MembraneTS:
         snes.setType("newtonls")
         snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=12)
         ksp = snes.getKSP()
-        ksp.setType("preonly")
+        if pb.bending is not None:
+            # the bending load (2.13)/(2.16) is not in the assembled Jacobian: Newton-Krylov
+            # with finite-difference products of the residual (a frozen-operator Stokes
+            # solve each), preconditioned by the exact inverse of the tension Jacobian
+            if not opts.hasName("snes_mf_operator"):
+                opts.setValue("snes_mf_operator", True)
+            ksp.setType("gmres")
+            ksp.setTolerances(rtol=1e-8, max_it=200)
+        else:
+            ksp.setType("preonly")
         pc = ksp.getPC()
         pc.setType("python")
         pc.setPythonContext(_ExactInverse(self))
@@ -137,14 +146,10 @@ class MembraneTS:
     def _membrane_terms(self):
         """Load element vectors and tangent element matrices on the current curve."""
         pb = self.pb
-        jc = pb.stretch()
-        _, _, tangent = pb.cu.geometry()
-        tau = mb.tension(pb.setup.law, jc, pb.es)
-        mtens = mb.tension_tangent_tensor(pb.setup.law, jc, pb.es, tangent)
+        load, mtens = pb.membrane_force()
         kmat = mb.curve_tensor_stiffness(pb.cu, "u", mtens)
         m = int(np.sqrt(kmat.shape[1]))
-        pb.last = {"max_abs_J_minus_1": float(np.abs(jc - 1).max())}
-        return mb.membrane_load(pb.cu, "u", tau), kmat.reshape(-1, m, m), mtens
+        return load, kmat.reshape(-1, m, m), mtens
 
     def _trace(self, x: PETSc.Vec) -> np.ndarray:
         """Velocity at the membrane nodes of a global Stokes vector (nn, 2)."""
@@ -233,6 +238,7 @@ class MembraneTS:
             self._ksp_j = fa.direct_solver(m, "membrane_ts_jacobian_", pb.mesh.comm)
         else:
             self._ksp_j.setOperators(m)
+        jmat.assemble()          # with -snes_mf_operator: sets the base of the MFFD operator
 
     def _poststep(self, ts) -> None:
         """Move (or remesh) the mesh to the accepted membrane, record, adapt the start."""

@@ -266,3 +266,76 @@ def curve_tensor_stiffness(integrator: fa.CurveIntegrator, field: str,
     mat = np.einsum("eq,qa,qb,eqij->eaibj", w, dph, dph, np.asarray(tensor_q))
     n = dph.shape[1] * 2
     return np.ascontiguousarray(mat.reshape(mat.shape[0], n * n))
+
+
+class BendingLoad:
+    """Bending part of the membrane load of (3.6), ``-int_C d_l m (n . d_l v) dl`` (serial).
+
+    ``m = Eb (h - h0)`` (2.16), the signed curvature ``h`` from the weak curvature vector
+    (3.8) (:class:`CurvatureSolver`), ``m`` projected onto a P3 curve field so that
+    ``d_l m`` exists (:class:`CurveProjection`): the moment form (2.13) of the paper
+    (``n (x) grad_c m`` under the curve divergence, integrated by parts).  ``h0`` is a
+    material field given by its P3 nodal values per curve element, shape (ne, 4) (with
+    Lagrangian membrane nodes it is fixed per node, (3.9) exactly).
+
+    Parameters
+    ----------
+    mesh : pcaps.mesh.plex.Mesh
+        The mesh whose interface is the membrane (its current geometry is used).
+    integrator : CurveIntegrator
+        The integrator of the velocity layout (the load is assembled with it).
+    """
+
+    def __init__(self, mesh, integrator: fa.CurveIntegrator):
+        from pcaps.fem.space import FieldSpec, Layout
+
+        self.layout = Layout(mesh, [FieldSpec("h", 3, 2, support="interface"),
+                                    FieldSpec("m", 3, 1, support="interface")])
+        self.target = integrator
+        self.curvature = CurvatureSolver(self.layout, "h", prefix="membrane_bending_h_")
+        self.projection = CurveProjection(self.layout, "m", prefix="membrane_bending_m_")
+
+    def curvature_nodes(self) -> np.ndarray:
+        """Signed curvature ``h . n`` of the current curve at the P3 nodes per element."""
+        from pcaps.fem.element import LagrangeLine
+
+        self.curvature._assemble()
+        local = self.curvature.solve()
+        ci = self.curvature.integrator
+        nodal = self.layout.fields["h"].edge_values(local)[ci.owned]        # (ne, 4, 2)
+        dx = np.einsum("mn,end->emd", LagrangeLine(self.layout.mesh.order)
+                       .tabulate_derivatives(LagrangeLine(3).nodes), ci.coords)
+        normal = outward_normal(dx / np.linalg.norm(dx, axis=2)[..., None])
+        return np.sum(nodal * normal, axis=-1)
+
+    def _at(self, integrator: fa.CurveIntegrator, nodes: np.ndarray) -> np.ndarray:
+        ph, _ = integrator.tabulation(3)
+        return np.einsum("qa,ea->eq", ph, nodes)
+
+    def moment_nodes(self, h0_nodes: np.ndarray, bending_modulus: float) -> np.ndarray:
+        """Nodal values per element of the P3 moment ``m = Eb (h - h0)`` (ne, 4)."""
+        tq = self.projection.integrator
+        m_q = bending_modulus * self._at(tq, self.curvature_nodes() - h0_nodes)
+        self.projection.assemble()
+        local = self.projection.project(m_q)
+        return self.layout.fields["m"].edge_values(local)[tq.owned][..., 0]
+
+    def load(self, field: str, h0_nodes: np.ndarray, bending_modulus: float) -> np.ndarray:
+        """Element vectors of ``-int_C d_l m (n . d_l v) dl`` on ``field`` (ne, 2n)."""
+        ci = self.target
+        m_nodes = self.moment_nodes(h0_nodes, bending_modulus)          # (ne, 4)
+        _, dph_m = ci.tabulation(3)
+        dm = np.einsum("qa,ea->eq", dph_m, m_nodes)                     # dm/dxi
+        dx = np.einsum("qn,end->eqd", ci.dphig, ci.coords)
+        speed = np.linalg.norm(dx, axis=2)
+        normal = outward_normal(dx / speed[..., None])
+        fld = ci.layout.fields[field]
+        _, dph = ci.tabulation(fld.degree)
+        vec = -np.einsum("q,eq,qa,eqi->eai", ci.weights, dm / speed, dph, normal)
+        return np.ascontiguousarray(vec.reshape(vec.shape[0], -1))
+
+    def energy(self, h0_nodes: np.ndarray, bending_modulus: float) -> float:
+        """Bending energy ``Eb/2 int_C (h - h0)^2 dl`` (appendix A) (collective)."""
+        ci = self.target
+        diff = self._at(ci, self.curvature_nodes() - h0_nodes)
+        return 0.5 * bending_modulus * ci.integrate(diff**2)
