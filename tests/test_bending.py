@@ -8,7 +8,9 @@ Serial (COMM_SELF).  Measured on the 2-core dev VM:
 * the linearly implicit step, with the bending load explicit, is stable at dt = 2e-4
   and folds the mesh at dt = 2e-3 (an explicit bending limit ~ mu h^3 / Eb); PETSc TS
   with Newton-Krylov (``-snes_mf_operator``, the tension Jacobian's exact inverse as
-  preconditioner) is stable at dt = 2e-3 and 2e-2 with the energy still decreasing.
+  preconditioner) is stable at dt = 2e-3 and 2e-2 with the energy still decreasing;
+* with the paper's Eb in the shear scene, steps of 1e-3 s and 1e-4 s are both stable
+  (GMRES restart 300, the element-wise bending stiffness added to the preconditioner).
 """
 
 import numpy as np
@@ -68,3 +70,22 @@ def test_newton_krylov_steps_past_the_explicit_limit(dt):
     assert pb.time == pytest.approx(5 * dt, abs=1e-12)
     assert np.all(np.diff(energy) < 0)
     assert energy[-1] < energy[0]
+
+
+def test_paper_bending_modulus_at_one_millisecond_steps():
+    """Shear scene (Ca = 0.05) with the paper's Eb: k dt = 0.109 (dt = 1e-3 s) is stable.
+
+    Measured: no retried step, 2-3 Newton and ~150 GMRES iterations per step; D(k t =
+    1.09) = 0.3428 against 0.3429 with dt = 1e-4 s (150 s for those 104 steps).
+    """
+    k, mu, a0 = 108.73504893077205, 0.89e-3, 3.1e-6
+    eb = 6e-19 / (mu * k * a0**3)                       # 0.208 in units mu k a0^3
+    pb = ShearProblem(ShearSetup(capillary=0.05, box=16.0, bulk_size=2.0,
+                                 interface_cells=32, bending_modulus=eb))
+    dt = 1e-3 * k
+    mts = MembraneTS(pb, dt)
+    recs = mts.solve(4 * dt)
+    assert mts.ts.getStepRejections() == 0
+    assert pb.time == pytest.approx(4 * dt, abs=1e-12)
+    assert 0.1 < pb.observables()["D"] < 0.3
+    assert max(r["newton_iterations"] for r in recs) <= 4

@@ -109,7 +109,8 @@ class MembraneTS:
             if not opts.hasName("snes_mf_operator"):
                 opts.setValue("snes_mf_operator", True)
             ksp.setType("gmres")
-            ksp.setTolerances(rtol=1e-8, max_it=200)
+            ksp.setGMRESRestart(300)
+            ksp.setTolerances(rtol=1e-8, max_it=300)
         else:
             ksp.setType("preonly")
         pc = ksp.getPC()
@@ -226,7 +227,10 @@ class MembraneTS:
         self._shift = float(shift)
         with self._membrane_at(self._nodes(x)):
             _, kmat, mtens = self._membrane_terms()
-            curve = mb.curve_tensor_stiffness(pb.cu, "u", mtens / self._shift)
+            if pb.bending is not None:
+                # approximate bending stiffness: preconditions the Newton-Krylov step
+                kmat = kmat + pb.bending.tangent("u", pb.setup.bending_modulus)
+            curve = kmat.reshape(len(kmat), -1) / self._shift
         self._kmat = kmat
         # the problem's COO matrix (A was copied out of it in the pre-step)
         m = pb._coo.assemble(self._stokes + [curve])

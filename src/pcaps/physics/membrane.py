@@ -25,6 +25,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from pcaps.fem import assemble as fa
+from pcaps.fem.element import LagrangeLine
 
 
 def tension(law: str, stretch: np.ndarray, shear_modulus: float) -> np.ndarray:
@@ -333,6 +334,30 @@ class BendingLoad:
         _, dph = ci.tabulation(fld.degree)
         vec = -np.einsum("q,eq,qa,eqi->eai", ci.weights, dm / speed, dph, normal)
         return np.ascontiguousarray(vec.reshape(vec.shape[0], -1))
+
+    def tangent(self, field: str, bending_modulus: float) -> np.ndarray:
+        """Approximate bending stiffness ``int_C Eb (n . d_ss u)(n . d_ss v) dl`` (ne, n, n).
+
+        The leading (fourth-order) part of the linearized bending load, element by
+        element (the second derivatives of the C0 curve field are broken at the
+        vertices, and the variation of the metric is dropped): a preconditioner for the
+        Newton-Krylov step, not the exact tangent.
+        """
+        ci = self.target
+        fld = ci.layout.fields[field]
+        line = LagrangeLine(fld.degree)
+        # second reference derivatives of the Lagrange basis (exact polynomial fit)
+        coef = np.linalg.solve(np.vander(line.nodes, fld.degree + 1),
+                               np.eye(fld.degree + 1))            # columns: basis coeffs
+        d2 = np.stack([np.polyval(np.polyder(coef[:, a], 2), ci.points)
+                       for a in range(fld.degree + 1)], axis=1)     # (nq, n)
+        dx = np.einsum("qn,end->eqd", ci.dphig, ci.coords)
+        speed = np.linalg.norm(dx, axis=2)
+        normal = outward_normal(dx / speed[..., None])
+        w = bending_modulus * ci.weights[None, :] / speed**3
+        mat = np.einsum("eq,qa,qb,eqi,eqj->eaibj", w, d2, d2, normal, normal)
+        n = 2 * (fld.degree + 1)
+        return np.ascontiguousarray(mat.reshape(mat.shape[0], n, n))
 
     def energy(self, h0_nodes: np.ndarray, bending_modulus: float) -> float:
         """Bending energy ``Eb/2 int_C (h - h0)^2 dl`` (appendix A) (collective)."""
