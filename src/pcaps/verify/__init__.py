@@ -43,37 +43,18 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
     return case
 
 
-STUDIES = ("fem", "acoustics", "streaming", "rigid", "shear", "rayleigh", "membrane")
+#: Verification studies by name, and the module whose ``run(comm, quick)`` runs each.
+STUDIES = {"fem": "pcaps.verify.fem", "acoustics": "pcaps.verify.acoustics",
+           "streaming": "pcaps.verify.streaming", "rigid": "pcaps.verify.streaming_scene",
+           "rayleigh": "pcaps.verify.rayleigh", "membrane": "pcaps.verify.membrane",
+           "shear": "pcaps.verify.shear"}
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
     """Run the verification study ``name`` (collective) and return its cases."""
-    if name == "fem":
-        from pcaps.verify.fem import run
+    import importlib
 
-        return run(comm=comm, quick=quick)
-    if name == "acoustics":
-        from pcaps.verify.acoustics import run as run_acoustics
-
-        return run_acoustics(comm=comm, quick=quick)
-    if name == "streaming":
-        from pcaps.verify.streaming import run as run_streaming
-
-        return run_streaming(comm=comm, quick=quick)
-    if name == "rigid":
-        from pcaps.verify.streaming_scene import run as run_rigid
-
-        return run_rigid(comm=comm, quick=quick)
-    if name == "rayleigh":
-        from pcaps.verify.rayleigh import run as run_rayleigh
-
-        return run_rayleigh(comm=comm, quick=quick)
-    if name == "membrane":
-        from pcaps.verify.membrane import run as run_membrane
-
-        return run_membrane(comm=comm, quick=quick)
-    if name == "shear":
-        from pcaps.verify.shear import run as run_shear
-
-        return run_shear(comm=comm, quick=quick)
-    raise KeyError(f"unknown verification study '{name}'; available: {', '.join(STUDIES)}")
+    if name not in STUDIES:
+        raise KeyError(f"unknown verification study '{name}'; available: "
+                       f"{', '.join(STUDIES)}")
+    return importlib.import_module(STUDIES[name]).run(comm=comm, quick=quick)
