@@ -134,25 +134,6 @@ def membrane_mesh(setup: ShearSetup, center, elements: np.ndarray) -> Mesh:
     return shear_mesh(setup, interface=poly, curve=NodalCurve(elements))
 
 
-def _unique_rows(points: np.ndarray) -> np.ndarray:
-    """Points with duplicates (shared element ends, to round-off) removed, in first order."""
-    return points[_first_index(points, None)]
-
-
-def _first_index(points: np.ndarray, unique: np.ndarray | None) -> np.ndarray:
-    """Index of the first occurrence of each distinct point (of ``unique`` if given)."""
-    scale = np.abs(points).max()
-    keep: list[int] = []
-    for i, p in enumerate(points):
-        if not keep or np.min(np.linalg.norm(points[keep] - p, axis=1)) > 1e-12 * scale:
-            keep.append(i)
-    idx = np.array(keep)
-    if unique is None:
-        return idx
-    d = np.linalg.norm(unique[:, None] - points[idx][None], axis=2)
-    return idx[np.argmin(d, axis=1)]
-
-
 class ShearProblem:
     """State and one time step of the capsule in shear (serial, collective on COMM_SELF).
 
@@ -286,14 +267,18 @@ class ShearProblem:
         self.last = {"max_abs_J_minus_1": float(np.abs(jc - 1).max())}
         return load, mtens
 
-    def _match_nodes(self, old_nodes: np.ndarray) -> np.ndarray:
-        """Index of the old node at each current interface node (they must coincide)."""
+    def _match_nodes(self, old_nodes: np.ndarray, one_to_one: bool = True) -> np.ndarray:
+        """Index of the old node at each current interface node (they must coincide).
+
+        With ``one_to_one = False`` the old points may repeat (element nodes, shared
+        vertices listed twice): any copy of a node is taken.
+        """
         new_nodes = self.interface_nodes()
         dist = np.linalg.norm(new_nodes[:, None] - old_nodes[None], axis=2)
         match = np.argmin(dist, axis=1)
         gap = float(dist[np.arange(len(match)), match].max())
-        if len(np.unique(match)) != len(match) or len(match) != len(old_nodes) \
-                or gap > 1e-9 * self.setup.radius:
+        bijective = len(np.unique(match)) == len(match) == len(old_nodes)
+        if (one_to_one and not bijective) or gap > 1e-9 * self.setup.radius:
             raise RuntimeError(f"the new mesh changed the membrane nodes (gap {gap:.3g})")
         return match
 
@@ -328,14 +313,12 @@ class ShearProblem:
         center = np.array([0.5 * setup.box, 0.5 * setup.box])
         elements = np.asarray(state["elements"], float)
         pb = cls(setup, membrane_mesh(setup, center, elements))
-        flat = elements.reshape(-1, 2)
-        match = pb._match_nodes(_unique_rows(flat))
-        first = _first_index(flat, _unique_rows(flat))
-        pb.labels = np.asarray(state["labels"], float).reshape(-1)[first][match]
+        match = pb._match_nodes(elements.reshape(-1, 2), one_to_one=False)
+        pb.labels = np.asarray(state["labels"], float).reshape(-1)[match]
         if "h0" in state:
-            pb.h0 = np.asarray(state["h0"], float).reshape(-1)[first][match]
+            pb.h0 = np.asarray(state["h0"], float).reshape(-1)[match]
         if "previous" in state:
-            pb._previous = np.asarray(state["previous"], float).reshape(-1, 2)[first][match]
+            pb._previous = np.asarray(state["previous"], float).reshape(-1, 2)[match]
             pb._previous_dt = float(state["previous_dt"])
         pb.time, pb.steps = float(state["time"]), int(state["steps"])
         pb.remeshes = int(state["remeshes"])
