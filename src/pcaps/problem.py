@@ -27,6 +27,23 @@ well spaced; the bulk mesh is twisted by the rotation, and is remeshed
 (:meth:`ShearProblem.remesh`) whenever its quality falls below ``remesh_below``: the new
 mesh keeps the membrane elements node by node, so the membrane state carries over exactly.
 
+``"ale"``: Lagrange-remap ALE on the curve (DESIGN.md 1.4).  Each step is the
+Lagrangian step above followed by a remap (:meth:`ShearProblem._remap_ale`): the nodes
+slide along the new curve to equal arc-length spacing, anchored in the laboratory frame,
+and the material fields at the nodes (labels ``Theta``, so ``J_c``; ``h0``; the BDF2
+history; the node velocity) are transported with the relative velocity ``(v - w) . t``
+by the P3 Galerkin/SUPG transport of :mod:`pcaps.physics.curve_ale` (two-stage Gauss in
+pseudo-time).  The remap is a reparametrization: the uniform normal offset that undoes
+the O(h^4) area change of re-interpolating the curve is the only geometric correction.
+In steady tank-treading the nodes stand still while the material slides through them,
+so the bulk mesh is not twisted: at Ca = 0.05, W = 8, k dt = 0.05 to k t = 6 the
+Lagrangian run remeshes 7 times, the ALE run never, and D, theta, omega_tt agree to
+1e-4.  (A first variant that integrated the ALE equations within the linearly implicit
+step -- nodes with ``w = (v . n) n + w_t t`` and the labels transported with the step --
+was unstable at k t ~ 2: its membrane load is implicit only along the Lagrangian
+displacement, and the transported labels then feed the stiff intra-element ``J_c`` mode
+back explicitly.  The Lagrange-remap split keeps the implicit step exactly Lagrangian.)
+
 ``"rays"`` (the first slice, kept for comparison): after a Lagrangian move each node is
 slid back along the moved curve to the ray from ``c`` through its initial position and
 takes the label interpolated (P3) there (a semi-Lagrangian remap of the material state,
@@ -59,6 +76,13 @@ from pcaps.mesh import labels
 from pcaps.mesh.curve import EllipseCurve
 from pcaps.mesh.plex import Mesh
 from pcaps.physics import membrane as mb
+from pcaps.physics.curve_ale import (
+    CurveTransport,
+    enclosed_area,
+    equidistribute,
+    node_arclength,
+    slide,
+)
 from pcaps.physics.meshmotion import MeshMotion, MeshQualityError
 
 
@@ -81,8 +105,8 @@ class ShearSetup:
     min_scaled_jacobian: float = 0.1   #: the quality monitor stops below this
     remesh_below: float = 0.3          #: remesh when the mesh quality falls below this
     remesh: bool = True                #: False: stop with MeshQualityError instead
-    interface_motion: str = "lagrangian"   #: "lagrangian" (material nodes) or "rays"
-    scheme: str = "bdf2"               #: "bdf2" or "euler" (Lagrangian motion)
+    interface_motion: str = "lagrangian"   #: "lagrangian" (material nodes), "ale", "rays"
+    scheme: str = "bdf2"               #: "bdf2" or "euler" (Lagrangian and ALE motion)
 
     @property
     def shear_modulus(self) -> float:
@@ -217,6 +241,15 @@ class ShearProblem:
         self._prev = np.array([by_end[int(n)] for n in start])
         rel = self.interface_nodes() - self.center
         self._ray = rel / np.linalg.norm(rel, axis=1)[:, None]
+        # traversal: the elements in order around the curve, each node's position 0..N-1
+        order = [0]
+        for _ in range(ne - 1):
+            order.append(int(self._next[order[-1]]))
+        self._order = np.array(order)
+        self._traversal = np.zeros(nn)
+        for k, e in enumerate(self._order):
+            self._traversal[self._edge_nodes[e, [0, 2, 3]]] = 3 * k + np.arange(3)
+        self.transport = CurveTransport(self._edge_nodes)
 
     def remesh(self) -> dict:
         """Mesh the box anew around the current membrane; keep the membrane state.
@@ -288,11 +321,8 @@ class ShearProblem:
         Returns shape (ne, 4, ...) with consecutive elements in order around the
         membrane, node order start, end, interior (as :class:`NodalCurve` expects).
         """
-        order = [0]
-        for _ in range(len(self._next) - 1):
-            order.append(int(self._next[order[-1]]))
         values = self.interface_nodes() if values is None else values
-        return values[self._edge_nodes[order]]
+        return values[self._edge_nodes[self._order]]
 
     # -- checkpoints --------------------------------------------------------------------
     def state(self) -> dict:
@@ -410,8 +440,11 @@ class ShearProblem:
         new_lab = np.einsum("na,na->n", phi, lab_e[e])
         return new_pos, new_lab
 
-    def _node_normals(self) -> np.ndarray:
-        """Outward unit normals at the interface nodes (averaged at the vertices)."""
+    def _node_frame(self) -> tuple[np.ndarray, np.ndarray]:
+        """Return unit tangents and outward normals at the interface nodes, (nn, 2) each.
+
+        At the vertices the tangents of the two elements are averaged.
+        """
         line = LagrangeLine(3)
         pos_e = self.interface_nodes()[self._edge_nodes]
         dx = np.einsum("ma,ead->emd", line.tabulate_derivatives(line.nodes), pos_e)
@@ -419,7 +452,7 @@ class ShearProblem:
         tan = np.zeros((len(self._node_ids), 2))
         np.add.at(tan, self._edge_nodes.ravel(), dx.reshape(-1, 2))
         tan /= np.linalg.norm(tan, axis=1)[:, None]
-        return mb.outward_normal(tan)
+        return tan, mb.outward_normal(tan)
 
     def step(self, dt: float) -> dict:
         """Advance by ``dt``; returns step information.
@@ -429,7 +462,7 @@ class ShearProblem:
         the nodes slid back to their rays (module docstring).
         """
         self.steps += 1
-        if self.setup.interface_motion == "lagrangian":
+        if self.setup.interface_motion in ("lagrangian", "ale"):
             return self._step_lagrangian(dt)
         loc = self.solve_flow(dt)
         u_e = self.layout.fields["u"].edge_values(loc)           # (ne, 4, 2)
@@ -439,7 +472,7 @@ class ShearProblem:
         moved = x_now + dt * vel
         _, new_lab = self._slide_back(moved, self.labels)
         # positions: along the ray with the normal fluid velocity (u . n) / (n . ray)
-        normal = self._node_normals()
+        _, normal = self._node_frame()
         un = np.einsum("nd,nd->n", vel, normal)
         # in polar form about c the enclosed area is int r^2/2 dphi: update r^2/2 with
         # the rate r v_r = r (u . n) / (n . ray), so that the area changes only through
@@ -451,7 +484,7 @@ class ShearProblem:
         if np.any(r2 <= 0):
             raise RuntimeError("membrane node crossed the capsule centre")
         new_pos = self.center + np.sqrt(r2)[:, None] * self._ray
-        return self._finish_step(dt, loc, vel, new_pos, new_lab)
+        return self._finish_step(dt, loc, vel, new_pos, {"labels": new_lab})
 
     def _step_lagrangian(self, dt: float) -> dict:
         """One linearly implicit BDF2 (or Euler) step of the Lagrangian membrane nodes.
@@ -475,6 +508,8 @@ class ShearProblem:
         info = {}
         for h in steps:
             info = self._substep(h)
+            if self.setup.interface_motion == "ale":
+                self._remap_ale()
         return info
 
     def _substep(self, dt: float) -> dict:
@@ -496,10 +531,70 @@ class ShearProblem:
         if prev is not None:
             self.motion.move(x_now[self._edge_nodes], check=False)
         self._previous, self._previous_dt = x_now, dt
-        return self._finish_step(dt, loc, vel, new_pos, self.labels)
+        return self._finish_step(dt, loc, vel, new_pos, {"labels": self.labels})
 
-    def _finish_step(self, dt, loc, vel, new_pos, new_lab) -> dict:
-        """Move the mesh to the new membrane nodes (remeshing if needed), advance time."""
+    def _remap_ale(self) -> None:
+        """Remap of the Lagrange-remap ALE step: nodes back to equal arc length.
+
+        After a Lagrangian step (:meth:`_substep`) the nodes are slid along the curve to
+        equal arc-length spacing, anchored in the laboratory frame
+        (:func:`~pcaps.physics.curve_ale.equidistribute`), and the material fields at
+        the nodes -- the labels ``Theta`` (as ``Theta - alpha``, ``alpha`` the lift of
+        :mod:`~pcaps.physics.curve_ale`), ``h0``, the BDF2 history (where the material
+        point was at the previous step) and the node velocity -- are transported with the
+        relative displacement by :meth:`~pcaps.physics.curve_ale.CurveTransport.remap`.
+        """
+        edges, nn = self._edge_nodes, len(self._traversal)
+        x = self.interface_nodes()
+        tangent, _ = self._node_frame()
+        moved_t = np.einsum("nd,nd->n", x - self._previous, tangent)
+        shift = equidistribute(x[edges], self._order, edges, self._traversal, moved_t)
+        s, _ = node_arclength(x[edges], self._order, edges, nn)
+        new_pos = slide(x[edges], self._order, s + shift)
+        # the slide is a reparametrization; re-interpolating the curve through the slid
+        # nodes changes it by O(h^4) -- undo its (systematic) area change by a uniform
+        # normal offset, so that the remap leaves the enclosed area as it was
+        _, normal = self._node_frame()
+        for _ in range(2):
+            gap = enclosed_area(x[edges]) - enclosed_area(new_pos[edges])
+            perimeter = node_arclength(new_pos[edges], self._order, edges, nn)[1]
+            new_pos = new_pos + (gap / perimeter) * normal
+        alpha = 2 * np.pi * self._traversal / nn
+        psi = _wrap(self.labels - alpha)
+        at = np.argsort(self._traversal)
+        psi[at] = np.unwrap(psi[at])
+        fields = {"labels": psi[:, None], "_previous": self._previous,
+                  "node_velocity": self.node_velocity}
+        if self.h0 is not None:
+            fields["h0"] = self.h0[:, None]
+        names = list(fields)
+        values = np.concatenate([fields[k] for k in names], axis=1)
+        slope = np.zeros((len(edges), values.shape[1]))
+        slope[:, 0] = 2 * np.pi / len(edges)
+        curve = x[edges]
+        new = self.transport.remap(
+            values, lambda f: slide(curve, self._order, s + f * shift), shift, slope=slope)
+        col = 0
+        for name in names:
+            width = fields[name].shape[1]
+            part = new[:, col:col + width]
+            col += width
+            setattr(self, name, part[:, 0] if width == 1 else part)
+        self.labels = _wrap(self.labels + alpha)
+        try:
+            self.motion.move(new_pos[edges])
+        except MeshQualityError:
+            if not self.setup.remesh:
+                raise
+            self.remesh()
+            self.motion.move(new_pos[self._remesh_map][edges])
+
+    def _finish_step(self, dt, loc, vel, new_pos, new_state: dict) -> dict:
+        """Move the mesh to the new membrane nodes (remeshing if needed), advance time.
+
+        ``new_state``: per-node membrane fields at the end of the step (``labels``,
+        optionally ``h0``), set once the mesh is final.
+        """
         remeshed = 0
         self.node_velocity = vel
         try:
@@ -511,9 +606,11 @@ class ShearProblem:
             # step and move the new mesh (the node numbering changes with the mesh)
             self.remesh()
             remeshed += 1
-            new_pos, new_lab = new_pos[self._remesh_map], new_lab[self._remesh_map]
+            new_pos = new_pos[self._remesh_map]
+            new_state = {k: v[self._remesh_map] for k, v in new_state.items()}
             quality = self.motion.move(new_pos[self._edge_nodes])
-        self.labels = new_lab
+        for name, values in new_state.items():
+            setattr(self, name, values)
         if self.setup.remesh and quality["min_scaled_jacobian"] < self.setup.remesh_below:
             quality = self.remesh()
             remeshed += 1
@@ -539,15 +636,26 @@ class ShearProblem:
         return out
 
     def tank_treading_rate(self, centroid: np.ndarray) -> float:
-        """Mean angular velocity of the membrane nodes about ``centroid`` (markers).
+        """Mean angular velocity of the membrane material about ``centroid`` (markers).
 
-        With Lagrangian nodes the interface nodes are material markers; as in
-        :mod:`pcaps.reference.bim`, ``omega_tt`` is the node average of
-        ``(r x u) / |r|^2`` (NaN before the first step).
+        As in :mod:`pcaps.reference.bim`, ``omega_tt`` is the average of
+        ``(r x v) / |r|^2`` over the material points.  With Lagrangian nodes the
+        interface nodes are the markers (equally spaced in ``Theta``) and this is their
+        node average; with ALE nodes it is ``(1 / 2 pi) int (r x v) / |r|^2 dTheta``
+        along the curve (the same measure).  NaN before the first step.
         """
         vel = getattr(self, "node_velocity", None)
         if vel is None:
             return float("nan")
         r = self.interface_nodes() - centroid
-        return float(np.mean((r[:, 0] * vel[:, 1] - r[:, 1] * vel[:, 0])
-                             / np.einsum("nd,nd->n", r, r)))
+        rate = (r[:, 0] * vel[:, 1] - r[:, 1] * vel[:, 0]) / np.einsum("nd,nd->n", r, r)
+        if self.setup.interface_motion != "ale":
+            return float(np.mean(rate))
+        tr = self.transport
+        dtheta = np.einsum("qa,ea->eq", tr.dphi, self._edge_labels(self.labels))
+        rate_q = np.einsum("qa,ea->eq", tr.phi, rate[self._edge_nodes])
+        return float(np.einsum("q,eq,eq->", tr.weights, rate_q, dtheta) / (2 * np.pi))
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to ``[-pi, pi)``."""
+    return np.mod(np.asarray(angle) + np.pi, 2 * np.pi) - np.pi

@@ -255,7 +255,8 @@ class MembraneTS:
         pb.time = float(ts.getTime())
         pb.node_velocity = self._trace(self._last_solution) if hasattr(
             self, "_last_solution") else None
-        info = pb._finish_step(0.0, None, pb.node_velocity, x_new, pb.labels)
+        info = pb._finish_step(0.0, None, pb.node_velocity, x_new,
+                               {"labels": pb.labels})
         pb.time = float(ts.getTime())
         pb.steps += 1
         snes = ts.getSNES()

@@ -54,6 +54,11 @@ steps; neo-Hookean, one), and the enclosed area drifts by ``O(dt^2.7)`` over ``t
 (the time error of the Lagrangian node motion): Hooke 4.5e-6, 6.8e-7, 1.1e-7 at
 ``dt = 0.2, 0.1, 0.05``; neo-Hookean (stiffer, ``tau'(1) = 3 Es``) 1.0e-5 at 0.1.
 
+Curve ALE (:mod:`pcaps.verify.ale`): a profile carried 10 revolutions around the
+membrane through a fixed and through a sliding mesh (issue: within 1 %; measured 3e-6 and
+7e-6 at 48 elements, 100 steps per revolution), the transport's spatial rate (4.5 on
+12, 24, 48 elements) and the winding material angle after one revolution (1.1e-5 rad).
+
 The curvature cases run on ``comm``; the others use the serial ``ShearProblem``
 (``PETSc.COMM_SELF``, repeated on every rank).
 """
@@ -67,7 +72,7 @@ from pcaps.fem.space import FieldSpec, Layout
 from pcaps.mesh import labels
 from pcaps.mesh.curve import EllipseCurve
 from pcaps.physics import membrane as mb
-from pcaps.verify import comparison_case, convergence_case
+from pcaps.verify import ale, comparison_case, convergence_case
 
 CIRCLE = EllipseCurve((0.5, 0.5), 0.25, 0.25)
 ELLIPSE = EllipseCurve((0.5, 0.5), 0.3, 0.18, 0.4)
@@ -511,4 +516,5 @@ def run(comm=None, quick: bool = False) -> list[dict]:
     cases += stress_free_ellipse_cases((24, 32, 48) if quick else (32, 64, 128))
     cases += relaxation_cases((0.2, 0.1) if quick else (0.2, 0.1, 0.05),
                               2.0 if quick else 4.0)
+    cases += ale.cases(quick)                      # profile carried 10 revolutions
     return cases

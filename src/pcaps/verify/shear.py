@@ -17,6 +17,11 @@ parameter: the difference must shrink as W grows.  Cases:
 * ``shear_D_unconfined_Ca{Ca}``: the Richardson extrapolation ``W -> inf`` of D from the
   two largest boxes under that 1/W^2 law, against the reference (tolerance 0.5 %).
 
+* ``shear_ale_*_W16_Ca0.05``: the ALE membrane (``interface_motion = "ale"``, nodes
+  at equal arc length, :mod:`pcaps.physics.curve_ale`) against the Lagrangian run of
+  the same box: D to 1e-3 relative, theta to 1e-3 rad, omega_tt to 2e-3, and fewer
+  remeshings (the ALE nodes stand still in steady tank-treading).
+
 Every row records its wall time and cost per step (the 2-core dev VM numbers are in the
 closing note of issue 5).  ``quick`` runs Ca = 0.05 at W = 8, 16 only.
 """
@@ -36,19 +41,22 @@ CAPILLARY = (0.0125, 0.025, 0.05, 0.1)
 BOXES = (8.0, 16.0, 32.0)
 D_TOL = {8.0: 0.12, 16.0: 0.04, 32.0: 0.01}
 OMEGA_TOL = {8.0: 0.10, 16.0: 0.03, 32.0: 0.01}
+ALE_CAPILLARY, ALE_BOX = 0.05, 16.0       #: the case rerun with ALE membrane nodes
 
 
 def shear_row(ca: float, box: float, dt: float = 0.05, t_end: float = 8.0,
-              interface_cells: int = 48) -> dict:
+              interface_cells: int = 48, interface_motion: str = "lagrangian") -> dict:
     """Run one capsule in shear (serial) and return its final state and cost."""
     t0 = time.perf_counter()
     pb = ShearProblem(ShearSetup(capillary=ca, box=box, bulk_size=box / 8,
-                                 interface_cells=interface_cells))
+                                 interface_cells=interface_cells,
+                                 interface_motion=interface_motion))
     recs = integrate(pb, dt, t_end, every=max(1, int(round(0.5 / dt))))
     wall = time.perf_counter() - t0
     last = recs[-1]
     return {"Ca": ca, "W_over_a0": box, "dt_kt": dt, "t_end_kt": t_end,
-            "interface_cells": interface_cells, "D": last["D"], "theta_rad": last["theta"],
+            "interface_cells": interface_cells, "interface_motion": interface_motion,
+            "D": last["D"], "theta_rad": last["theta"],
             "omega_tt": last["omega_tt"], "area_drift": last["area"] / recs[0]["area"] - 1,
             "max_abs_J_minus_1": last["max_abs_J_minus_1"], "remeshes": pb.remeshes,
             "wall_s": wall, "step_s": wall / max(pb.steps, 1),
@@ -63,8 +71,9 @@ def run(comm=None, quick: bool = False) -> list[dict]:
     for ca in cas:
         ref = simulate_shear(ca, N=64)
         diffs, values = [], []
+        rows = {}
         for box in boxes:
-            row = shear_row(ca, box)
+            rows[box] = row = shear_row(ca, box)
             row.update(reference_D=ref.steady_D, reference_theta_rad=ref.steady_theta,
                        reference_omega_tt=ref.steady_omega_tt)
             diffs.append(row["D"] - ref.steady_D)
@@ -85,4 +94,20 @@ def run(comm=None, quick: bool = False) -> list[dict]:
         d_inf = (d2 * w2**2 - d1 * w1**2) / (w2**2 - w1**2)
         cases.append(comparison_case(f"shear_D_unconfined_Ca{ca:g}", d_inf, ref.steady_D,
                                      0.005, boxes=[w1, w2]))
+        if ca == ALE_CAPILLARY:
+            cases += ale_cases(ca, rows[ALE_BOX])
     return cases
+
+
+def ale_cases(ca: float, lagrangian: dict) -> list[dict]:
+    """Compare the ALE membrane (equal arc-length nodes) with the Lagrangian one."""
+    row = shear_row(ca, lagrangian["W_over_a0"], interface_motion="ale")
+    tag = f"W{lagrangian['W_over_a0']:g}_Ca{ca:g}"
+    return [comparison_case(f"shear_ale_D_{tag}", row["D"], lagrangian["D"], 1e-3, row=row),
+            comparison_case(f"shear_ale_theta_{tag}", row["theta_rad"],
+                            lagrangian["theta_rad"], 1e-3, absolute=True),
+            comparison_case(f"shear_ale_omega_tt_{tag}", row["omega_tt"],
+                            lagrangian["omega_tt"], 2e-3),
+            {"name": f"shear_ale_no_remeshing_{tag}", "remeshes": row["remeshes"],
+             "lagrangian_remeshes": lagrangian["remeshes"],
+             "passed": row["remeshes"] < lagrangian["remeshes"]}]
