@@ -140,7 +140,7 @@ def test_run_streaming_rigid_small(tmp_path):
 
 SHEAR_COLUMNS = ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
                  "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1",
-                 "newton_iterations", "linear_iterations")
+                 "newton_iterations", "linear_iterations", "dt_s")
 
 
 def test_run_shear_small(tmp_path):
@@ -196,3 +196,33 @@ def test_run_shear_resume_continues_the_run(tmp_path):
     res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--resume",
                 "--set", "time.end_s=3e-3")
     assert res.returncode == 2 and "interface_cells" in res.stderr
+
+
+def test_run_shear_adaptive_steps_and_resume(tmp_path):
+    small = ["--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
+             "--set", "mesh.bulk_size_m=4e-6", "--set", "time.adaptive=true",
+             "--set", "time.tolerance=1e-3", "--set", "output.plots=false"]
+    out = tmp_path / "a"
+    assert pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=1e-3",
+                 *small).returncode == 0
+    res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--resume",
+                "--set", "time.end_s=3e-3", *small)
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    sh, ob = summary["shear"], summary["observables"]
+    assert sh["adaptive"] is True and sh["tolerance"] == 1e-3
+    assert ob["t_s"] == pytest.approx(3e-3, abs=1e-12) and 0.1 < ob["D"] < 0.25
+    # the resumed part starts again at k dt_s = 0.054 and grows (measured 3 steps, up to
+    # k dt = 0.082; no rejection)
+    k = 108.73504893077205
+    assert sh["accepted_steps"] >= 2 and sh["rejected_steps"] >= sh["newton_failures"] >= 0
+    assert sh["min_dt_kt"] == pytest.approx(5e-4 * k, rel=1e-9)
+    assert sh["max_dt_kt"] > 1.2 * sh["min_dt_kt"]
+    # one row per accepted step, its dt_s the time since the row before
+    lines = (out / "timeseries.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    t, dt = rows[:, header.index("t_s")], rows[:, header.index("dt_s")]
+    assert dt[0] == 0.0 and t[-1] == pytest.approx(3e-3, abs=1e-12)
+    assert np.allclose(np.diff(t), dt[1:], rtol=1e-9, atol=0)
+    assert any(abs(v - 1e-3) < 1e-12 for v in t)           # the rows up to the checkpoint

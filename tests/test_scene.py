@@ -66,6 +66,8 @@ def test_defaults_are_table_1():
         "flow.shear_rate_1_s": 0.0,
         "time.end_s": 0.2,
         "time.dt_s": 1e-3,
+        "time.adaptive": False,
+        "time.tolerance": 1e-4,
         "mesh.order": 3,
         "mesh.interface_layer_cells": 2,
         "mesh.wall_layer_cells": 4,
@@ -219,6 +221,8 @@ def test_unknown_names(data, expected):
         ({"mesh": {"interface_layer_cells": 0}}, "mesh.interface_layer_cells", ">= 1"),
         ({"membrane": {"bending_modulus_J": -1.0}}, "membrane.bending_modulus_J", ">= 0"),
         ({"time": {"dt_s": 0}}, "time.dt_s", "> 0"),
+        ({"time": {"tolerance": 0}}, "time.tolerance", "> 0"),
+        ({"time": {"adaptive": "yes"}}, "time.adaptive", "true or false"),
     ],
 )
 def test_wrong_types_and_ranges(data, key, expected):

@@ -7,13 +7,21 @@ TS (:class:`~pcaps.timestepper.MembraneTS`: BDF2 by default, ``-membrane_ts_type
 for implicit Euler, Newton with the exact Jacobian, failed steps retried smaller and
 logged; the Lagrangian membrane of :class:`~pcaps.problem.ShearProblem`, remeshing when
 the mesh quality drops), and written as ``timeseries.csv`` (one row per step, SI units; 2-D
-quantities per unit length), ``summary.json`` (group ``observables``: the final values)
-and ``scene.resolved.toml``; with plots on, ``plots/shape.png`` (D and theta against
-``k t``).  The first steps are ``dt/16, dt/8, dt/4, dt/2`` (the BDF start), so the
-first rows are not on the ``dt`` grid.  ``checkpoint/state.npz`` (the membrane state and
-the rows so far) is written every tenth of the run and at its end; ``pcaps run SCENE -o
-OUTDIR --resume`` continues from it (a new mesh around the saved membrane, see
-:meth:`ShearProblem.restore`; the BDF start again), also to a later ``time.end_s``.
+quantities per unit length; ``dt_s`` is the step that ended at the row), ``summary.json``
+(group ``observables``: the final values; group ``shear``: the run, with its accepted
+and rejected steps and smallest and largest ``k dt``) and ``scene.resolved.toml``; with
+plots on, ``plots/shape.png`` (D and theta against ``k t``).
+
+Fixed steps (default): the first steps are ``dt/16, dt/8, dt/4, dt/2`` (the BDF
+start), so the first rows are not on the ``dt`` grid.  With ``time.adaptive = true``
+the steps are error-controlled (TSAdapt basic on the BDF error estimate, local error
+``time.tolerance`` on the node positions in units of ``a0``; ``time.dt_s`` is the first
+step, ``k dt`` stays within [1e-6, max(0.5, k dt_s)]); steps whose error estimate is
+above tolerance are rejected, retried smaller and logged like failed Newton solves.
+``checkpoint/state.npz`` (the membrane state and the rows so far) is written every tenth
+of the run and at its end; ``pcaps run SCENE -o OUTDIR --resume`` continues from it (a
+new mesh around the saved membrane, see :meth:`ShearProblem.restore`; the BDF start
+again, from ``time.dt_s``), also to a later ``time.end_s``.
 
 The inner and outer viscosities may differ (``lambda = mu_in / mu_out``), and a bending
 modulus ``Eb > 0`` adds the Helfrich moment (2.16) with ``h0`` the initial curvature
@@ -158,7 +166,7 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
         rows = [_row(pb.observables(), {}, a0, k, energy_scale, 0.0)]
     t_end = scene["time.end_s"] * k
     t_first, wall0 = pb.time, time.perf_counter()
-    marks = {"save": pb.time + 0.1 * t_end, "show": 0.0, "rejected": 0}
+    marks = {"save": pb.time + 0.1 * t_end, "show": 0.0, "rejected": 0, "failed": 0}
 
     def record(problem, info):
         rows.append(_row(problem.observables(), info, a0, k, energy_scale, info["step_s"]))
@@ -166,11 +174,15 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
         if problem.time >= marks["save"] - 1e-12 * t_end:
             write_checkpoint(outdir, problem, rows)
             marks["save"] += 0.1 * t_end
-        rejected = mts.ts.getStepRejections()
+        rejected, failed = mts.ts.getStepRejections(), mts.ts.getSNESFailures()
         if rejected > marks["rejected"]:
-            sys.stderr.write(f"\n  step rejected at k t = {problem.time:.4f} (Newton "
-                             f"failed), retried with k dt = {info['dt']:.3g}\n")
-            marks["rejected"] = rejected
+            newton = failed - marks["failed"]          # the others failed the error test
+            why = ", ".join(f"{n} {text}" for n, text in (
+                (newton, "Newton failed"),
+                (rejected - marks["rejected"] - newton, "local error above tolerance")) if n)
+            sys.stderr.write(f"\n  step rejected at k t = {problem.time - info['dt']:.4f} "
+                             f"({why}), retried with k dt = {info['dt']:.3g}\n")
+            marks["rejected"], marks["failed"] = rejected, failed
         if now - marks["show"] > 0.5 or problem.time >= t_end - 1e-12 * t_end:
             done = (problem.time - t_first) / max(t_end - t_first, 1e-300)
             eta = (now - wall0) * (1 - done) / max(done, 1e-12)
@@ -180,12 +192,15 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
             sys.stderr.flush()
             marks["show"] = now
 
-    mts = MembraneTS(pb, dt, scheme="bdf2", callback=record)
-    mts.solve(t_end)
+    adaptive, tolerance = scene["time.adaptive"], scene["time.tolerance"]
+    mts = MembraneTS(pb, dt, scheme="bdf2", callback=record, adaptive=adaptive,
+                     tolerance=tolerance)
+    records = mts.solve(t_end)
     sys.stderr.write("\n")
     write_checkpoint(outdir, pb, rows)
     io.write_timeseries(outdir, comm, rows)
     final = rows[-1]
+    steps_kt = np.array([r["dt"] for r in records])       # this run's accepted steps
     if scene["output.plots"]:
         _plot(outdir, rows, k)
     summary = {
@@ -197,8 +212,13 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
         "shear": {"capillary_number": setup.capillary, "box_over_a0": setup.box,
                   "viscosity_ratio": setup.viscosity_ratio,
                   "interface_cells": setup.interface_cells, "dt_kt": dt,
+                  "adaptive": adaptive, "tolerance": tolerance,
                   "ts_type": mts.ts.getType(), "remeshes": pb.remeshes,
+                  "accepted_steps": len(steps_kt),
                   "rejected_steps": mts.ts.getStepRejections(),
+                  "newton_failures": mts.ts.getSNESFailures(),
+                  "min_dt_kt": float(steps_kt.min()) if len(steps_kt) else None,
+                  "max_dt_kt": float(steps_kt.max()) if len(steps_kt) else None,
                   "area_drift": final["area_m2"] / rows[0]["area_m2"] - 1.0,
                   "mean_step_s": float(np.mean([r["step_s"] for r in rows[1:]]))},
     }
@@ -220,7 +240,7 @@ def _row(ob: dict, info: dict, a0: float, k: float, energy_scale: float,
             "linear_iterations": info.get("linear_iterations", 0),
             "remeshed": int(info.get("remeshed", 0)),
             "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
-            "step_s": step_s}
+            "dt_s": info.get("dt", 0.0) / k, "step_s": step_s}
 
 
 def _plot(outdir: Path, rows: list[dict], k: float) -> None:

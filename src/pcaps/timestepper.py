@@ -23,13 +23,30 @@ one Stokes solve with the membrane tangent -- the operator of the linearly impli
 of :class:`~pcaps.problem.ShearProblem`.  With ``-ksp_type preonly`` (default) Newton is
 exact; the SNES converges in 2-3 iterations at the default tolerances.
 
-A failed Newton solve makes TS retry the step with half the step (counted by
-``ts.getStepRejections()``; :func:`pcaps.run_shear.run_shear` logs it); after a retry, as
-after the start at ``dt / 16`` (a cheap BDF start), the step doubles back to ``dt``.
-Otherwise the step is fixed (``TSAdapt`` none: error-controlled adaptive steps are not
-wired yet).  After each accepted step the mesh follows the
-membrane (harmonic extension) and is remeshed when its quality is too low.  Options
-prefix ``membrane_`` (``-membrane_ts_type bdf|beuler``, ``-membrane_ts_bdf_order``,
+Fixed steps (default, ``TSAdapt`` none): the run starts at ``dt / 16`` (a cheap BDF
+start) and the step doubles back to ``dt``.  A failed Newton solve makes TS retry the
+step with a quarter of the step (``-membrane_ts_adapt_scale_solve_failed``, 0.25 by
+default), after which the step doubles back to ``dt`` too.
+
+Adaptive steps (``adaptive=True``): ``TSAdapt`` basic on the local error estimate of
+TSBDF (the difference between the BDF solution and the extrapolation of the previous
+steps; of the BDF1 start on the first step), in the weighted RMS norm with
+``atol = tolerance`` and ``rtol = 0``: the node positions are in units of ``a0`` and
+measured from the box corner, so a relative tolerance would depend on the box size.
+The run starts at ``dt``; TS rejects a step whose error estimate is above tolerance and
+retries it smaller, a failed Newton solve cuts the step as above, and the step
+grows by at most 2 per step (the TSBDF clip, which keeps variable-step BDF2 stable)
+up to ``dt_max`` (0.5 in ``1/k``, at least ``dt``); a step at ``dt_min`` (1e-6) is
+accepted whatever its error.  Everything stays overridable:
+``-membrane_ts_adapt_type``, ``-membrane_ts_adapt_dt_max``, ``-membrane_ts_atol``,
+``-membrane_ts_rtol``, ``-membrane_ts_adapt_monitor``, ...
+
+Both kinds of rejected steps are counted by ``ts.getStepRejections()`` (Newton failures
+alone by ``ts.getSNESFailures()``; :func:`pcaps.run_shear.run_shear` logs them).  A
+retried step extrapolates the geometry of ``A`` again to its new, smaller end.  After
+each accepted step the mesh follows the membrane (harmonic extension) and is remeshed
+when its quality is too low.  Options prefix ``membrane_`` (``-membrane_ts_type
+bdf|beuler``, ``-membrane_ts_bdf_order``, ``-membrane_ts_adapt_*``,
 ``-membrane_snes_*``).  Serial, like the shear problem.
 """
 
@@ -60,27 +77,53 @@ class MembraneTS:
         ``callback(problem, info)`` after each accepted step.
     prefix : str
         Options prefix of the TS (and its SNES, KSP, adapt).
+    adaptive : bool
+        Error-controlled steps (``TSAdapt`` basic on the BDF error estimate); ``dt``
+        is then the initial step.  Default: fixed steps ``dt`` after a ``dt / 16``
+        start.
+    tolerance : float
+        Local error tolerance of adaptive steps, on the node positions in units of
+        ``a0`` (TS ``atol``; ``rtol = 0``).
+    dt_min, dt_max : float
+        Step limits of adaptive steps (scaled, ``1/k``); ``dt_max`` is raised to ``dt``
+        if smaller.
     """
 
     def __init__(self, problem, dt: float, scheme: str = "bdf2", callback=None,
-                 prefix: str = "membrane_"):
+                 prefix: str = "membrane_", adaptive: bool = False,
+                 tolerance: float = 1e-4, dt_min: float = 1e-6, dt_max: float = 0.5):
         if problem.setup.interface_motion != "lagrangian":
             raise ValueError("MembraneTS needs interface_motion = 'lagrangian'")
         if scheme not in ("bdf2", "euler"):
             raise ValueError(f"scheme must be 'bdf2' or 'euler', got {scheme!r}")
+        if not tolerance > 0:
+            raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
         self.pb = pb = problem
         self.dt = float(dt)
+        self.adaptive = bool(adaptive)
+        self.tolerance = float(tolerance)
         self.callback = callback
         comm = PETSc.COMM_SELF
         self.n = 2 * len(pb.material)
         self._history = None                   # (x^{n-1} per material node, dt)
+        self._dt_pred = None                   # the step A was extrapolated for
         self._records: list[dict] = []
         self.rejected = 0
+        self.snes_failures = 0
         opts = PETSc.Options(prefix)
         if scheme == "bdf2" and not opts.hasName("ts_bdf_order"):
             opts.setValue("ts_bdf_order", 2)
-        if not opts.hasName("ts_adapt_type"):
-            opts.setValue("ts_adapt_type", "none")        # fixed steps (see above)
+        # in-code defaults of TSAdapt (petsc4py 3.18 has no TSAdapt object): put in the
+        # options database for setFromOptions below, unless given, and taken out again,
+        # so that fixed and adaptive instances with the same prefix do not leak into
+        # each other
+        adapt = {"ts_adapt_type": "basic" if self.adaptive else "none"}
+        if self.adaptive:
+            adapt.update(ts_adapt_dt_min=float(dt_min),
+                         ts_adapt_dt_max=max(float(dt_max), self.dt))
+        defaults = [name for name in adapt if not opts.hasName(name)]
+        for name in defaults:
+            opts.setValue(name, adapt[name])
         if not opts.hasName("snes_linesearch_type"):
             opts.setValue("snes_linesearch_type", "basic")   # exact Newton: full steps
         ts = PETSc.TS().create(comm=comm)
@@ -98,6 +141,7 @@ class MembraneTS:
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         ts.setMaxSNESFailures(-1)
         ts.setMaxStepRejections(-1)
+        ts.setTolerances(rtol=0.0, atol=self.tolerance)    # -membrane_ts_rtol/atol win
         snes = ts.getSNES()
         snes.setType("newtonls")
         snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=12)
@@ -116,7 +160,11 @@ class MembraneTS:
         pc = ksp.getPC()
         pc.setType("python")
         pc.setPythonContext(_ExactInverse(self))
-        ts.setFromOptions()
+        try:
+            ts.setFromOptions()
+        finally:
+            for name in defaults:
+                opts.delValue(name)
         self.ts = ts
         self._ksp_a = None
         self._ksp_j = None
@@ -172,19 +220,26 @@ class MembraneTS:
     # -- TS callbacks --------------------------------------------------------------------
     def _prestep(self, ts) -> None:
         """Assemble and factor the Stokes operator on the extrapolated geometry."""
+        self._x_now = self._nodes(ts.getSolution())
+        if self.pb.remeshes != self._remeshes:            # new layout: new solvers
+            self._ksp_a = self._ksp_j = None
+            self._remeshes = self.pb.remeshes
+        self._assemble(ts.getTimeStep())
+        self._t_step = time.perf_counter()
+        self._t_start = float(ts.getTime())
+        self._newton0 = ts.getSNES().getIterationNumber()
+
+    def _assemble(self, dt: float) -> None:
+        """Stokes operator ``A`` on the geometry extrapolated to the end of a step ``dt``."""
         pb = self.pb
-        x_now = self._nodes(ts.getSolution())
-        dt = ts.getTimeStep()
+        x_now = self._x_now
         if self._history is None:
             x_pred = x_now
         else:
             prev, dt_prev = self._history
             x_pred = x_now + dt / dt_prev * (x_now - prev[pb.material])   # node order
-        if pb.remeshes != self._remeshes:            # new layout: new solvers
-            self._ksp_a = self._ksp_j = None
-            self._remeshes = pb.remeshes
+        self._dt_pred = dt
         pb.motion.move(x_pred[pb._edge_nodes], check=False)
-        self._x_now = x_now
         ci = pb.ci
         self._stokes = [ci.matrix(fa.SYMGRAD, "u", "u", pb.viscosity), ci.matrix(fa.GRAD, "u", "p"),
                         ci.matrix(fa.DIV, "p", "u"), ci.matrix(fa.MASS, "p", "p", 0.0)]
@@ -200,9 +255,6 @@ class MembraneTS:
         else:
             self._ksp_a.setOperators(a)
         self._a = a
-        self._t_step = time.perf_counter()
-        self._t_start = float(ts.getTime())
-        self._newton0 = ts.getSNES().getIterationNumber()
 
     def _velocity(self, nodes: np.ndarray) -> np.ndarray:
         """``V(X)``: membrane-node velocity of the Stokes flow loaded at ``nodes``."""
@@ -216,6 +268,11 @@ class MembraneTS:
         return self._trace(sol)
 
     def _ifunction(self, ts, t, x, xdot, f) -> None:
+        dt = ts.getTimeStep()
+        if dt != self._dt_pred and self._history is not None:
+            # a retried step (Newton failure or error test): TS changed the step within
+            # TSStep, after the pre-step; extrapolate the geometry to the new end
+            self._assemble(dt)
         vel = self._velocity(self._nodes(x))
         f_arr = f.getArray()
         f_arr[:] = xdot.getArray(readonly=True)
@@ -263,7 +320,7 @@ class MembraneTS:
         info.update(newton_iterations=snes.getIterationNumber(),
                     linear_iterations=snes.getLinearSolveIterations(),
                     dt=dt, step_s=time.perf_counter() - self._t_step)
-        if dt < self.dt * (1 - 1e-9):
+        if not self.adaptive and dt < self.dt * (1 - 1e-9):
             # the start (dt/16, dt/8, ...) or after a retried step: double back to dt,
             # never past the end (the step ratio 2 keeps variable-step BDF2 stable)
             left = ts.getMaxTime() - float(ts.getTime())
@@ -282,10 +339,15 @@ class MembraneTS:
         self.ts.setTime(pb.time)
         self.ts.setMaxTime(t_end)
         self.ts.setStepNumber(0)
-        self.ts.setTimeStep(self.dt / 16 if self._history is None else self.dt)
+        if self.adaptive:
+            # dt, or where the previous solve left off (its last accepted step)
+            self.ts.setTimeStep(self.dt if self._history is None else self._history[1])
+        else:
+            self.ts.setTimeStep(self.dt / 16 if self._history is None else self.dt)
         self.ts.setMaxSteps(10**9)
         self.ts.solve(x)
         self.rejected = self.ts.getStepRejections()
+        self.snes_failures = self.ts.getSNESFailures()
         return self._records
 
 
