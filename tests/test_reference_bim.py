@@ -316,3 +316,15 @@ def test_material_marker_period_matches_tank_treading_rate():
     frac = (ang[j - 1] - target) / (ang[j - 1] - ang[j])
     period = res.t[j - 1] + frac * (res.t[j] - res.t[j - 1]) - res.t[start]
     assert period == pytest.approx(2.0 * np.pi / abs(res.steady_omega_tt), rel=1e-3)
+
+
+def test_ellipse_markers_equal_arc_length_and_area():
+    """Markers of the elliptical rest shape: equal spacing, area pi a0^2, orientation."""
+    x = bim.ellipse(128, 1.0, 0.8, np.pi / 4)
+    metric = bim.reference_metric(x)
+    assert np.ptp(metric) < 1e-10 * metric.mean()
+    shape = bim.shape_of(x)
+    assert abs(shape.area - np.pi) < 1e-10
+    assert abs(shape.theta - np.pi / 4) < 1e-10
+    a1, a2 = 1 / np.sqrt(0.8), np.sqrt(0.8)
+    assert abs(shape.D - (a1 - a2) / (a1 + a2)) < 1e-10

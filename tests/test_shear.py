@@ -124,3 +124,16 @@ def test_inner_viscosity_lowers_the_inclination():
         th.append(integrate(pb, DT, 1.0)[-1]["theta"])
     assert th[1] < th[0] - 0.01         # measured 0.552 vs 0.572; k t = 4: 0.239 vs 0.449
 
+
+
+def test_stress_free_elliptical_rest_shape():
+    """aspect_ratio < 1: the ellipse of equal-area radius a0, J_c = 1, D and theta0."""
+    pb = ShearProblem(ShearSetup(capillary=0.1, box=8.0, interface_cells=32,
+                                 aspect_ratio=0.8, orientation=np.pi / 4))
+    jc = pb.stretch()
+    assert np.abs(jc - 1).max() < 3e-5                      # P3 interpolation of labels
+    ob = pb.observables()
+    a1, a2 = 1 / np.sqrt(0.8), np.sqrt(0.8)
+    assert abs(ob["D"] - (a1 - a2) / (a1 + a2)) < 1e-5
+    assert abs(ob["theta"] - np.pi / 4) < 1e-5
+    assert abs(ob["area"] / np.pi - 1) < 1e-5

@@ -93,8 +93,10 @@ class ShearSetup:
     capillary: float = 0.05          #: Ca = mu k a0 / Es
     box: float = 8.0                 #: W / a0
     shear_rate: float = 1.0          #: k (0: fluid at rest)
-    radius: float = 1.0              #: a0, the initial (mesh) radius
+    radius: float = 1.0              #: a0, the initial (mesh) radius (equal-area)
     reference_radius: float | None = None   #: stress-free radius (default a0)
+    aspect_ratio: float = 1.0        #: alpha0 = a2 / a1 of an elliptical rest shape
+    orientation: float = 0.0         #: theta0, angle of its major axis from +x (rad)
     law: str = "hooke"
     viscosity_ratio: float = 1.0     #: lambda = mu_in / mu_out (mu_out = 1)
     bending_modulus: float = 0.0     #: Eb / (mu k a0^3); h0 = the initial curvature
@@ -129,8 +131,9 @@ def shear_mesh(setup: ShearSetup, comm=None, interface=None, curve=None) -> Mesh
     h = 2 * np.pi * a / setup.interface_cells
     center = (0.5 * w, 0.5 * w)
     if interface is None:
-        interface = EllipseSpec(center=center, a1=a, a2=a)
-        curve = EllipseCurve(center, a, a)
+        a1, a2 = a / np.sqrt(setup.aspect_ratio), a * np.sqrt(setup.aspect_ratio)
+        interface = EllipseSpec(center=center, a1=a1, a2=a2, theta=setup.orientation)
+        curve = EllipseCurve(center, a1, a2, setup.orientation)
     spec = MeshSpec(Lx=w, Ly=w, interface=interface,
                     wall_layer=0.0, interface_size=h, interface_layer=setup.layer,
                     interface_layer_cells=max(1, int(round(setup.layer / h))),
@@ -181,12 +184,35 @@ class ShearProblem:
         self._attach(mesh or shear_mesh(setup))
         rel = self.interface_nodes() - self.center
         self.labels = np.arctan2(rel[:, 1], rel[:, 0])      # material angle Theta
+        if setup.aspect_ratio != 1.0:
+            self._stress_free_ellipse_labels()
         #: reference curvature h0 per node (the initial curvature; material, (3.9))
         self.h0 = self._node_average(self.bending.curvature_nodes()) \
             if self.bending is not None else None
         #: material index of each interface node (a permutation; remeshing renumbers
         #: the nodes, the material index stays): the node order of PETSc TS states
         self.material = np.arange(len(self.labels))
+
+    def _stress_free_ellipse_labels(self) -> None:
+        """Labels of a stress-free elliptical rest shape (``J_c = 1``).
+
+        The reference circle has the ellipse's perimeter (``a_ref = P / 2 pi`` unless
+        ``reference_radius`` is set) and ``Theta`` is the arc length from the end of the
+        major axis over ``a_ref``.  A line membrane without bending only remembers
+        lengths, so this rest shape is a circle of the same perimeter (a deflated
+        capsule); with ``Eb > 0`` the ellipse's curvature ``h0`` gives it shape memory.
+        """
+        setup = self.setup
+        a1 = setup.radius / np.sqrt(setup.aspect_ratio)
+        a2 = setup.radius * np.sqrt(setup.aspect_ratio)
+        curve = EllipseCurve(tuple(self.center), a1, a2, setup.orientation)
+        if setup.reference_radius is None:
+            self.a_ref = curve.perimeter / (2 * np.pi)
+        t = curve.parameter(self.interface_nodes())
+        gx, gw = np.polynomial.legendre.leggauss(32)
+        tt = 0.5 * t[:, None] * (gx[None] + 1)
+        speed = np.hypot(a1 * np.sin(tt), a2 * np.cos(tt))
+        self.labels = np.sum(0.5 * t[:, None] * gw[None] * speed, axis=1) / self.a_ref
 
     def _attach(self, mesh: Mesh) -> None:
         """Build everything that depends on the mesh (layout, integrators, topology)."""

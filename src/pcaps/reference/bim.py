@@ -328,6 +328,37 @@ def circle(n: int, radius: float, center: tuple[float, float] = (0.0, 0.0)) -> n
     return np.stack([center[0] + radius * np.cos(s), center[1] + radius * np.sin(s)], axis=1)
 
 
+def ellipse(n: int, a0: float, aspect_ratio: float, orientation: float = 0.0) -> np.ndarray:
+    """Markers at equal arc length on the ellipse of equal-area radius ``a0``, (n, 2).
+
+    Semi-axes ``a0 / sqrt(alpha)`` and ``a0 sqrt(alpha)`` (``alpha = aspect_ratio``), the
+    major axis at ``orientation`` from +x, centred at the origin, marker 0 at the end of
+    the major axis, anticlockwise.  The arc length is inverted by Newton's method on the
+    Gauss-Legendre quadrature of the line element (converged to round-off).
+    """
+    a1, a2 = a0 / np.sqrt(aspect_ratio), a0 * np.sqrt(aspect_ratio)
+    gx, gw = np.polynomial.legendre.leggauss(64)
+
+    def speed(t):
+        return np.hypot(a1 * np.sin(t), a2 * np.cos(t))
+
+    def arc(t):                                   # int_0^t speed, t of any shape
+        tt = 0.5 * t[..., None] * (gx + 1.0)
+        return 0.5 * t * (speed(tt) @ gw)
+
+    perimeter = float(arc(np.array([2.0 * np.pi]))[0])
+    target = perimeter * np.arange(n) / n
+    t = 2.0 * np.pi * np.arange(n) / n
+    for _ in range(50):
+        step = (arc(t) - target) / speed(t)
+        t = t - step
+        if np.abs(step).max() < 1e-15:
+            break
+    c, s = np.cos(orientation), np.sin(orientation)
+    u, v = a1 * np.cos(t), a2 * np.sin(t)
+    return np.stack([c * u - s * v, s * u + c * v], axis=1)
+
+
 def membrane_load(x: np.ndarray, metric_ref: np.ndarray,
                   Es: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hooke's-law tension and the force density it exerts on the fluid.
@@ -734,10 +765,13 @@ def simulate_shear(Ca: float, a0: float = 1.0, mu: float = 1.0, k: float = 1.0,
                    record_every: int | None = None, *, safety: float = 0.6,
                    steady_window: float = 2.0, steady_tol: float = 1e-5,
                    stop_when_steady: bool = False, filter_order: int | None = None,
-                   initial_radius: float | None = None) -> ShearResult:
-    """Simulate an initially circular Hookean capsule in the shear ``u_inf = (k y, 0)``.
+                   initial_radius: float | None = None, aspect_ratio: float = 1.0,
+                   orientation: float = 0.0) -> ShearResult:
+    """Simulate a Hookean capsule in the shear ``u_inf = (k y, 0)``.
 
-    The stress-free reference is the circle of radius ``a0`` centred at the origin;
+    The stress-free reference is the circle of radius ``a0`` centred at the origin (or,
+    with ``aspect_ratio < 1``, the :func:`ellipse` of equal-area radius ``a0``, which
+    is also the initial shape);
     ``Es = mu k a0 / Ca``. Steady-state rule: over the last ``steady_window / k`` of the
     run the least-squares slopes of ``D`` and ``theta`` against ``k t`` must both be below
     ``steady_tol`` (default ``1e-5`` per unit ``k t``); ``steady_D`` and ``steady_theta``
@@ -768,6 +802,9 @@ def simulate_shear(Ca: float, a0: float = 1.0, mu: float = 1.0, k: float = 1.0,
         Order of the optional exponential de-aliasing filter (off by default).
     initial_radius : float, optional
         Start from a uniformly inflated circle of this radius (default ``a0``).
+    aspect_ratio, orientation : float, optional
+        Elliptical rest shape (stress-free initial shape): ``alpha0 = a2 / a1`` and the
+        angle of its major axis from +x.
 
     Returns
     -------
@@ -783,7 +820,8 @@ def simulate_shear(Ca: float, a0: float = 1.0, mu: float = 1.0, k: float = 1.0,
         dt = stable_time_step(Es=Es, mu=mu, a0=a0, N=N, k=k, safety=safety)
     if record_every is None:
         record_every = max(1, int(round(0.02 / (abs(k) * dt))))
-    x_ref = circle(N, a0)
+    x_ref = circle(N, a0) if aspect_ratio == 1.0 else ellipse(N, a0, aspect_ratio,
+                                                                  orientation)
     x0 = x_ref if initial_radius is None else circle(N, initial_radius)
     return simulate(x0, x_ref, Es=Es, mu=mu, grad=simple_shear_gradient(k), t_end=t_end,
                     dt=dt, record_every=record_every, time_unit=1.0 / abs(k),

@@ -406,28 +406,20 @@ def ellipse_problem(cells: int, reference_radius: float | None = None, law="hook
     """Build a ShearProblem at rest with the capsule ellipse (a1 = 1.2, a2 = 1/1.2), Ca = 1.
 
     ``stress_free``: the reference circle has the ellipse's perimeter and the labels are
-    arc lengths, so that ``J_c = 1`` up to the interpolation of the labels.  Otherwise
-    the labels are the polar angles on a reference circle of radius
-    ``reference_radius`` (default 1: the ellipse is stretched and compressed).
+    arc lengths (:class:`~pcaps.problem.ShearSetup` ``aspect_ratio``), so that
+    ``J_c = 1`` up to the interpolation of the labels.  Otherwise the labels are the
+    polar angles on a reference circle of radius ``reference_radius`` (default 1: the
+    ellipse is stretched and compressed).
     """
-    from pcaps.mesh.generate import EllipseSpec
-    from pcaps.problem import ShearProblem, ShearSetup, shear_mesh
+    from pcaps.problem import ShearProblem, ShearSetup
 
-    center = (0.5 * box, 0.5 * box)
-    curve = EllipseCurve(center, ELLIPSE_AXIS, 1.0 / ELLIPSE_AXIS)
-    if stress_free:
-        reference_radius = curve.perimeter / (2 * np.pi)
     setup = ShearSetup(capillary=1.0, shear_rate=0.0, box=box, bulk_size=1.0,
-                       interface_cells=cells, reference_radius=reference_radius, law=law)
-    mesh = shear_mesh(setup, interface=EllipseSpec(center=center, a1=curve.a1, a2=curve.a2),
-                      curve=curve)
-    pb = ShearProblem(setup, mesh)
-    if stress_free:
-        t = curve.parameter(pb.interface_nodes())
-        gx, gw = np.polynomial.legendre.leggauss(32)
-        tt = 0.5 * t[:, None] * (gx[None] + 1)
-        speed = np.hypot(curve.a1 * np.sin(tt), curve.a2 * np.cos(tt))
-        pb.labels = np.sum(0.5 * t[:, None] * gw[None] * speed, axis=1) / pb.a_ref
+                       interface_cells=cells, law=law, aspect_ratio=ELLIPSE_AXIS**-2,
+                       reference_radius=None if stress_free else reference_radius or 1.0)
+    pb = ShearProblem(setup)
+    if not stress_free:
+        rel = pb.interface_nodes() - pb.center
+        pb.labels = np.arctan2(rel[:, 1], rel[:, 0])
     return pb
 
 

@@ -22,6 +22,15 @@ parameter: the difference must shrink as W grows.  Cases:
   the same box: D to 1e-3 relative, theta to 1e-3 rad, omega_tt to 2e-3, and fewer
   remeshings (the ALE nodes stand still in steady tank-treading).
 
+* ``shear_ellipse_*``: a stress-free elliptical rest shape (alpha0 = 0.8, major axis
+  at pi/4, Ca = 0.1, ALE nodes) at W = 16, 32 against the boundary-integral run of the
+  same material (:func:`pcaps.reference.bim.ellipse`), same tolerances.  Measured:
+  D 0.48483 / 0.47633 against 0.47346 (2.4 %, 0.61 %), theta within 1.3e-3 rad,
+  omega_tt within 2.1 % / 0.5 %; extrapolated D 0.47350 (1e-4).  Without bending a
+  line membrane only remembers lengths, so this rest shape behaves as a circle of the
+  ellipse's perimeter (a deflated capsule): it tank-treads to a steady shape and does
+  not swing.
+
 Every row records its wall time and cost per step (the 2-core dev VM numbers are in the
 closing note of issue 5).  ``quick`` runs Ca = 0.05 at W = 8, 16 only.
 """
@@ -45,17 +54,20 @@ ALE_CAPILLARY, ALE_BOX = 0.05, 16.0       #: the case rerun with ALE membrane no
 
 
 def shear_row(ca: float, box: float, dt: float = 0.05, t_end: float = 8.0,
-              interface_cells: int = 48, interface_motion: str = "lagrangian") -> dict:
+              interface_cells: int = 48, interface_motion: str = "lagrangian",
+              aspect_ratio: float = 1.0, orientation: float = 0.0) -> dict:
     """Run one capsule in shear (serial) and return its final state and cost."""
     t0 = time.perf_counter()
     pb = ShearProblem(ShearSetup(capillary=ca, box=box, bulk_size=box / 8,
                                  interface_cells=interface_cells,
-                                 interface_motion=interface_motion))
+                                 interface_motion=interface_motion,
+                                 aspect_ratio=aspect_ratio, orientation=orientation))
     recs = integrate(pb, dt, t_end, every=max(1, int(round(0.5 / dt))))
     wall = time.perf_counter() - t0
     last = recs[-1]
     return {"Ca": ca, "W_over_a0": box, "dt_kt": dt, "t_end_kt": t_end,
             "interface_cells": interface_cells, "interface_motion": interface_motion,
+            "aspect_ratio": aspect_ratio,
             "D": last["D"], "theta_rad": last["theta"],
             "omega_tt": last["omega_tt"], "area_drift": last["area"] / recs[0]["area"] - 1,
             "max_abs_J_minus_1": last["max_abs_J_minus_1"], "remeshes": pb.remeshes,
@@ -96,6 +108,35 @@ def run(comm=None, quick: bool = False) -> list[dict]:
                                      0.005, boxes=[w1, w2]))
         if ca == ALE_CAPILLARY:
             cases += ale_cases(ca, rows[ALE_BOX])
+    if not quick:
+        cases += ellipse_cases()
+    return cases
+
+
+def ellipse_cases(ca: float = 0.1, aspect_ratio: float = 0.8,
+                  orientation: float = np.pi / 4, boxes=BOXES[1:]) -> list[dict]:
+    """Compare a stress-free elliptical rest shape with the boundary-integral reference.
+
+    ALE membrane nodes (no remeshing); the same tolerances and W -> inf extrapolation
+    as the circular capsule.
+    """
+    ref = simulate_shear(ca, N=64, aspect_ratio=aspect_ratio, orientation=orientation)
+    cases, values = [], []
+    for box in boxes:
+        row = shear_row(ca, box, interface_motion="ale", aspect_ratio=aspect_ratio,
+                        orientation=orientation)
+        values.append(row["D"])
+        tag = f"W{box:g}_Ca{ca:g}_alpha{aspect_ratio:g}"
+        cases.append(comparison_case(f"shear_ellipse_D_{tag}", row["D"], ref.steady_D,
+                                     D_TOL[box], row=row))
+        cases.append(comparison_case(f"shear_ellipse_theta_{tag}", row["theta_rad"],
+                                     ref.steady_theta, 0.02, absolute=True))
+        cases.append(comparison_case(f"shear_ellipse_omega_tt_{tag}", row["omega_tt"],
+                                     ref.steady_omega_tt, OMEGA_TOL[box]))
+    (w1, w2), (d1, d2) = boxes[-2:], values[-2:]
+    d_inf = (d2 * w2**2 - d1 * w1**2) / (w2**2 - w1**2)
+    cases.append(comparison_case(f"shear_ellipse_D_unconfined_Ca{ca:g}", d_inf,
+                                 ref.steady_D, 0.005, boxes=[w1, w2]))
     return cases
 
 
