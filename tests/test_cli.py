@@ -5,6 +5,7 @@ import os
 import re
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -161,13 +162,62 @@ def test_run_shear_small(tmp_path):
     assert abs(ob["t_s"] - 2e-3) < 1e-12
 
 
-def test_run_shear_refuses_an_elliptical_rest_shape(tmp_path):
+SMALL_SHEAR = ("--set", "mesh.interface_size_m=0.5e-6", "--set", "mesh.bulk_size_m=4e-6")
+
+
+def test_run_shear_ale_elliptical_rest_shape(tmp_path):
+    """ALE nodes, linearly implicit BDF2, a stress-free ellipse: runs, no remeshing."""
+    out = tmp_path / "ale"
+    res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=5e-3",
+                "--set", "time.dt_s=5e-4", "--set", "capsule.aspect_ratio=0.8",
+                "--set", "mesh_motion.interface_nodes=ale",
+                "--set", "membrane.bending_modulus_J=0", *SMALL_SHEAR)
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    sh, ob = summary["shear"], summary["observables"]
+    assert sh["interface_nodes"] == "ale" and sh["ts_type"] == "linearly-implicit-bdf2"
+    assert sh["remeshes"] == 0 and sh["accepted_steps"] == 10
+    assert abs(sh["area_drift"]) < 1e-4
+    # alpha0 = 0.8 starts at D = 0.111 with its major axis at pi/2 (the scene default)
+    # and turns towards the flow: D grows, theta falls below pi/2
+    assert ob["D"] > 0.12 and ob["theta_rad"] < np.pi / 2 - 0.05
+    assert abs(ob["t_s"] - 5e-3) < 1e-12
+
+
+def test_run_shear_refuses_ale_with_bending(tmp_path):
     out = tmp_path / "shear"
     res = pcaps("run", "scenes/shear.toml", "-o", str(out),
-                "--set", "capsule.aspect_ratio=0.8")
+                "--set", "mesh_motion.interface_nodes=ale",
+                "--set", "membrane.bending_modulus_J=6e-19")
     assert res.returncode == 2
-    assert "capsule.aspect_ratio" in res.stderr
+    assert "mesh_motion.interface_nodes" in res.stderr
+    assert "membrane.bending_modulus_J" in res.stderr
     assert not out.exists()
+
+
+def test_run_shear_stops_with_a_checkpoint_without_remeshing(tmp_path):
+    """Remesh = false: the run stops before a cell degenerates, state saved; resume."""
+    out = tmp_path / "stop"
+    args = ("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=0.03",
+            "--set", "time.dt_s=1e-3", "--set", "membrane.bending_modulus_J=0",
+            *SMALL_SHEAR)
+    res = pcaps(*args, "--set", "mesh_motion.remesh=false")
+    assert res.returncode == 3, res.stderr[-3000:]
+    assert "stopped at k t" in res.stderr and "--resume" in res.stderr
+    assert (out / "checkpoint" / "state.npz").is_file()
+    rows = (out / "timeseries.csv").read_text().splitlines()[1:]
+    t_stop = float(rows[-1].split(",")[0])
+    assert 0.0 < t_stop < 0.03
+    with np.load(out / "checkpoint" / "state.npz") as state:     # the last good step
+        k = tomllib.loads((ROOT / "scenes" / "shear.toml").read_text())["flow"][
+            "shear_rate_1_s"]
+        assert float(state["time"]) == pytest.approx(t_stop * k, rel=1e-12)
+    assert not (out / "summary.json").exists()
+    res = pcaps(*args, "--resume", "--set", "mesh_motion.remesh=true")
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["observables"]["t_s"] == pytest.approx(0.03, abs=1e-12)
+    assert summary["shear"]["remeshes"] >= 1
 
 
 def test_run_shear_resume_continues_the_run(tmp_path):

@@ -307,6 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     ours, petsc_args = _split_petsc_args(argv)
     args = _parser().parse_args(ours)
     # validate user input before PETSc/MPI start doing collective work
+    from pcaps import RunStopped
     from pcaps.scene import SceneError
 
     try:
@@ -332,6 +333,9 @@ def main(argv: list[str] | None = None) -> int:
     except (SceneError, FileExistsError, FileNotFoundError) as err:
         print(f"pcaps: error: {err}", file=sys.stderr)
         return 2
+    except RunStopped as err:
+        print(f"pcaps: stopped: {err}", file=sys.stderr)
+        return 3
     return 1
 
 

@@ -25,10 +25,19 @@ again, from ``time.dt_s``), also to a later ``time.end_s``.
 
 The inner and outer viscosities may differ (``lambda = mu_in / mu_out``), and a bending
 modulus ``Eb > 0`` adds the Helfrich moment (2.16) with ``h0`` the initial curvature
-(Newton-Krylov, see :mod:`pcaps.timestepper`).  What this runner refuses (a clear
-SceneError before any work): an elliptical rest shape, an off-centre capsule, a
-rectangular box, a shear rate of zero and more than one MPI rank -- the membrane
-bookkeeping is serial (issue 5 has these as open items).
+(Newton-Krylov, see :mod:`pcaps.timestepper`).  ``capsule.aspect_ratio < 1`` is a
+stress-free elliptical rest shape (:class:`~pcaps.problem.ShearSetup`), its major axis
+at ``capsule.orientation_rad``.  ``mesh_motion.interface_nodes = "ale"`` keeps the
+membrane nodes at equal arc length (:mod:`pcaps.physics.curve_ale`) and steps with the
+linearly implicit BDF2 of :meth:`ShearProblem.step` (:class:`LinearlyImplicitSteps`:
+fixed steps, bending refused since that step treats it explicitly).  With
+``mesh_motion.remesh = false`` a step that would degrade a cell stops the run: the last
+good state goes to the checkpoint and the rows so far to ``timeseries.csv``, and
+``pcaps run`` exits with status 3 (:class:`pcaps.RunStopped`); ``--resume --set
+mesh_motion.remesh=true`` continues.  What this runner refuses (a clear SceneError
+before any work): an off-centre capsule, a rectangular box, a shear rate of zero, ALE
+nodes with bending or adaptive steps, and more than one MPI rank -- the membrane
+bookkeeping is serial.
 """
 
 from __future__ import annotations
@@ -43,10 +52,58 @@ from pathlib import Path
 import numpy as np
 
 import pcaps
-from pcaps import io
+from pcaps import RunStopped, io
+from pcaps.physics.meshmotion import MeshQualityError
 from pcaps.problem import ShearProblem, ShearSetup
 from pcaps.provenance import write_resolved_scene
 from pcaps.timestepper import MembraneTS
+
+
+class _TS:
+    """PETSc TS steps (:class:`~pcaps.timestepper.MembraneTS`) for the runner."""
+
+    def __init__(self, mts: MembraneTS):
+        self.mts = mts
+        self.kind = mts.ts.getType()
+
+    def solve(self, t_end: float) -> list[dict]:
+        return self.mts.solve(t_end)
+
+    def rejections(self) -> tuple[int, int]:
+        """Return the rejected steps so far and, among them, the Newton failures."""
+        return self.mts.ts.getStepRejections(), self.mts.ts.getSNESFailures()
+
+
+class LinearlyImplicitSteps:
+    """Fixed linearly implicit BDF2 steps of :meth:`ShearProblem.step` (ALE nodes).
+
+    One Stokes solve per step, implicit in the membrane tension (the ALE remap follows
+    each step); the first step contains the ``dt/16`` BDF start, the last one is
+    shortened to end at ``t_end``.  ``callback(problem, info)`` as for MembraneTS.
+    """
+
+    kind = "linearly-implicit-bdf2"
+
+    def __init__(self, problem: ShearProblem, dt: float, callback=None):
+        self.pb, self.dt, self.callback = problem, float(dt), callback
+
+    def solve(self, t_end: float) -> list[dict]:
+        """Step to ``t_end``; return the step information of every step."""
+        records = []
+        while self.pb.time < t_end - 1e-9 * self.dt:
+            h = min(self.dt, t_end - self.pb.time)
+            start = time.perf_counter()
+            info = self.pb.step(h)
+            info.update(dt=h, step_s=time.perf_counter() - start, newton_iterations=0,
+                        linear_iterations=1)
+            records.append(info)
+            if self.callback is not None:
+                self.callback(self.pb, info)
+        return records
+
+    def rejections(self) -> tuple[int, int]:
+        """Return (0, 0): fixed steps, nothing is rejected."""
+        return 0, 0
 
 
 def check_shear_scene(scene, ranks: int = 1) -> None:
@@ -54,9 +111,15 @@ def check_shear_scene(scene, ranks: int = 1) -> None:
     from pcaps.scene import SceneError
 
     errors = []
-    if scene["capsule.aspect_ratio"] != 1.0:
-        errors.append("capsule.aspect_ratio must be 1 (circular rest shape) for the shear "
-                      "runner")
+    if scene["mesh_motion.interface_nodes"] == "ale":
+        if scene["membrane.bending_modulus_J"] > 0.0:
+            errors.append("mesh_motion.interface_nodes = 'ale' steps with the linearly "
+                          "implicit BDF2, which treats bending explicitly: set "
+                          "membrane.bending_modulus_J = 0, or use 'lagrangian' (PETSc TS, "
+                          "Newton-Krylov) for bending")
+        if scene["time.adaptive"]:
+            errors.append("time.adaptive needs mesh_motion.interface_nodes = 'lagrangian' "
+                          "(the adaptive steps are PETSc TS's)")
     lx, ly = scene.derived["Lx_m"], scene.derived["Ly_m"]
     if lx != ly:
         errors.append(f"domain.size_m must be a square for the shear runner, got "
@@ -91,11 +154,18 @@ def setup_from_scene(scene) -> tuple[ShearSetup, dict]:
                                                  / scene["mesh.interface_size_m"])),
                        layer=scene["mesh.interface_layer_m"] / a0,
                        bulk_size=scene["mesh.bulk_size_m"] / a0,
-                       growth=scene["mesh.growth"])
+                       growth=scene["mesh.growth"],
+                       aspect_ratio=scene["capsule.aspect_ratio"],
+                       orientation=scene["capsule.orientation_rad"]
+                       if scene["capsule.aspect_ratio"] != 1.0 else 0.0,
+                       interface_motion=scene["mesh_motion.interface_nodes"],
+                       remesh=scene["mesh_motion.remesh"])
     return setup, {"a0_m": a0, "k_1_s": k, "mu_Pa_s": mu}
 
 
 CHECKPOINT = Path("checkpoint") / "state.npz"
+#: setup fields a resumed run may change (they do not change the physics)
+RESUMABLE = ("remesh",)
 
 
 def write_checkpoint(outdir: Path, pb: ShearProblem, rows: list[dict]) -> Path:
@@ -120,11 +190,14 @@ def read_checkpoint(outdir: Path, setup: ShearSetup) -> tuple[dict, list[dict]]:
         saved = json.loads(str(data["setup"]))
         state = {k: data[k] for k in data.files if k not in ("setup", "rows")}
         rows = json.loads(str(data["rows"]))
-    diff = [f"{k}: checkpoint {saved[k]!r}, scene {v!r}" for k, v in asdict(setup).items()
-            if saved.get(k) != v]
+    defaults = asdict(ShearSetup())              # keys older checkpoints do not have
+    diff = [f"{k}: checkpoint {saved.get(k, defaults[k])!r}, scene {v!r}"
+            for k, v in asdict(setup).items()
+            if k not in RESUMABLE and saved.get(k, defaults[k]) != v]
     if diff:
         raise SceneError([f"--resume: the scene differs from the checkpoint {path} "
-                          f"(only time.end_s may change): " + "; ".join(diff)])
+                          f"(only time.end_s and mesh_motion.remesh may change): "
+                          + "; ".join(diff)])
     return state, rows
 
 
@@ -174,7 +247,7 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
         if problem.time >= marks["save"] - 1e-12 * t_end:
             write_checkpoint(outdir, problem, rows)
             marks["save"] += 0.1 * t_end
-        rejected, failed = mts.ts.getStepRejections(), mts.ts.getSNESFailures()
+        rejected, failed = stepper.rejections()
         if rejected > marks["rejected"]:
             newton = failed - marks["failed"]          # the others failed the error test
             why = ", ".join(f"{n} {text}" for n, text in (
@@ -193,9 +266,22 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
             marks["show"] = now
 
     adaptive, tolerance = scene["time.adaptive"], scene["time.tolerance"]
-    mts = MembraneTS(pb, dt, scheme="bdf2", callback=record, adaptive=adaptive,
-                     tolerance=tolerance)
-    records = mts.solve(t_end)
+    if setup.interface_motion == "ale":
+        stepper = LinearlyImplicitSteps(pb, dt, callback=record)
+    else:
+        stepper = _TS(MembraneTS(pb, dt, scheme="bdf2", callback=record,
+                                 adaptive=adaptive, tolerance=tolerance))
+    try:
+        records = stepper.solve(t_end)
+    except MeshQualityError as err:
+        # remesh = false: stop before the cell degenerates, keep what was computed
+        sys.stderr.write("\n")
+        path = write_checkpoint(outdir, pb, rows)
+        io.write_timeseries(outdir, comm, rows)
+        raise RunStopped(f"stopped at k t = {pb.time:.4f}: {err}. The state of the last "
+                         f"step is in {path} and the rows so far in "
+                         f"{outdir / 'timeseries.csv'}; continue with --resume and "
+                         f"--set mesh_motion.remesh=true") from err
     sys.stderr.write("\n")
     write_checkpoint(outdir, pb, rows)
     io.write_timeseries(outdir, comm, rows)
@@ -213,10 +299,11 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
                   "viscosity_ratio": setup.viscosity_ratio,
                   "interface_cells": setup.interface_cells, "dt_kt": dt,
                   "adaptive": adaptive, "tolerance": tolerance,
-                  "ts_type": mts.ts.getType(), "remeshes": pb.remeshes,
+                  "ts_type": stepper.kind, "remeshes": pb.remeshes,
                   "accepted_steps": len(steps_kt),
-                  "rejected_steps": mts.ts.getStepRejections(),
-                  "newton_failures": mts.ts.getSNESFailures(),
+                  "interface_nodes": setup.interface_motion,
+                  "rejected_steps": stepper.rejections()[0],
+                  "newton_failures": stepper.rejections()[1],
                   "min_dt_kt": float(steps_kt.min()) if len(steps_kt) else None,
                   "max_dt_kt": float(steps_kt.max()) if len(steps_kt) else None,
                   "area_drift": final["area_m2"] / rows[0]["area_m2"] - 1.0,

@@ -415,6 +415,11 @@ SCHEMA: tuple[Key, ...] = (
         gt=1, le=2),
     Key("mesh.bulk_size_m", "float", 4e-6, "m", "element size in the bulk", gt=0),
     Key("output.fields", "bool", True, "", "write fields.h5 + fields.xdmf"),
+    Key("mesh_motion.interface_nodes", "str", "lagrangian", "",
+        "membrane nodes: material points (PETSc TS), or ALE nodes kept at equal arc "
+        "length (linearly implicit BDF2, no bending)", choices=("lagrangian", "ale")),
+    Key("mesh_motion.remesh", "bool", True, "",
+        "remesh when the mesh quality drops; false: stop with a checkpoint instead"),
     Key("output.plots", "bool", True, "", "write plots/*.png"),
 )
 

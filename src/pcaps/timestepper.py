@@ -309,9 +309,10 @@ class MembraneTS:
         prev = np.empty_like(self._x_now)
         prev[pb.material] = self._x_now                  # material order: remesh-proof
         self._history = (prev, dt)
-        pb.time = float(ts.getTime())
         pb.node_velocity = self._trace(self._last_solution) if hasattr(
             self, "_last_solution") else None
+        # the time advances only once the mesh has followed (a MeshQualityError leaves
+        # the problem at the start of the step, a consistent state for a checkpoint)
         info = pb._finish_step(0.0, None, pb.node_velocity, x_new,
                                {"labels": pb.labels})
         pb.time = float(ts.getTime())
