@@ -41,9 +41,7 @@ def test_initial_curvature_as_h0_gives_no_bending_load():
 def test_bending_pushes_towards_the_reference_curvature():
     pb = _relaxing_capsule()
     loc = pb.solve_flow(0.0)
-    u_e = pb.layout.fields["u"].edge_values(loc)
-    vel = np.zeros((len(pb._node_ids), 2))
-    vel[pb._edge_nodes.ravel()] = u_e.reshape(-1, 2)
+    vel = pb.node_values(loc)
     x = pb.interface_nodes() - pb.center
     ur = np.sum(vel * x, axis=1) / np.linalg.norm(x, axis=1)
     phi = np.arctan2(x[:, 1], x[:, 0])

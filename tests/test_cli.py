@@ -3,6 +3,7 @@
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -182,6 +183,34 @@ def test_run_shear_ale_elliptical_rest_shape(tmp_path):
     # and turns towards the flow: D grows, theta falls below pi/2
     assert ob["D"] > 0.12 and ob["theta_rad"] < np.pi / 2 - 0.05
     assert abs(ob["t_s"] - 5e-3) < 1e-12
+
+
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="needs mpirun")
+def test_run_shear_on_two_ranks_matches_serial(tmp_path):
+    """``mpirun -n 2 pcaps run scenes/shear.toml``: same observables, files written once."""
+    from petsc4py import PETSc
+
+    if PETSc.COMM_WORLD.getSize() > 1:
+        pytest.skip("spawns its own mpirun (run from the serial suite)")
+    args = ("run", "scenes/shear.toml", "--set", "time.end_s=3e-3", "--set",
+            "time.dt_s=5e-4", *SMALL_SHEAR)
+    assert pcaps(*args, "-o", str(tmp_path / "one")).returncode == 0
+    env = _clean_env() | {"OMPI_ALLOW_RUN_AS_ROOT": "1",
+                          "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+    res = subprocess.run(["mpirun", "--oversubscribe", "-n", "2", sys.executable, "-m",
+                          "pcaps.cli", *args, "-o", str(tmp_path / "two")],
+                         capture_output=True, text=True, cwd=ROOT, timeout=600, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
+    one = json.loads((tmp_path / "one" / "summary.json").read_text())
+    two = json.loads((tmp_path / "two" / "summary.json").read_text())
+    assert two["ranks"] == 2
+    for key, value in one["observables"].items():
+        # J_c ~ 1 (measured 1e-9 apart: the max over quadrature points of |J_c - 1|)
+        tol = 1e-8 if key == "max_abs_J_minus_1" else 1e-20
+        assert two["observables"][key] == pytest.approx(value, rel=1e-8, abs=tol), key
+    rows = (tmp_path / "two" / "timeseries.csv").read_text().splitlines()
+    assert len(rows) == len((tmp_path / "one" / "timeseries.csv").read_text().splitlines())
+    assert (tmp_path / "two" / "checkpoint" / "state.npz").is_file()
 
 
 def test_run_shear_refuses_ale_with_bending(tmp_path):

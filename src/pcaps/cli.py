@@ -166,7 +166,7 @@ RUNNERS = {("acoustics",): "pcaps.run_acoustics:run_acoustics",
            ("membrane", "mesh_motion"): "pcaps.run_shear:run_shear"}
 
 
-def check_runnable(scene, ranks: int = 1) -> None:
+def check_runnable(scene) -> None:
     """Raise SceneError when no runner can run the scene as asked (before any MPI)."""
     from pcaps.scene import SceneError
 
@@ -174,7 +174,7 @@ def check_runnable(scene, ranks: int = 1) -> None:
     if key == ("membrane", "mesh_motion"):
         from pcaps.run_shear import check_shear_scene
 
-        check_shear_scene(scene, ranks)
+        check_shear_scene(scene)
     if key not in RUNNERS:
         known = ", ".join("[" + ", ".join(k) + "]" for k in RUNNERS)
         raise SceneError([f"scene.physics = {list(key)} cannot be run yet: pcaps run "
@@ -206,7 +206,7 @@ def cmd_run(PETSc, args, argv) -> int:
     from pcaps.scene import load_scene
 
     scene = load_scene(args.scene, args.set)
-    check_runnable(scene, PETSc.COMM_WORLD.getSize())
+    check_runnable(scene)
     comm = PETSc.COMM_WORLD.tompi4py()
     module, func = RUNNERS[tuple(scene.physics)].split(":")
     runner = getattr(importlib.import_module(module), func)

@@ -56,7 +56,15 @@ The bulk mesh follows the interface by a stiffened harmonic extension
 ``remesh = False``, stops the run with :class:`~pcaps.physics.meshmotion.MeshQualityError`
 before a cell degenerates.
 
-Serial only for now (the curve bookkeeping walks the whole interface on one rank).
+Parallel: the bulk (Stokes, mesh motion, remeshing) is distributed over the mesh's
+communicator; the membrane state (nodes, labels, ``h0``, history) is small and
+*replicated*: the global membrane elements are the owned interface edges of all ranks
+gathered in rank order (:meth:`ShearProblem._global_elements`), and every rank updates
+the membrane identically from gathered data, so the membrane steps (and the PETSc TS on
+``COMM_SELF`` of :mod:`pcaps.timestepper`) take the same decisions on every rank.
+Load vectors are assembled over owned edges only.  2 ranks reproduce the serial run to
+1e-10 (Lagrangian), 3e-8 (ALE, whose node anchor depends on the edge order)
+(``tests/test_shear_parallel.py``).
 """
 
 from __future__ import annotations
@@ -66,6 +74,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from mpi4py.MPI import MAX as _MPI_MAX
 from petsc4py import PETSc
 
 from pcaps import observables
@@ -152,26 +161,29 @@ def shear_mesh(setup: ShearSetup, comm=None, interface=None, curve=None) -> Mesh
     return mesh
 
 
-def membrane_mesh(setup: ShearSetup, center, elements: np.ndarray) -> Mesh:
-    """Mesh of the box around a membrane given by its curve elements (serial)."""
+def membrane_mesh(setup: ShearSetup, center, elements: np.ndarray, comm=None) -> Mesh:
+    """Mesh of the box around a membrane given by its curve elements (collective)."""
     from pcaps.mesh.curve import NodalCurve
     from pcaps.mesh.generate import PolygonSpec
 
     poly = PolygonSpec(center=tuple(center), points=elements[:, 0])
-    return shear_mesh(setup, interface=poly, curve=NodalCurve(elements))
+    return shear_mesh(setup, comm, interface=poly, curve=NodalCurve(elements))
 
 
 class ShearProblem:
-    """State and one time step of the capsule in shear (serial, collective on COMM_SELF).
+    """State and one time step of the capsule in shear (collective on the mesh's comm).
 
     Parameters
     ----------
     setup : ShearSetup
     mesh : Mesh, optional
-        A mesh from :func:`shear_mesh` (built when omitted).
+        A mesh from :func:`shear_mesh` (built when omitted, on ``comm``).
+    comm : petsc4py.PETSc.Comm, optional
+        Communicator of the mesh built when ``mesh`` is omitted (default
+        ``PETSc.COMM_SELF``); remeshing keeps the mesh's communicator.
     """
 
-    def __init__(self, setup: ShearSetup, mesh: Mesh | None = None):
+    def __init__(self, setup: ShearSetup, mesh: Mesh | None = None, comm=None):
         self.setup = setup
         self.center = np.array([0.5 * setup.box, 0.5 * setup.box])
         self.es = setup.shear_modulus
@@ -181,7 +193,7 @@ class ShearProblem:
         self.remeshes = 0
         self.last = {}
         self._previous, self._previous_dt = None, None     # x^{n-1} for BDF2
-        self._attach(mesh or shear_mesh(setup))
+        self._attach(mesh or shear_mesh(setup, comm))
         rel = self.interface_nodes() - self.center
         self.labels = np.arctan2(rel[:, 1], rel[:, 0])      # material angle Theta
         if setup.aspect_ratio != 1.0:
@@ -218,9 +230,6 @@ class ShearProblem:
         """Build everything that depends on the mesh (layout, integrators, topology)."""
         setup = self.setup
         self.mesh = mesh
-        if mesh.comm.getSize() != 1:
-            raise RuntimeError("ShearProblem runs on one rank: its interface bookkeeping "
-                               "(material labels along fixed rays) is serial")
         if mesh.order != 3:
             raise ValueError("ShearProblem needs a P3 geometry")
         self.motion = MeshMotion(mesh, setup.min_scaled_jacobian)
@@ -246,13 +255,22 @@ class ShearProblem:
         self._fixed = np.concatenate([lay.boundary_dofs("u", (1, 2, 3, 4)),
                                       fa.nearest_dof(self.ci, "p", (0.0, 0.0))])
         self._ksp = None
-        # -- interface node bookkeeping (geometry layout, all interface elements)
-        g = mesh.geometry
-        xdof = g.edge_local[:, 0::2]                        # x-component DOF per node
-        self._node_ids, self._edge_nodes = np.unique(xdof, return_inverse=True)
-        self._edge_nodes = self._edge_nodes.reshape(xdof.shape)     # (ne, 4)
-        ne = xdof.shape[0]
-        nn = len(self._node_ids)
+        # -- membrane bookkeeping, replicated on every rank: the global membrane elements
+        # are the owned interface edges of all ranks (in rank order), their nodes unique
+        # by (bitwise equal) coordinates; local edges (ghosts included) map to them
+        self._comm = mesh.comm.tompi4py()
+        self._owned = mesh.interface_edge_owned
+        local_pos = mesh.geometry.edge_values(mesh.coordinates_local)    # (ne_loc, 4, 2)
+        elements = self._global_elements(local_pos)
+        unique, inverse = np.unique(elements.reshape(-1, 2), axis=0, return_inverse=True)
+        self._edge_nodes = inverse.reshape(-1, 4)               # (ne, 4) global nodes
+        ne, nn = len(self._edge_nodes), len(unique)
+        self._nn = nn
+        index = {tuple(x): i for i, x in enumerate(unique)}
+        #: global node of each slot of the local interface edges (ghosts included)
+        self._loc_nodes = np.array([[index[tuple(x)] for x in edge] for edge in local_pos],
+                                   dtype=int).reshape(-1, 4)
+        self._own_nodes = self._loc_nodes[self._owned]
         first = np.full(nn, -1)
         first_slot = np.zeros(nn, int)
         for e in range(ne - 1, -1, -1):
@@ -291,7 +309,8 @@ class ShearProblem:
                     "h0": getattr(self, "h0", None),
                     "node_velocity": getattr(self, "node_velocity", None),
                     "material": getattr(self, "material", None)}
-        self._attach(membrane_mesh(self.setup, self.center, self.membrane_elements()))
+        self._attach(membrane_mesh(self.setup, self.center, self.membrane_elements(),
+                                   self.mesh.comm))
         match = self._match_nodes(old_nodes)
         for name, values in per_node.items():
             if values is not None:
@@ -300,10 +319,42 @@ class ShearProblem:
         self.remeshes += 1
         return self.motion.last_quality
 
-    def _node_average(self, per_element: np.ndarray) -> np.ndarray:
-        """Per-node values from per-element nodal values (ne, 4), averaged where shared."""
-        total = np.zeros(len(self._node_ids))
-        count = np.zeros(len(self._node_ids))
+    def _global_elements(self, per_local_edge: np.ndarray) -> np.ndarray:
+        """Values per global membrane element from values per local edge (collective).
+
+        ``per_local_edge`` (ne_local, 4, ...) in the order of the geometry layout's
+        interface edges; the owned edges of all ranks are gathered in rank order.
+        """
+        own = np.asarray(per_local_edge)[self._owned]
+        if self._comm.size == 1:
+            return own
+        return np.concatenate(self._comm.allgather(own))
+
+    def _nodes_of(self, per_element: np.ndarray) -> np.ndarray:
+        """Per-node values (nn, ...) from values at the slots of the global elements."""
+        out = np.zeros((self._nn,) + per_element.shape[2:])
+        out[self._edge_nodes.ravel()] = per_element.reshape((-1,) + per_element.shape[2:])
+        return out
+
+    def node_values(self, local: np.ndarray, field: str = "u") -> np.ndarray:
+        """Values of a P3 bulk field at the membrane nodes (nn, ncomp) (collective)."""
+        return self._nodes_of(self._global_elements(
+            self.layout.fields[field].edge_values(local)))
+
+    def _allmax(self, values: np.ndarray) -> float:
+        """Maximum over all ranks (0 where empty) (collective)."""
+        return self._comm.allreduce(float(np.max(values, initial=0.0)), op=_MPI_MAX)
+
+    def _node_average(self, per_owned_edge: np.ndarray) -> np.ndarray:
+        """Average per-owned-edge nodal values (ne_own, 4) into per-node values (collective).
+
+        Nodes shared by two elements get the mean of their two values.
+        """
+        per_element = np.asarray(per_owned_edge)
+        if self._comm.size > 1:
+            per_element = np.concatenate(self._comm.allgather(per_element))
+        total = np.zeros(self._nn)
+        count = np.zeros(self._nn)
         np.add.at(total, self._edge_nodes.ravel(), per_element.ravel())
         np.add.at(count, self._edge_nodes.ravel(), 1.0)
         return total / count
@@ -321,9 +372,9 @@ class ShearProblem:
         mtens = mb.tension_tangent_tensor(self.setup.law, jc, self.es, tangent)
         load = mb.membrane_load(cu, field, tau)
         if self.bending is not None:
-            load = load + self.bending.load(field, self.h0[self._edge_nodes],
+            load = load + self.bending.load(field, self.h0[self._own_nodes],
                                             self.setup.bending_modulus)
-        self.last = {"max_abs_J_minus_1": float(np.abs(jc - 1).max())}
+        self.last = {"max_abs_J_minus_1": self._allmax(np.abs(jc - 1))}
         return load, mtens
 
     def _match_nodes(self, old_nodes: np.ndarray, one_to_one: bool = True) -> np.ndarray:
@@ -352,7 +403,7 @@ class ShearProblem:
 
     # -- checkpoints --------------------------------------------------------------------
     def state(self) -> dict:
-        """Return the time-dependent state as arrays per membrane element (see restore)."""
+        """Return the time-dependent state as arrays per membrane element (collective)."""
         out = {"elements": self.membrane_elements(),
                "labels": self.membrane_elements(self.labels),
                "time": self.time, "steps": self.steps, "remeshes": self.remeshes}
@@ -364,11 +415,14 @@ class ShearProblem:
         return out
 
     @classmethod
-    def restore(cls, setup: ShearSetup, state: dict) -> ShearProblem:
-        """Rebuild a problem from :meth:`state` (a new mesh around the saved membrane)."""
+    def restore(cls, setup: ShearSetup, state: dict, comm=None) -> ShearProblem:
+        """Rebuild a problem from :meth:`state` (a new mesh around the saved membrane).
+
+        Collective on ``comm`` (default ``PETSc.COMM_SELF``).
+        """
         center = np.array([0.5 * setup.box, 0.5 * setup.box])
         elements = np.asarray(state["elements"], float)
-        pb = cls(setup, membrane_mesh(setup, center, elements))
+        pb = cls(setup, membrane_mesh(setup, center, elements, comm))
         match = pb._match_nodes(elements.reshape(-1, 2), one_to_one=False)
         pb.labels = np.asarray(state["labels"], float).reshape(-1)[match]
         if "h0" in state:
@@ -384,21 +438,24 @@ class ShearProblem:
     def interface_nodes(self) -> np.ndarray:
         """Return the current positions of the unique interface geometry nodes (nn, 2)."""
         g = self.mesh.geometry
-        pos = g.edge_values(self.mesh.coordinates_local)       # (ne, 4, 2)
-        out = np.zeros((len(self._node_ids), 2))
-        out[self._edge_nodes.ravel()] = pos.reshape(-1, 2)
-        return out
+        return self._nodes_of(self._global_elements(
+            g.edge_values(self.mesh.coordinates_local)))
 
-    def _edge_labels(self, labels: np.ndarray) -> np.ndarray:
-        """Labels per element (ne, 4), unwrapped relative to the start node."""
-        lab = labels[self._edge_nodes]
+    def _edge_labels(self, labels: np.ndarray, nodes: np.ndarray | None = None
+                     ) -> np.ndarray:
+        """Labels per element (ne, 4), unwrapped relative to the start node.
+
+        ``nodes``: the elements' nodes (default the global membrane elements).
+        """
+        lab = labels[self._edge_nodes if nodes is None else nodes]
         return lab[:, :1] + np.mod(lab - lab[:, :1] + np.pi, 2 * np.pi) - np.pi
 
     def stretch(self) -> np.ndarray:
         """``J_c`` at the curve quadrature points of the current geometry (ne, nq)."""
         cu = self.cu
         dx = np.einsum("qn,end->eqd", cu.dphig, cu.coords)
-        dtheta = np.einsum("qn,en->eq", cu.dphig, self._edge_labels(self.labels))
+        dtheta = np.einsum("qn,en->eq", cu.dphig,
+                           self._edge_labels(self.labels, self._own_nodes))
         return np.linalg.norm(dx, axis=2) / (self.a_ref * np.abs(dtheta))
 
     # -- Stokes with the membrane ---------------------------------------------------------
@@ -421,7 +478,7 @@ class ShearProblem:
         if offset is not None:
             kmat = mb.curve_tensor_stiffness(cu, "u", mtens)
             n = kmat.shape[1]
-            d_e = offset[self._edge_nodes].reshape(len(self._edge_nodes), -1)
+            d_e = offset[self._own_nodes].reshape(len(self._own_nodes), -1)
             load = load - np.einsum("eab,eb->ea", kmat.reshape(-1, int(np.sqrt(n)),
                                                                int(np.sqrt(n))), d_e)
         rhs = fa.assemble_vector(lay, [(cu.local_dofmap("u"), load)])
@@ -475,7 +532,7 @@ class ShearProblem:
         pos_e = self.interface_nodes()[self._edge_nodes]
         dx = np.einsum("ma,ead->emd", line.tabulate_derivatives(line.nodes), pos_e)
         dx /= np.linalg.norm(dx, axis=2)[..., None]
-        tan = np.zeros((len(self._node_ids), 2))
+        tan = np.zeros((self._nn, 2))
         np.add.at(tan, self._edge_nodes.ravel(), dx.reshape(-1, 2))
         tan /= np.linalg.norm(tan, axis=1)[:, None]
         return tan, mb.outward_normal(tan)
@@ -491,9 +548,7 @@ class ShearProblem:
         if self.setup.interface_motion in ("lagrangian", "ale"):
             return self._step_lagrangian(dt)
         loc = self.solve_flow(dt)
-        u_e = self.layout.fields["u"].edge_values(loc)           # (ne, 4, 2)
-        vel = np.zeros((len(self._node_ids), 2))
-        vel[self._edge_nodes.ravel()] = u_e.reshape(-1, 2)
+        vel = self.node_values(loc)
         x_now = self.interface_nodes()
         moved = x_now + dt * vel
         _, new_lab = self._slide_back(moved, self.labels)
@@ -548,14 +603,12 @@ class ShearProblem:
             x_pred = x_now + w * (x_now - prev)
             x_star = ((1 + w) ** 2 * x_now - w**2 * prev) / (1 + 2 * w)
             beta = (1 + w) / (1 + 2 * w)
-            self.motion.move(x_pred[self._edge_nodes], check=False)
+            self.motion.move(x_pred[self._loc_nodes], check=False)
         loc = self.solve_flow(beta * dt, offset=x_star - x_pred)
-        u_e = self.layout.fields["u"].edge_values(loc)
-        vel = np.zeros((len(self._node_ids), 2))
-        vel[self._edge_nodes.ravel()] = u_e.reshape(-1, 2)
+        vel = self.node_values(loc)
         new_pos = x_star + beta * dt * vel
         if prev is not None:
-            self.motion.move(x_now[self._edge_nodes], check=False)
+            self.motion.move(x_now[self._loc_nodes], check=False)
         self._previous, self._previous_dt = x_now, dt
         return self._finish_step(dt, loc, vel, new_pos, {"labels": self.labels})
 
@@ -608,12 +661,12 @@ class ShearProblem:
             setattr(self, name, part[:, 0] if width == 1 else part)
         self.labels = _wrap(self.labels + alpha)
         try:
-            self.motion.move(new_pos[edges])
+            self.motion.move(new_pos[self._loc_nodes])
         except MeshQualityError:
             if not self.setup.remesh:
                 raise
             self.remesh()
-            self.motion.move(new_pos[self._remesh_map][edges])
+            self.motion.move(new_pos[self._remesh_map][self._loc_nodes])
 
     def _finish_step(self, dt, loc, vel, new_pos, new_state: dict) -> dict:
         """Move the mesh to the new membrane nodes (remeshing if needed), advance time.
@@ -624,7 +677,7 @@ class ShearProblem:
         remeshed = 0
         self.node_velocity = vel
         try:
-            quality = self.motion.move(new_pos[self._edge_nodes])
+            quality = self.motion.move(new_pos[self._loc_nodes])
         except MeshQualityError:
             if not self.setup.remesh:
                 raise
@@ -634,7 +687,7 @@ class ShearProblem:
             remeshed += 1
             new_pos = new_pos[self._remesh_map]
             new_state = {k: v[self._remesh_map] for k, v in new_state.items()}
-            quality = self.motion.move(new_pos[self._edge_nodes])
+            quality = self.motion.move(new_pos[self._loc_nodes])
         for name, values in new_state.items():
             setattr(self, name, values)
         if self.setup.remesh and quality["min_scaled_jacobian"] < self.setup.remesh_below:
@@ -653,10 +706,10 @@ class ShearProblem:
         jc = self.stretch()
         out["perimeter"] = observables.perimeter(cg)
         out["energy_elastic"] = observables.elastic_energy(cg, jc, self.es, self.setup.law)
-        out["energy_bending"] = (self.bending.energy(self.h0[self._edge_nodes],
+        out["energy_bending"] = (self.bending.energy(self.h0[self._own_nodes],
                                                      self.setup.bending_modulus)
                                  if self.bending is not None else 0.0)
-        out["max_abs_J_minus_1"] = float(np.abs(jc - 1).max())
+        out["max_abs_J_minus_1"] = self._allmax(np.abs(jc - 1))
         out["omega_tt"] = self.tank_treading_rate(np.asarray(out["centroid"]))
         out["t"] = self.time
         return out

@@ -36,8 +36,9 @@ good state goes to the checkpoint and the rows so far to ``timeseries.csv``, and
 ``pcaps run`` exits with status 3 (:class:`pcaps.RunStopped`); ``--resume --set
 mesh_motion.remesh=true`` continues.  What this runner refuses (a clear SceneError
 before any work): an off-centre capsule, a rectangular box, a shear rate of zero, ALE
-nodes with bending or adaptive steps, and more than one MPI rank -- the membrane
-bookkeeping is serial.
+nodes with bending or adaptive steps.  Under ``mpirun`` the bulk (Stokes, mesh motion)
+is distributed and the membrane state is replicated on every rank
+(:class:`~pcaps.problem.ShearProblem`); rank 0 writes the files.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+from petsc4py import PETSc
 
 import pcaps
 from pcaps import RunStopped, io
@@ -106,7 +108,7 @@ class LinearlyImplicitSteps:
         return 0, 0
 
 
-def check_shear_scene(scene, ranks: int = 1) -> None:
+def check_shear_scene(scene) -> None:
     """Raise SceneError when the shear runner cannot run ``scene`` as asked (not collective)."""
     from pcaps.scene import SceneError
 
@@ -132,9 +134,6 @@ def check_shear_scene(scene, ranks: int = 1) -> None:
     if scene["drive.amplitude_m"] != 0.0:
         errors.append("drive.amplitude_m must be 0: the physics [membrane, mesh_motion] "
                       "has no acoustic field")
-    if ranks != 1:
-        errors.append(f"the shear runner is serial (its membrane bookkeeping walks the "
-                      f"whole interface on one rank); run it without mpirun, not on {ranks}")
     if errors:
         raise SceneError(errors)
 
@@ -169,13 +168,20 @@ RESUMABLE = ("remesh",)
 
 
 def write_checkpoint(outdir: Path, pb: ShearProblem, rows: list[dict]) -> Path:
-    """Write ``outdir/checkpoint/state.npz`` atomically (the state and the rows so far)."""
+    """Write ``outdir/checkpoint/state.npz`` atomically (state and rows so far; rank 0).
+
+    Collective: the membrane state is replicated on every rank, rank 0 writes it.
+    """
     path = Path(outdir) / CHECKPOINT
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name("state.tmp.npz")
-    np.savez(tmp, setup=json.dumps(asdict(pb.setup)), rows=json.dumps(rows),
-             **{k: np.asarray(v) for k, v in pb.state().items()})
-    os.replace(tmp, path)
+    comm = pb.mesh.comm.tompi4py()
+    state = pb.state()                                   # collective
+    if comm.rank == 0:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name("state.tmp.npz")
+        np.savez(tmp, setup=json.dumps(asdict(pb.setup)), rows=json.dumps(rows),
+                 **{k: np.asarray(v) for k, v in state.items()})
+        os.replace(tmp, path)
+    comm.Barrier()
     return path
 
 
@@ -202,7 +208,7 @@ def read_checkpoint(outdir: Path, setup: ShearSetup) -> tuple[dict, list[dict]]:
 
 
 def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) -> dict:
-    """Integrate the capsule in shear of ``scene`` and write the outputs (serial).
+    """Integrate the capsule in shear of ``scene`` and write the outputs (collective).
 
     Parameters
     ----------
@@ -211,7 +217,7 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
     outdir : Path
         Output folder.
     comm : mpi4py.MPI.Comm
-        Communicator of the run (one rank).
+        Communicator of the run (the bulk is distributed over it; rank 0 writes).
     command_line : sequence of str
         The command line, recorded in ``scene.resolved.toml``.
     resume : bool
@@ -226,20 +232,26 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
     """
     t_start = time.perf_counter()
     outdir = Path(outdir)
-    check_shear_scene(scene, comm.size)
+    check_shear_scene(scene)
     setup, sc = setup_from_scene(scene)
     a0, k, mu = sc["a0_m"], sc["k_1_s"], sc["mu_Pa_s"]
     energy_scale = mu * k * a0**2                # tension mu k a0 times length a0 (J/m)
     dt = scene["time.dt_s"] * k
+    pcomm = PETSc.COMM_WORLD if comm.size > 1 else PETSc.COMM_SELF
     if resume:
         state, rows = read_checkpoint(outdir, setup)
-        pb = ShearProblem.restore(setup, state)
+        pb = ShearProblem.restore(setup, state, pcomm)
     else:
-        pb = ShearProblem(setup)
+        pb = ShearProblem(setup, comm=pcomm)
         rows = [_row(pb.observables(), {}, a0, k, energy_scale, 0.0)]
     t_end = scene["time.end_s"] * k
     t_first, wall0 = pb.time, time.perf_counter()
     marks = {"save": pb.time + 0.1 * t_end, "show": 0.0, "rejected": 0, "failed": 0}
+
+    def log(text: str) -> None:
+        if comm.rank == 0:
+            sys.stderr.write(text)
+            sys.stderr.flush()
 
     def record(problem, info):
         rows.append(_row(problem.observables(), info, a0, k, energy_scale, info["step_s"]))
@@ -253,16 +265,15 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
             why = ", ".join(f"{n} {text}" for n, text in (
                 (newton, "Newton failed"),
                 (rejected - marks["rejected"] - newton, "local error above tolerance")) if n)
-            sys.stderr.write(f"\n  step rejected at k t = {problem.time - info['dt']:.4f} "
+            log(f"\n  step rejected at k t = {problem.time - info['dt']:.4f} "
                              f"({why}), retried with k dt = {info['dt']:.3g}\n")
             marks["rejected"], marks["failed"] = rejected, failed
         if now - marks["show"] > 0.5 or problem.time >= t_end - 1e-12 * t_end:
             done = (problem.time - t_first) / max(t_end - t_first, 1e-300)
             eta = (now - wall0) * (1 - done) / max(done, 1e-12)
-            sys.stderr.write(f"\r  k t = {problem.time:.3f} / {t_end:.3f}  "
+            log(f"\r  k t = {problem.time:.3f} / {t_end:.3f}  "
                              f"D = {rows[-1]['D']:.4f}  Newton {info['newton_iterations']}  "
                              f"ETA {eta:6.1f} s ")
-            sys.stderr.flush()
             marks["show"] = now
 
     adaptive, tolerance = scene["time.adaptive"], scene["time.tolerance"]
@@ -275,19 +286,19 @@ def run_shear(scene, outdir: Path, comm, command_line=(), resume: bool = False) 
         records = stepper.solve(t_end)
     except MeshQualityError as err:
         # remesh = false: stop before the cell degenerates, keep what was computed
-        sys.stderr.write("\n")
+        log("\n")
         path = write_checkpoint(outdir, pb, rows)
         io.write_timeseries(outdir, comm, rows)
         raise RunStopped(f"stopped at k t = {pb.time:.4f}: {err}. The state of the last "
                          f"step is in {path} and the rows so far in "
                          f"{outdir / 'timeseries.csv'}; continue with --resume and "
                          f"--set mesh_motion.remesh=true") from err
-    sys.stderr.write("\n")
+    log("\n")
     write_checkpoint(outdir, pb, rows)
     io.write_timeseries(outdir, comm, rows)
     final = rows[-1]
     steps_kt = np.array([r["dt"] for r in records])       # this run's accepted steps
-    if scene["output.plots"]:
+    if scene["output.plots"] and comm.rank == 0:
         _plot(outdir, rows, k)
     summary = {
         "pcaps_version": pcaps.__version__, "scene": scene.name, "ranks": comm.size,

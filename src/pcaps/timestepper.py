@@ -47,7 +47,9 @@ retried step extrapolates the geometry of ``A`` again to its new, smaller end.  
 each accepted step the mesh follows the membrane (harmonic extension) and is remeshed
 when its quality is too low.  Options prefix ``membrane_`` (``-membrane_ts_type
 bdf|beuler``, ``-membrane_ts_bdf_order``, ``-membrane_ts_adapt_*``,
-``-membrane_snes_*``).  Serial, like the shear problem.
+``-membrane_snes_*``).  The TS, its vectors and Jacobian are on ``COMM_SELF``, one
+identical copy per rank (the membrane state is replicated, see :mod:`pcaps.problem`);
+the Stokes solves inside are collective on the mesh's communicator.
 """
 
 from __future__ import annotations
@@ -63,7 +65,7 @@ from pcaps.physics import membrane as mb
 
 
 class MembraneTS:
-    """Integrate a :class:`~pcaps.problem.ShearProblem` with PETSc TS (serial).
+    """Integrate a :class:`~pcaps.problem.ShearProblem` with PETSc TS (collective).
 
     Parameters
     ----------
@@ -186,7 +188,7 @@ class MembraneTS:
         g = pb.mesh.geometry
         loc = pb.mesh.coordinates_local
         saved = loc[g.edge_local].copy()
-        loc[g.edge_local] = nodes[pb._edge_nodes].reshape(g.edge_local.shape)
+        loc[g.edge_local] = nodes[pb._loc_nodes].reshape(g.edge_local.shape)
         try:
             yield
         finally:
@@ -203,10 +205,7 @@ class MembraneTS:
     def _trace(self, x: PETSc.Vec) -> np.ndarray:
         """Velocity at the membrane nodes of a global Stokes vector (nn, 2)."""
         pb = self.pb
-        u_e = pb.layout.fields["u"].edge_values(pb.layout.global_to_local(x))
-        vel = np.zeros((len(pb._node_ids), 2))
-        vel[pb._edge_nodes.ravel()] = u_e.reshape(-1, 2)
-        return vel
+        return pb.node_values(pb.layout.global_to_local(x))
 
     def _curve_vector(self, element_values: np.ndarray) -> PETSc.Vec:
         pb = self.pb
@@ -214,7 +213,7 @@ class MembraneTS:
 
     def _apply_k(self, kmat: np.ndarray, nodes_vec: np.ndarray) -> PETSc.Vec:
         """``K d`` as a global load vector, ``d`` per membrane node (nn, 2)."""
-        d_e = nodes_vec[self.pb._edge_nodes].reshape(len(self.pb._edge_nodes), -1)
+        d_e = nodes_vec[self.pb._own_nodes].reshape(len(self.pb._own_nodes), -1)
         return self._curve_vector(np.einsum("eab,eb->ea", kmat, d_e))
 
     # -- TS callbacks --------------------------------------------------------------------
@@ -239,7 +238,7 @@ class MembraneTS:
             prev, dt_prev = self._history
             x_pred = x_now + dt / dt_prev * (x_now - prev[pb.material])   # node order
         self._dt_pred = dt
-        pb.motion.move(x_pred[pb._edge_nodes], check=False)
+        pb.motion.move(x_pred[pb._loc_nodes], check=False)
         ci = pb.ci
         self._stokes = [ci.matrix(fa.SYMGRAD, "u", "u", pb.viscosity), ci.matrix(fa.GRAD, "u", "p"),
                         ci.matrix(fa.DIV, "p", "u"), ci.matrix(fa.MASS, "p", "p", 0.0)]
