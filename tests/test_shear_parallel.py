@@ -27,7 +27,9 @@ def _run(comm, motion="lagrangian", steps=20, ts=False, bending=0.0):
         for _ in range(steps):
             pb.step(0.05)
     ob = pb.observables()
-    return {k: ob[k] for k in KEYS} | {"remeshes": pb.remeshes}
+    # the bulk mesh too: its extension must not depend on the partition
+    quality = pb.motion.last_quality["min_scaled_jacobian"]
+    return {k: ob[k] for k in KEYS} | {"remeshes": pb.remeshes, "quality": quality}
 
 
 @pytest.mark.mpi
@@ -39,6 +41,7 @@ def test_linearly_implicit_steps_on_two_ranks(motion, steps, rtol):
     assert world["remeshes"] == serial["remeshes"]
     if motion == "lagrangian":
         assert world["remeshes"] >= 2
+    assert world["quality"] == pytest.approx(serial["quality"], rel=rtol)
     for key in KEYS:
         # measured on 2 ranks: 1e-10 (Lagrangian); ALE 3e-8 (the ALE anchor node is the
         # first owned edge of rank 0, so the equal-arc-length nodes differ by O(h^4))

@@ -99,8 +99,12 @@ class MeshMotion:
         self._d = fld
         ci = fa.CellIntegrator(lay, 2 * mesh.order + 2)
         area = np.abs(signed_areas(mesh.cell_coords[:, :3]))
+        # the mean over all ranks' cells (a per-rank mean would scale the stiffness
+        # differently on each rank: a partition-dependent extension)
+        mean = mesh.comm.tompi4py().allreduce(float(area.sum())) / max(
+            mesh.global_num_cells(), 1)
         coo = fa.CooMatrix(lay, [(fld.cell_global, fld.cell_global)])
-        a0 = coo.assemble([ci.matrix(fa.LAPLACE, "d", "d", (area.mean() / area) ** stiffening)])
+        a0 = coo.assemble([ci.matrix(fa.LAPLACE, "d", "d", (mean / area) ** stiffening)])
         self._a0 = a0.copy()          # unconstrained operator, for the lifting
         self.fixed = np.unique(np.concatenate([lay.boundary_dofs("d", labels.WALLS),
                                                fld.edge_local.ravel()]))
