@@ -14,14 +14,9 @@ from pcaps.verify import ale
 
 
 def _circle(ne: int):
-    edges, angles = ale.circle_curve(ne)
+    edges, angles, traversal = ale.circle_curve(ne)
     pos = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    order = np.arange(ne)
-    traversal = np.zeros(3 * ne)
-    traversal[:ne] = 3 * np.arange(ne)
-    traversal[ne::2] = 3 * np.arange(ne) + 1
-    traversal[ne + 1::2] = 3 * np.arange(ne) + 2
-    return edges, angles, pos, order, traversal
+    return edges, angles, pos, np.arange(ne), traversal
 
 
 def test_transport_operators_on_a_circle():
@@ -56,8 +51,8 @@ def test_slide_and_arclength():
     # (a uniform tangential displacement of 0.05) is undone too
     wobble = 0.02 * np.sin(3 * angles)
     shifted = slide(pos[edges], order, s + wobble + 0.05)
-    shift = equidistribute(shifted[edges], order, edges, traversal,
-                           np.full(len(angles), 0.05))
+    s_shifted, length = node_arclength(shifted[edges], order, edges, len(angles))
+    shift = equidistribute(s_shifted, length, traversal, np.full(len(angles), 0.05))
     assert np.abs(shift + wobble + 0.05).max() < 1e-5
 
 

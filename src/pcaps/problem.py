@@ -220,11 +220,7 @@ class ShearProblem:
         curve = EllipseCurve(tuple(self.center), a1, a2, setup.orientation)
         if setup.reference_radius is None:
             self.a_ref = curve.perimeter / (2 * np.pi)
-        t = curve.parameter(self.interface_nodes())
-        gx, gw = np.polynomial.legendre.leggauss(32)
-        tt = 0.5 * t[:, None] * (gx[None] + 1)
-        speed = np.hypot(a1 * np.sin(tt), a2 * np.cos(tt))
-        self.labels = np.sum(0.5 * t[:, None] * gw[None] * speed, axis=1) / self.a_ref
+        self.labels = curve.arc_length(curve.parameter(self.interface_nodes())) / self.a_ref
 
     def _attach(self, mesh: Mesh) -> None:
         """Build everything that depends on the mesh (layout, integrators, topology)."""
@@ -625,17 +621,17 @@ class ShearProblem:
         """
         edges, nn = self._edge_nodes, len(self._traversal)
         x = self.interface_nodes()
-        tangent, _ = self._node_frame()
+        tangent, normal = self._node_frame()
         moved_t = np.einsum("nd,nd->n", x - self._previous, tangent)
-        shift = equidistribute(x[edges], self._order, edges, self._traversal, moved_t)
-        s, _ = node_arclength(x[edges], self._order, edges, nn)
+        s, length = node_arclength(x[edges], self._order, edges, nn)
+        shift = equidistribute(s, length, self._traversal, moved_t)
         new_pos = slide(x[edges], self._order, s + shift)
         # the slide is a reparametrization; re-interpolating the curve through the slid
         # nodes changes it by O(h^4) -- undo its (systematic) area change by a uniform
         # normal offset, so that the remap leaves the enclosed area as it was
-        _, normal = self._node_frame()
+        area = enclosed_area(x[edges])
         for _ in range(2):
-            gap = enclosed_area(x[edges]) - enclosed_area(new_pos[edges])
+            gap = area - enclosed_area(new_pos[edges])
             perimeter = node_arclength(new_pos[edges], self._order, edges, nn)[1]
             new_pos = new_pos + (gap / perimeter) * normal
         alpha = 2 * np.pi * self._traversal / nn

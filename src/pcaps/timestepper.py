@@ -360,7 +360,7 @@ class _Jacobian:
     def mult(self, mat, d, out) -> None:
         o = self.owner
         pb = o.pb
-        dn = d.getArray(readonly=True).reshape(-1, 2)[pb.material]
+        dn = o._nodes(d)
         sol = pb.layout.create_vec()
         fa.solve(o._ksp_a, o._apply_k(o._kmat, dn), sol)
         res = o._shift * dn + o._trace(sol)
@@ -376,7 +376,7 @@ class _ExactInverse:
     def apply(self, pc, r, out) -> None:
         o = self.owner
         pb = o.pb
-        rn = r.getArray(readonly=True).reshape(-1, 2)[pb.material]
+        rn = o._nodes(r)
         rhs = o._apply_k(o._kmat, rn)
         rhs.scale(1.0 / o._shift)
         w = pb.layout.create_vec()

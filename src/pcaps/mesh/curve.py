@@ -95,10 +95,18 @@ class EllipseCurve:
     @property
     def perimeter(self) -> float:
         """Perimeter, by adaptive-free Gauss-Legendre quadrature (exact to round-off)."""
-        x, w = np.polynomial.legendre.leggauss(200)
-        t = np.pi * (x + 1.0)
-        speed = np.hypot(self.a1 * np.sin(t), self.a2 * np.cos(t))
-        return float(np.pi * np.sum(w * speed))
+        return float(self.arc_length(np.array([2.0 * np.pi]), points=200)[0])
+
+    def arc_length(self, t: np.ndarray, points: int = 32) -> np.ndarray:
+        """Arc length from parameter 0 to ``t`` (any shape; negative ``t``: negative).
+
+        Gauss-Legendre quadrature of ``|x'(t)|`` with ``points`` points on ``[0, t]``.
+        """
+        t = np.asarray(t, dtype=float)
+        x, w = np.polynomial.legendre.leggauss(points)
+        tt = 0.5 * t[..., None] * (x + 1.0)
+        speed = np.hypot(self.a1 * np.sin(tt), self.a2 * np.cos(tt))
+        return 0.5 * t * (speed @ w)
 
 
 class NodalCurve:

@@ -137,8 +137,7 @@ class CurveTransport:
         dl, _ = self.geometry(positions)
         h_e = dl.sum(axis=1)
         tau_c = h_e[:, None] * np.sign(speed_q) / 6.0           # tau c
-        speed = np.einsum("qa,ead->eqd", self.dphi, positions)
-        speed = np.linalg.norm(speed, axis=2)                    # |dx/dxi|
+        speed = dl / self.weights[None, :]                       # |dx/dxi|
         bmat = np.einsum("q,eq,qa,qb->eab", self.weights, tau_c, self.dphi, self.phi)
         dmat = np.einsum("q,eq,qa,qb->eab", self.weights, tau_c * speed_q / speed,
                          self.dphi, self.dphi)
@@ -215,19 +214,22 @@ def node_arclength(positions: np.ndarray, order: np.ndarray, slots: np.ndarray,
     length : float
         The perimeter ``L``.
     """
-    pts, wts = line_rule(degree)
-    line = LagrangeLine(3)
+    partial = _partial_arcs(positions[order], degree)       # to xi = 1/3, 2/3, 1
+    start = np.concatenate([[0.0], np.cumsum(partial[:, 2])[:-1]])
     s = np.zeros(nn)
-    total = 0.0
-    for e in order:
-        pos = positions[e]
-        for slot, xi in ((0, 0.0), (2, 1.0 / 3.0), (3, 2.0 / 3.0)):
-            q = xi * pts
-            dx = line.tabulate_derivatives(q) @ pos
-            s[slots[e, slot]] = total + xi * float(np.linalg.norm(dx, axis=1) @ wts)
-        dx = line.tabulate_derivatives(pts) @ pos
-        total += float(np.linalg.norm(dx, axis=1) @ wts)
-    return s, total
+    s[slots[order, 0]] = start
+    s[slots[order, 2]] = start + partial[:, 0]
+    s[slots[order, 3]] = start + partial[:, 1]
+    return s, float(start[-1] + partial[-1, 2])
+
+
+def _partial_arcs(positions: np.ndarray, degree: int = 12) -> np.ndarray:
+    """Arc length from each element's start to xi = 1/3, 2/3 and 1 (ne, 3)."""
+    pts, wts = line_rule(degree)
+    fractions = np.array([1.0 / 3.0, 2.0 / 3.0, 1.0])
+    dphi = LagrangeLine(3).tabulate_derivatives((fractions[:, None] * pts).ravel())
+    dx = np.einsum("fqa,ead->efqd", dphi.reshape(3, len(pts), 4), positions)
+    return fractions[None, :] * (np.linalg.norm(dx, axis=3) @ wts)
 
 
 def enclosed_area(positions: np.ndarray, degree: int = 12) -> float:
@@ -250,8 +252,7 @@ def slide(positions: np.ndarray, order: np.ndarray, target: np.ndarray,
     pts, wts = line_rule(degree)
     line = LagrangeLine(3)
     pos = positions[order]                                   # (ne, 4, 2) in order
-    dx = np.einsum("qa,ead->eqd", line.tabulate_derivatives(pts), pos)
-    lengths = np.linalg.norm(dx, axis=2) @ wts
+    lengths = _partial_arcs(pos, degree)[:, 2]
     start = np.concatenate([[0.0], np.cumsum(lengths)])
     total = start[-1]
     sigma = np.mod(target, total)
@@ -269,18 +270,18 @@ def slide(positions: np.ndarray, order: np.ndarray, target: np.ndarray,
     return np.einsum("na,nad->nd", line.tabulate(xi), pos[elem])
 
 
-def equidistribute(positions: np.ndarray, order: np.ndarray, slots: np.ndarray,
-                   traversal: np.ndarray, displacement_t: np.ndarray) -> np.ndarray:
+def equidistribute(arclength: np.ndarray, length: float, traversal: np.ndarray,
+                   displacement_t: np.ndarray) -> np.ndarray:
     """Arc-length shift (nn,) that puts the nodes at equal arc-length spacing.
 
-    Node ``j`` (traversal position ``p_j`` of ``N``) goes to ``p_j L / N + s_shift``.
+    ``arclength`` and ``length``: the nodes' arc lengths and the perimeter
+    (:func:`node_arclength`).  Node ``j`` (traversal position ``p_j`` of ``N``) goes to
+    ``p_j L / N + s_shift``.
     The constant ``s_shift`` anchors the nodes in the laboratory frame: it makes the mean
     shift cancel the mean tangential displacement ``displacement_t`` the nodes had in
     the Lagrangian step, so the nodes do not circulate with the tank-treading material.
     """
-    nn = len(traversal)
-    s, length = node_arclength(positions, order, slots, nn)
-    even = traversal * length / nn
-    s_shift = np.mean(s - displacement_t - even)
-    shift = even + s_shift - s
+    even = traversal * length / len(traversal)
+    s_shift = np.mean(arclength - displacement_t - even)
+    shift = even + s_shift - arclength
     return np.mod(shift + 0.5 * length, length) - 0.5 * length

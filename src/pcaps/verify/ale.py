@@ -38,11 +38,13 @@ def profile(theta: np.ndarray) -> np.ndarray:
     return np.exp(2.0 * (np.cos(theta) - 1.0))
 
 
-def circle_curve(elements: int) -> tuple[np.ndarray, np.ndarray]:
-    """Return the connectivity (ne, 4) and node angles (nn,) of a P3 circle, counter-clockwise.
+def circle_curve(elements: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return connectivity (ne, 4), node angles and positions around a P3 circle (nn,).
 
-    Vertex ``k`` is node ``k``; the interior nodes of element ``k`` (at xi = 1/3, 2/3)
-    are ``ne + 2k`` and ``ne + 2k + 1``.
+    Counter-clockwise.  Vertex ``k`` is node ``k``; the interior nodes of element ``k``
+    (at xi = 1/3, 2/3) are ``ne + 2k`` and ``ne + 2k + 1``.  The position of a node is
+    its index ``0 .. N-1`` along the curve from node 0 (the traversal of
+    :class:`~pcaps.problem.ShearProblem`).
     """
     ne = elements
     k = np.arange(ne)
@@ -51,7 +53,7 @@ def circle_curve(elements: int) -> tuple[np.ndarray, np.ndarray]:
     angles[k] = 2 * np.pi * k / ne
     angles[ne + 2 * k] = 2 * np.pi * (k + 1 / 3) / ne
     angles[ne + 2 * k + 1] = 2 * np.pi * (k + 2 / 3) / ne
-    return edges, angles
+    return edges, angles, np.round(angles * 3 * ne / (2 * np.pi))
 
 
 def _points(angles: np.ndarray) -> np.ndarray:
@@ -65,7 +67,7 @@ def advection_run(elements: int, steps_per_revolution: int, revolutions: float,
     With ``label`` the transported field is the winding material angle ``Theta``
     (lift ``alpha`` = 2 pi x node position / N) and the error is in radians.
     """
-    edges, base = circle_curve(elements)
+    edges, base, order = circle_curve(elements)
     transport = CurveTransport(edges)
     omega = 1.0
     steps = int(round(steps_per_revolution * revolutions))
@@ -74,10 +76,7 @@ def advection_run(elements: int, steps_per_revolution: int, revolutions: float,
     def mesh_angles(t: float) -> np.ndarray:
         return base + sliding * np.sin(base) * np.sin(0.7 * t)
 
-    order = np.zeros(len(base))
     ne = elements
-    k = np.arange(ne)
-    order[k], order[ne + 2 * k], order[ne + 2 * k + 1] = 3 * k, 3 * k + 1, 3 * k + 2
     alpha = 2 * np.pi * order / len(base)
     slope = np.full((ne, 1), 2 * np.pi / ne) if label else None
     if label:

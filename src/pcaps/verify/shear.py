@@ -90,22 +90,12 @@ def run(comm=None, quick: bool = False) -> list[dict]:
                        reference_omega_tt=ref.steady_omega_tt)
             diffs.append(row["D"] - ref.steady_D)
             values.append(row["D"])
-            tag = f"W{box:g}_Ca{ca:g}"
-            cases.append(comparison_case(f"shear_D_{tag}", row["D"], ref.steady_D,
-                                         D_TOL[box], row=row))
-            cases.append(comparison_case(f"shear_theta_{tag}", row["theta_rad"],
-                                         ref.steady_theta, 0.02, absolute=True))
-            cases.append(comparison_case(f"shear_omega_tt_{tag}", row["omega_tt"],
-                                         ref.steady_omega_tt, OMEGA_TOL[box]))
+            cases += _reference_cases("shear", f"W{box:g}_Ca{ca:g}", row, ref)
         shrink = bool(np.all(np.diff(np.abs(diffs)) < 0))
         power = float(np.polyfit(np.log(boxes), np.log(np.abs(diffs)), 1)[0])
         cases.append({"name": f"shear_confinement_Ca{ca:g}", "W_over_a0": list(boxes),
                       "D_minus_reference": diffs, "power_of_W": power, "passed": shrink})
-        # 1/W^2 law: D(W) = D_inf + c / W^2, from the two largest boxes
-        (w1, w2), (d1, d2) = boxes[-2:], values[-2:]
-        d_inf = (d2 * w2**2 - d1 * w1**2) / (w2**2 - w1**2)
-        cases.append(comparison_case(f"shear_D_unconfined_Ca{ca:g}", d_inf, ref.steady_D,
-                                     0.005, boxes=[w1, w2]))
+        cases.append(_unconfined_case(f"shear_D_unconfined_Ca{ca:g}", boxes, values, ref))
         if ca == ALE_CAPILLARY:
             cases += ale_cases(ca, rows[ALE_BOX])
     if not quick:
@@ -126,18 +116,29 @@ def ellipse_cases(ca: float = 0.1, aspect_ratio: float = 0.8,
         row = shear_row(ca, box, interface_motion="ale", aspect_ratio=aspect_ratio,
                         orientation=orientation)
         values.append(row["D"])
-        tag = f"W{box:g}_Ca{ca:g}_alpha{aspect_ratio:g}"
-        cases.append(comparison_case(f"shear_ellipse_D_{tag}", row["D"], ref.steady_D,
-                                     D_TOL[box], row=row))
-        cases.append(comparison_case(f"shear_ellipse_theta_{tag}", row["theta_rad"],
-                                     ref.steady_theta, 0.02, absolute=True))
-        cases.append(comparison_case(f"shear_ellipse_omega_tt_{tag}", row["omega_tt"],
-                                     ref.steady_omega_tt, OMEGA_TOL[box]))
+        cases += _reference_cases("shear_ellipse",
+                                  f"W{box:g}_Ca{ca:g}_alpha{aspect_ratio:g}", row, ref)
+    cases.append(_unconfined_case(f"shear_ellipse_D_unconfined_Ca{ca:g}", boxes, values,
+                                  ref))
+    return cases
+
+
+def _reference_cases(prefix: str, tag: str, row: dict, ref) -> list[dict]:
+    """D, theta and omega_tt of a run against the reference, tolerances by box size."""
+    box = row["W_over_a0"]
+    return [comparison_case(f"{prefix}_D_{tag}", row["D"], ref.steady_D, D_TOL[box],
+                            row=row),
+            comparison_case(f"{prefix}_theta_{tag}", row["theta_rad"], ref.steady_theta,
+                            0.02, absolute=True),
+            comparison_case(f"{prefix}_omega_tt_{tag}", row["omega_tt"],
+                            ref.steady_omega_tt, OMEGA_TOL[box])]
+
+
+def _unconfined_case(name: str, boxes, values, ref) -> dict:
+    """Richardson extrapolation W -> inf of D under the 1/W^2 law, two largest boxes."""
     (w1, w2), (d1, d2) = boxes[-2:], values[-2:]
     d_inf = (d2 * w2**2 - d1 * w1**2) / (w2**2 - w1**2)
-    cases.append(comparison_case(f"shear_ellipse_D_unconfined_Ca{ca:g}", d_inf,
-                                 ref.steady_D, 0.005, boxes=[w1, w2]))
-    return cases
+    return comparison_case(name, d_inf, ref.steady_D, 0.005, boxes=[w1, w2])
 
 
 def ale_cases(ca: float, lagrangian: dict) -> list[dict]:
