@@ -140,6 +140,11 @@ def test_run_streaming_rigid_small(tmp_path):
     assert (out / "plots" / "streaming_speed.png").exists()
 
 
+#: one cell across the interface layer and wall cells as large as the bulk ones: the
+#: small shear runs' coarse mesh
+COARSE_LAYERS = ("--set", "mesh.interface_layer_cells=1", "--set",
+                 "mesh.wall_layer_thickness_m=4e-6")
+
 SHEAR_COLUMNS = ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
                  "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1",
                  "newton_iterations", "linear_iterations", "dt_s")
@@ -149,7 +154,7 @@ def test_run_shear_small(tmp_path):
     out = tmp_path / "shear"
     res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=2e-3",
                 "--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
-                "--set", "mesh.bulk_size_m=4e-6")
+                "--set", "mesh.bulk_size_m=4e-6", *COARSE_LAYERS)
     assert res.returncode == 0, res.stderr[-3000:]
     lines = (out / "timeseries.csv").read_text().splitlines()
     header = lines[0].split(",")
@@ -163,7 +168,8 @@ def test_run_shear_small(tmp_path):
     assert abs(ob["t_s"] - 2e-3) < 1e-12
 
 
-SMALL_SHEAR = ("--set", "mesh.interface_size_m=0.5e-6", "--set", "mesh.bulk_size_m=4e-6")
+SMALL_SHEAR = ("--set", "mesh.interface_size_m=0.5e-6", "--set", "mesh.bulk_size_m=4e-6",
+               *COARSE_LAYERS)
 
 
 def test_run_shear_ale_elliptical_rest_shape(tmp_path):
@@ -176,8 +182,9 @@ def test_run_shear_ale_elliptical_rest_shape(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     sh, ob = summary["shear"], summary["observables"]
-    assert sh["interface_nodes"] == "ale" and sh["ts_type"] == "linearly-implicit-bdf2"
-    assert sh["remeshes"] == 0 and sh["accepted_steps"] == 10
+    assert sh["interface_nodes"] == "ale" and sh["ts_type"] == "pcaps-bdf2"
+    # the start dt/16, dt/16, dt/8, dt/4, dt/2 and 9 steps of dt
+    assert sh["remeshes"] == 0 and sh["accepted_steps"] == 14
     assert abs(sh["area_drift"]) < 1e-4
     # alpha0 = 0.8 starts at D = 0.111 with its major axis at pi/2 (the scene default)
     # and turns towards the flow: D grows, theta falls below pi/2
@@ -213,15 +220,17 @@ def test_run_shear_on_two_ranks_matches_serial(tmp_path):
     assert (tmp_path / "two" / "checkpoint" / "state.npz").is_file()
 
 
-def test_run_shear_refuses_ale_with_bending(tmp_path):
+def test_run_shear_ale_with_bending(tmp_path):
+    """ALE nodes with the paper's bending modulus: the same Newton-Krylov steps."""
     out = tmp_path / "shear"
-    res = pcaps("run", "scenes/shear.toml", "-o", str(out),
-                "--set", "mesh_motion.interface_nodes=ale",
-                "--set", "membrane.bending_modulus_J=6e-19")
-    assert res.returncode == 2
-    assert "mesh_motion.interface_nodes" in res.stderr
-    assert "membrane.bending_modulus_J" in res.stderr
-    assert not out.exists()
+    res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=1e-3",
+                "--set", "time.dt_s=5e-4", "--set", "mesh_motion.interface_nodes=ale",
+                "--set", "membrane.bending_modulus_J=6e-19", "--set", "output.plots=false",
+                *SMALL_SHEAR)
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["observables"]["energy_bending_J"] > 0
+    assert summary["shear"]["remeshes"] == 0 and summary["shear"]["rejected_steps"] == 0
 
 
 def test_run_shear_stops_with_a_checkpoint_without_remeshing(tmp_path):
@@ -232,15 +241,16 @@ def test_run_shear_stops_with_a_checkpoint_without_remeshing(tmp_path):
             *SMALL_SHEAR)
     res = pcaps(*args, "--set", "mesh_motion.remesh=false")
     assert res.returncode == 3, res.stderr[-3000:]
-    assert "stopped at k t" in res.stderr and "--resume" in res.stderr
+    assert "stopped at t =" in res.stderr and "--resume" in res.stderr
     assert (out / "checkpoint" / "state.npz").is_file()
     rows = (out / "timeseries.csv").read_text().splitlines()[1:]
     t_stop = float(rows[-1].split(",")[0])
     assert 0.0 < t_stop < 0.03
     with np.load(out / "checkpoint" / "state.npz") as state:     # the last good step
-        k = tomllib.loads((ROOT / "scenes" / "shear.toml").read_text())["flow"][
-            "shear_rate_1_s"]
-        assert float(state["time"]) == pytest.approx(t_stop * k, rel=1e-12)
+        fluid = tomllib.loads((ROOT / "scenes" / "shear.toml").read_text())
+        t_slow = (fluid["fluid"]["outer"]["viscosity_Pa_s"] * fluid["capsule"]["radius_m"]
+                  / fluid["membrane"]["shear_modulus_N_m"])
+        assert float(state["time"]) * t_slow == pytest.approx(t_stop, rel=1e-12)
     assert not (out / "summary.json").exists()
     res = pcaps(*args, "--resume", "--set", "mesh_motion.remesh=true")
     assert res.returncode == 0, res.stderr[-3000:]
@@ -251,7 +261,7 @@ def test_run_shear_stops_with_a_checkpoint_without_remeshing(tmp_path):
 
 def test_run_shear_resume_continues_the_run(tmp_path):
     small = ["--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
-             "--set", "mesh.bulk_size_m=4e-6"]
+             "--set", "mesh.bulk_size_m=4e-6", *COARSE_LAYERS]
     out, ref = tmp_path / "a", tmp_path / "b"
     assert pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=1e-3",
                  *small).returncode == 0
@@ -264,9 +274,9 @@ def test_run_shear_resume_continues_the_run(tmp_path):
     resumed = json.loads((out / "summary.json").read_text())["observables"]
     straight = json.loads((ref / "summary.json").read_text())["observables"]
     assert resumed["t_s"] == pytest.approx(2e-3, abs=1e-12)
-    # the resumed run continues on a new mesh around the saved membrane and starts the
-    # BDF again (dt/16, ...): measured 3.2e-5 from the uninterrupted run (D ~ 0.109)
-    assert abs(resumed["D"] - straight["D"]) < 1e-4
+    # the resumed run continues with the saved BDF history and step, on a new mesh around
+    # the saved membrane: measured 5e-8 from the uninterrupted run (D ~ 0.109)
+    assert abs(resumed["D"] - straight["D"]) < 1e-6
     times = [float(line.split(",")[0])
              for line in (out / "timeseries.csv").read_text().splitlines()[1:]]
     assert np.all(np.diff(times) > 0) and times[-1] == pytest.approx(2e-3, abs=1e-12)
@@ -274,12 +284,12 @@ def test_run_shear_resume_continues_the_run(tmp_path):
     # a changed scene (other than time.end_s) is refused, naming the difference
     res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--resume",
                 "--set", "time.end_s=3e-3")
-    assert res.returncode == 2 and "interface_cells" in res.stderr
+    assert res.returncode == 2 and "mesh.interface_size_m" in res.stderr
 
 
 def test_run_shear_adaptive_steps_and_resume(tmp_path):
     small = ["--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
-             "--set", "mesh.bulk_size_m=4e-6", "--set", "time.adaptive=true",
+             "--set", "mesh.bulk_size_m=4e-6", *COARSE_LAYERS, "--set", "time.adaptive=true",
              "--set", "time.tolerance=1e-3", "--set", "output.plots=false"]
     out = tmp_path / "a"
     assert pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=1e-3",
@@ -291,12 +301,9 @@ def test_run_shear_adaptive_steps_and_resume(tmp_path):
     sh, ob = summary["shear"], summary["observables"]
     assert sh["adaptive"] is True and sh["tolerance"] == 1e-3
     assert ob["t_s"] == pytest.approx(3e-3, abs=1e-12) and 0.1 < ob["D"] < 0.25
-    # the resumed part starts again at k dt_s = 0.054 and grows (measured 3 steps, up to
-    # k dt = 0.082; no rejection)
-    k = 108.73504893077205
+    # the resumed part continues with the saved step and grows
     assert sh["accepted_steps"] >= 2 and sh["rejected_steps"] >= sh["newton_failures"] >= 0
-    assert sh["min_dt_kt"] == pytest.approx(5e-4 * k, rel=1e-9)
-    assert sh["max_dt_kt"] > 1.2 * sh["min_dt_kt"]
+    assert sh["max_dt_s"] > sh["min_dt_s"]                 # measured 5.9e-4 .. 7.1e-4 s
     # one row per accepted step, its dt_s the time since the row before
     lines = (out / "timeseries.csv").read_text().splitlines()
     header = lines[0].split(",")

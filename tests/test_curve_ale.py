@@ -1,6 +1,7 @@
 """Curve ALE (issue 5): transport operators, slide, 10 revolutions, ALE shear run."""
 
 import numpy as np
+from petsc4py import PETSc
 
 from pcaps.physics.curve_ale import (
     CurveTransport,
@@ -9,8 +10,9 @@ from pcaps.physics.curve_ale import (
     node_arclength,
     slide,
 )
-from pcaps.problem import ShearProblem, ShearSetup
+from pcaps.problem import CapsuleProblem
 from pcaps.verify import ale
+from pcaps.verify.shear import shear_records, shear_scene
 
 
 def _circle(ne: int):
@@ -70,21 +72,21 @@ def test_ale_shear_matches_lagrangian_without_remeshing():
     """Ca = 0.05, W = 8 to k t = 3: ALE and Lagrangian agree; ALE nodes stay equidistant."""
     out = {}
     for motion in ("lagrangian", "ale"):
-        pb = ShearProblem(ShearSetup(capillary=0.05, box=8.0, interface_cells=32,
-                                     interface_motion=motion))
-        area0 = pb.observables()["area"]
-        for _ in range(60):
-            pb.step(0.05)
-        ob = pb.observables()
-        out[motion] = dict(ob, remeshes=pb.remeshes, drift=ob["area"] / area0 - 1, pb=pb)
+        pb = CapsuleProblem(shear_scene(0.05, 8.0, interface_cells=32,
+                                        interface_nodes=motion), PETSc.COMM_SELF)
+        recs = shear_records(pb, 0.05, 3.0)
+        ob = recs[-1]
+        out[motion] = dict(ob, remeshes=pb.remeshes, drift=ob["area"] / recs[0]["area"] - 1,
+                           pb=pb)
     lag, al = out["lagrangian"], out["ale"]
-    assert abs(al["D"] / lag["D"] - 1) < 3e-4             # measured 7e-5
+    assert abs(al["D"] / lag["D"] - 1) < 3e-4
     assert abs(al["theta"] - lag["theta"]) < 3e-4
     assert abs(al["omega_tt"] / lag["omega_tt"] - 1) < 1e-3
     assert lag["remeshes"] >= 3 and al["remeshes"] == 0
     assert abs(al["drift"]) < 2 * abs(lag["drift"]) + 1e-5
-    pb = al["pb"]
-    s, length = node_arclength(pb.interface_nodes()[pb._edge_nodes], pb._order,
-                               pb._edge_nodes, len(pb._traversal))
+    st = al["pb"].state
+    s, length = node_arclength(st.positions()[st.edge_nodes], st.order, st.edge_nodes, st.nn)
     gaps = np.diff(np.sort(s))
     assert np.ptp(gaps) < 1e-3 * length / len(s)
+    for r in out.values():
+        r["pb"].destroy()

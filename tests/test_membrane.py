@@ -9,7 +9,8 @@ Measured behaviour asserted here (:mod:`pcaps.verify.membrane` has the full stud
   averages, and after a rebuild from element averages;
 * h0 = the initial curvature gives m = 0 and a zero bending load (also after a rigid
   rotation); the exact curvature as h0 leaves an O(h) spurious bending load;
-* a pre-tensioned circle at rest (ShearProblem, Hooke and neo-Hookean) gives the Laplace
+* a pre-tensioned circle at rest (the CapsuleProblem of a membrane scene, Hooke and
+  neo-Hookean) gives the Laplace
   jump tau/a to 1e-8 relative and a spurious current ~ h^3 (4.6e-8 tau/mu at 96 curve
   elements; 8.1e-9 at 192, in the study);
 * a stress-free ellipse stays put; a stretched, pre-tensioned ellipse relaxes with its
@@ -20,12 +21,12 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from pcaps.fem import assemble as fa
 from pcaps.fem.space import FieldSpec, Layout
 from pcaps.mesh import labels
 from pcaps.mesh.curve import EllipseCurve
 from pcaps.physics import membrane as mb
 from pcaps.physics.membrane import CurvatureSolver, CurveProjection, membrane_load, tension
+from pcaps.physics.stokes import StokesProblem
 from pcaps.verify import fitted_rate
 from pcaps.verify import membrane as vm
 from pcaps.verify.fem import disk_mesh
@@ -142,28 +143,16 @@ def test_laplace_law_at_rest():
     jumps, speeds = [], []
     for h in SIZES:
         mesh = disk_mesh(h, order=3, comm=PETSc.COMM_SELF)
-        lay = Layout(mesh, [FieldSpec("u", 3, 2), FieldSpec("p", 2, 1, discontinuous=True)])
-        u, p = lay.fields["u"], lay.fields["p"]
-        ci = fa.CellIntegrator(lay, 8)
-        blocks = [(u.cell_global, u.cell_global), (u.cell_global, p.cell_global),
-                  (p.cell_global, u.cell_global), (p.cell_global, p.cell_global)]
-        mat = fa.CooMatrix(lay, blocks).assemble(
-            [ci.matrix(fa.SYMGRAD, "u", "u", 1.0), ci.matrix(fa.GRAD, "u", "p"),
-             ci.matrix(fa.DIV, "p", "u"), ci.matrix(fa.MASS, "p", "p", 0.0)])
-        cu = fa.CurveIntegrator(lay, 10)
+        st = StokesProblem(mesh, 1.0, 1.0, interface="free", prefix="test_laplace_")
+        cu = st.curve
         ne = int(cu.owned.sum())
-        load = membrane_load(cu, "u", np.full((ne, cu.nq), tau))
-        rhs = fa.assemble_vector(lay, [(cu.local_dofmap("u"), load)])
-        fixed = np.concatenate([lay.boundary_dofs("u", labels.WALLS),
-                                fa.nearest_dof(ci, "p", (0.0, 0.0))])
-        fa.apply_dirichlet(lay, mat, rhs, fixed, np.zeros(lay.local_size))
-        x = lay.create_vec()
-        fa.solve(fa.direct_solver(mat, "test_laplace_", mesh.comm), rhs, x)
-        loc = lay.global_to_local(x)
-        pv = ci.evaluate("p", loc)[..., 0]
+        res = st.solve(curve_load=membrane_load(cu, "v", np.full((ne, cu.nq), tau)))
+        ci = st.integrator
+        pv = ci.evaluate("p", res.local)[..., 0]
         inner = mesh.cell_region == labels.INNER
         jumps.append(pv[inner].mean() - pv[~inner].mean())
-        speeds.append(np.abs(ci.evaluate("u", loc)).max())
+        speeds.append(np.abs(ci.evaluate("v", res.local)).max())
+        st.destroy()
     rel = np.abs(np.array(jumps) - tau / radius) / (tau / radius)
     assert rel[-1] < 1e-6
     assert speeds[-1] < 1e-6 * tau        # natural velocity scale tau / mu = 1
@@ -172,7 +161,7 @@ def test_laplace_law_at_rest():
 
 @pytest.mark.parametrize("law", ["hooke", "neo-hookean"])
 def test_laplace_law_pretensioned_capsule(law):
-    """ShearProblem at rest, a = 1 from a0 = 0.9: jump Es-law tau / a, current ~ h^3."""
+    """A membrane scene at rest, a = 1 from a0 = 0.9: jump Es-law tau / a, current ~ h^3."""
     rows = vm.laplace_rows(law, (24, 48, 96))
     for row in rows[1:]:
         assert abs(row["jump"] / row["reference"] - 1) < 1e-6, row

@@ -1,46 +1,53 @@
-"""Capsule in shear flow (issue 5): Lagrangian membrane, BDF2, remeshing (serial, COMM_SELF).
+"""Capsule in shear flow: the CapsuleProblem of a membrane scene, BDF2, remeshing (serial).
 
-Measured on the 2-core dev VM (Ca = 0.05, 48 curve elements, box W = 16 a0 unless said,
-dt = 0.05 / k, linearly implicit BDF2, Lagrangian membrane nodes):
-* a stress-free circle at rest does not move (velocity ~1e-9); a pre-tensioned one
-  only shows the h^3 spurious current;
-* D(k t = 1) = 0.3566, theta 0.5719 against 0.3500 / 0.5774 from the boundary-integral
+Every test builds the scene of :func:`pcaps.verify.shear.shear_scene` and integrates it
+with the production stepper (:func:`pcaps.verify.shear.shear_records`), what ``pcaps run``
+runs.  Measured on the 2-core dev VM (Ca = 0.05, 48 curve elements, box W = 16 a0 unless
+said, k dt = 0.05, Lagrangian membrane nodes):
+
+* a stress-free circle at rest does not move (velocity ~1e-9); a pre-tensioned one only
+  shows the h^3 spurious current;
+* D(k t = 1) = 0.3566, theta 0.5719 against 0.3506 / 0.5720 from the boundary-integral
   reference in unbounded shear (confinement of the W = 16 box and dt); k t = 2:
-  D 0.3968 vs 0.3878, theta 0.4804 vs 0.4802, after 2 remeshings;
-* the enclosed area drifts by 2.8e-5 relative at k t = 1 (1.5e-6 per step, BDF2 error);
-* the first-slice scheme (nodes slid back to rays, semi-Lagrangian label remap) with
-  the mesh-quality monitor and remeshing switched off stops with MeshQualityError at
-  k t ~ 0.8, before any cell folds.
+  D 0.3968 vs 0.3878, theta 0.4804 vs 0.4804, after 2 remeshings;
+* the enclosed area drifts by 3e-5 relative at k t = 2 (the BDF2 error);
+* with remeshing off, the quality monitor stops the run with MeshQualityError at
+  k t ~ 1.3 in a W = 8 box, before any cell folds.
 """
 
 import numpy as np
 import pytest
+from petsc4py import PETSc
 
 from pcaps.physics.meshmotion import MeshQualityError
-from pcaps.problem import ShearProblem, ShearSetup
+from pcaps.problem import CapsuleProblem
 from pcaps.reference.bim import simulate_shear
-from pcaps.solvers import integrate
+from pcaps.verify.shear import shear_records, shear_scene
 
 DT = 0.05
 
 
+def _problem(ca=0.05, box=8.0, **kw):
+    return CapsuleProblem(shear_scene(ca, box, **kw), PETSc.COMM_SELF)
+
+
 def test_stress_free_circle_at_rest_stays_put():
-    pb = ShearProblem(ShearSetup(shear_rate=0.0, interface_cells=32))
-    x0 = pb.interface_nodes().copy()
-    recs = integrate(pb, DT, 5 * DT)
-    assert max(r["max_velocity"] for r in recs[1:]) < 1e-6
-    assert np.abs(pb.interface_nodes() - x0).max() < 1e-7
-    assert recs[-1]["D"] < 1e-7
+    with _problem(1.0, shear=False, interface_cells=32) as pb:
+        x0 = pb.positions().copy()
+        recs = shear_records(pb, DT, 5 * DT, capillary=1.0)
+        assert max(r["max_velocity"] for r in recs[1:]) < 1e-6
+        assert np.abs(pb.positions() - x0).max() < 1e-7
+        assert recs[-1]["D"] < 1e-7
 
 
 def test_pretensioned_circle_at_rest():
-    pb = ShearProblem(ShearSetup(shear_rate=0.0, interface_cells=32, reference_radius=0.9))
-    x0 = pb.interface_nodes().copy()
-    recs = integrate(pb, DT, 5 * DT)
-    tau = pb.es * (1 / 0.9 - 1)                 # natural velocity scale tau / mu
-    assert max(r["max_velocity"] for r in recs[1:]) < 1e-4 * tau
-    assert np.abs(pb.interface_nodes() - x0).max() < 1e-4
-    assert abs(recs[-1]["area"] / recs[0]["area"] - 1) < 1e-6
+    with _problem(1.0, shear=False, interface_cells=32, prestretch=1 / 0.9) as pb:
+        x0 = pb.positions().copy()
+        recs = shear_records(pb, DT, 5 * DT, capillary=1.0)
+        tau = 1 / 0.9 - 1                      # natural velocity scale tau / mu (Es = 1)
+        assert max(r["max_velocity"] for r in recs[1:]) < 1e-4 * tau
+        assert np.abs(pb.positions() - x0).max() < 1e-4
+        assert abs(recs[-1]["area"] / recs[0]["area"] - 1) < 1e-6
 
 
 @pytest.fixture(scope="module")
@@ -50,8 +57,9 @@ def bim():
 
 @pytest.fixture(scope="module")
 def shear_run():
-    pb = ShearProblem(ShearSetup(capillary=0.05, box=16.0, bulk_size=2.0, interface_cells=48))
-    return pb, integrate(pb, DT, 2.0)
+    pb = _problem(0.05, 16.0, bulk_size=2.0, interface_cells=48)
+    yield pb, shear_records(pb, DT, 2.0)
+    pb.destroy()
 
 
 def _at(ref, t):
@@ -61,7 +69,7 @@ def _at(ref, t):
 def test_area_conserved_in_shear(shear_run):
     _, recs = shear_run
     drift = max(abs(r["area"] / recs[0]["area"] - 1) for r in recs)
-    assert drift < 1e-4                                  # measured 4.2e-5 at k t = 2
+    assert drift < 1e-4                                  # measured 3e-5 at k t = 2
 
 
 def test_deformation_against_bim(shear_run, bim):
@@ -79,23 +87,25 @@ def test_deformation_against_bim(shear_run, bim):
 def test_remeshing_carries_the_membrane_over(shear_run):
     pb, _ = shear_run
     assert pb.remeshes >= 1                              # the twisted mesh was renewed
-    x0, lab0, area0 = pb.interface_nodes().copy(), pb.labels.copy(), pb.observables()["area"]
+    x0 = pb.positions().copy()
+    lab0 = pb.state.nodal["labels"].copy()
+    area0 = pb.observables()["area"]
     pb.remesh()
-    m = pb._remesh_map
-    assert np.abs(pb.interface_nodes() - x0[m]).max() < 1e-12
-    assert np.array_equal(pb.labels, lab0[m])
+    # the membrane keeps its nodes, in their numbering, and its fields
+    assert np.abs(pb.positions() - x0).max() < 1e-12
+    assert np.array_equal(pb.state.nodal["labels"], lab0)
     assert abs(pb.observables()["area"] / area0 - 1) < 1e-12
     assert pb.motion.last_quality["min_scaled_jacobian"] > 0.5
 
 
 def test_mesh_quality_monitor_stops_before_inversion():
-    pb = ShearProblem(ShearSetup(capillary=0.05, box=8.0, interface_cells=48,
-                                 interface_motion="rays", remesh=False))
-    with pytest.raises(MeshQualityError, match="quality threshold"):
-        integrate(pb, DT, 1.0)
-    assert 0.5 < pb.time < 1.0
-    assert pb.motion.last_quality["min_scaled_jacobian"] >= pb.setup.min_scaled_jacobian
-    assert pb.motion.last_quality["min_signed_area"] > 0
+    with _problem(0.05, 8.0, interface_cells=48, remesh=False) as pb:
+        with pytest.raises(MeshQualityError, match="quality threshold"):
+            shear_records(pb, DT, 3.0)
+        k_t = pb.time * 0.05                 # t_slow -> 1/k: k t_slow = Ca
+        assert 0.5 < k_t < 3.0
+        assert pb.motion.last_quality["min_scaled_jacobian"] >= pb.min_scaled_jacobian
+        assert pb.motion.last_quality["min_signed_area"] > 0
 
 
 @pytest.mark.slow
@@ -108,9 +118,9 @@ def test_verify_shear_quick():
 
 def test_very_viscous_capsule_turns_like_a_rigid_cylinder():
     """Lambda = 1000: the capsule hardly deforms and turns at -k/2 (free rigid cylinder)."""
-    pb = ShearProblem(ShearSetup(capillary=0.05, box=16.0, bulk_size=2.0,
-                                 interface_cells=32, viscosity_ratio=1000.0))
-    recs = integrate(pb, DT, 1.0)
+    with _problem(0.05, 16.0, bulk_size=2.0, interface_cells=32,
+                  viscosity_ratio=1000.0) as pb:
+        recs = shear_records(pb, DT, 1.0)
     assert recs[-1]["D"] < 0.01                          # measured 0.0019 at k t = 4
     assert abs(recs[-1]["omega_tt"] / -0.5 - 1) < 0.01    # measured -0.4984 k at k t = 4
 
@@ -119,20 +129,19 @@ def test_inner_viscosity_lowers_the_inclination():
     """Paper, section 4: a higher inner viscosity lowers theta (here at k t = 1)."""
     th = []
     for lam in (1.0, 5.0):
-        pb = ShearProblem(ShearSetup(capillary=0.05, box=16.0, bulk_size=2.0,
-                                     interface_cells=32, viscosity_ratio=lam))
-        th.append(integrate(pb, DT, 1.0)[-1]["theta"])
+        with _problem(0.05, 16.0, bulk_size=2.0, interface_cells=32,
+                      viscosity_ratio=lam) as pb:
+            th.append(shear_records(pb, DT, 1.0)[-1]["theta"])
     assert th[1] < th[0] - 0.01         # measured 0.552 vs 0.572; k t = 4: 0.239 vs 0.449
-
 
 
 def test_stress_free_elliptical_rest_shape():
     """aspect_ratio < 1: the ellipse of equal-area radius a0, J_c = 1, D and theta0."""
-    pb = ShearProblem(ShearSetup(capillary=0.1, box=8.0, interface_cells=32,
-                                 aspect_ratio=0.8, orientation=np.pi / 4))
-    jc = pb.stretch()
-    assert np.abs(jc - 1).max() < 3e-5                      # P3 interpolation of labels
-    ob = pb.observables()
+    with _problem(0.1, 8.0, interface_cells=32, aspect_ratio=0.8,
+                  orientation=np.pi / 4) as pb:
+        jc = pb.membrane.stretch(pb.state)
+        assert np.abs(jc - 1).max() < 3e-5                  # P3 interpolation of labels
+        ob = pb.observables()
     a1, a2 = 1 / np.sqrt(0.8), np.sqrt(0.8)
     assert abs(ob["D"] - (a1 - a2) / (a1 + a2)) < 1e-5
     assert abs(ob["theta"] - np.pi / 4) < 1e-5

@@ -49,8 +49,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
     m.add_argument("--force", action="store_true", help="reuse an existing output directory")
 
-    r = sub.add_parser("run", help="run a scene (implemented physics: acoustics, "
-                       "acoustics + streaming with a fixed membrane or rigid particle)")
+    r = sub.add_parser("run", help="run a scene (physics: acoustics; acoustics + streaming "
+                       "around a fixed or rigid capsule; membrane + mesh_motion)")
     r.add_argument("scene", type=Path, help="scene TOML file")
     r.add_argument("-o", "--outdir", type=Path, help="output directory "
                    "(default runs/<scene>-<timestamp>)")
@@ -160,62 +160,36 @@ def cmd_mesh(PETSc, args) -> int:
     return 0
 
 
-#: physics combinations ``pcaps run`` can run today, and the module that runs each
-RUNNERS = {("acoustics",): "pcaps.run_acoustics:run_acoustics",
-           ("acoustics", "streaming"): "pcaps.run_streaming:run_streaming",
-           ("membrane", "mesh_motion"): "pcaps.run_shear:run_shear"}
-
-
-def check_runnable(scene) -> None:
-    """Raise SceneError when no runner can run the scene as asked (before any MPI)."""
-    from pcaps.scene import SceneError
-
-    key = tuple(scene.physics)
-    if key == ("membrane", "mesh_motion"):
-        from pcaps.run_shear import check_shear_scene
-
-        check_shear_scene(scene)
-    if key not in RUNNERS:
-        known = ", ".join("[" + ", ".join(k) + "]" for k in RUNNERS)
-        raise SceneError([f"scene.physics = {list(key)} cannot be run yet: pcaps run "
-                          f"implements {known}; the other physics are in progress "
-                          f"(use 'pcaps demo' for the verified Stokes problem)"])
-
-
 def _resume_outdir(args, scene) -> Path:
     """Return the folder of a run to resume; SceneError if it cannot be (before MPI)."""
+    from pcaps.io import CHECKPOINT
     from pcaps.scene import SceneError
 
-    if tuple(scene.physics) != ("membrane", "mesh_motion"):
-        raise SceneError([f"--resume continues time-dependent runs ([membrane, "
-                          f"mesh_motion]); scene.physics = {list(scene.physics)} is a "
-                          f"single quasi-static solve: run it again instead"])
+    if "membrane" not in scene.physics:
+        raise SceneError([f"--resume continues time-dependent runs (with 'membrane'); "
+                          f"scene.physics = {list(scene.physics)} is a single quasi-static "
+                          f"solve: run it again instead"])
     if args.outdir is None:
         raise SceneError(["--resume needs -o OUTDIR, the folder of the run to continue"])
-    if not (args.outdir / "checkpoint" / "state.npz").is_file():
-        raise SceneError([f"--resume: no checkpoint {args.outdir / 'checkpoint' / 'state.npz'}"
-                          f" (run without --resume first)"])
+    if not (args.outdir / CHECKPOINT).is_file():
+        raise SceneError([f"--resume: no checkpoint {args.outdir / CHECKPOINT} (run without "
+                          f"--resume first)"])
     return args.outdir
 
 
 def cmd_run(PETSc, args, argv) -> int:
-    """Run a scene with the runner of its physics (collective)."""
-    import importlib
-
+    """Run a scene (collective): :func:`pcaps.runner.run`."""
     from pcaps.io import prepare_outdir
+    from pcaps.runner import run
     from pcaps.scene import load_scene
 
     scene = load_scene(args.scene, args.set)
-    check_runnable(scene)
     comm = PETSc.COMM_WORLD.tompi4py()
-    module, func = RUNNERS[tuple(scene.physics)].split(":")
-    runner = getattr(importlib.import_module(module), func)
     if args.resume:
         outdir = _resume_outdir(args, scene)
-        summary = runner(scene, outdir, comm, command_line=argv, resume=True)
     else:
         outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
-        summary = runner(scene, outdir, comm, command_line=argv)
+    summary = run(scene, outdir, comm, resume=args.resume, command_line=argv)
     if comm.rank == 0:
         groups = {k: v for k, v in summary.items() if isinstance(v, dict)}
         print(f"scene '{scene.name}' ({', '.join(scene.physics)}): wrote {outdir}/")
@@ -316,7 +290,11 @@ def main(argv: list[str] | None = None) -> int:
 
             scene = load_scene(args.scene, args.set)
             if args.command == "run":
-                check_runnable(scene)
+                from pcaps.runner import check_scene
+
+                check_scene(scene)
+                if args.resume:
+                    _resume_outdir(args, scene)
         PETSc = _init_petsc(petsc_args)
         if args.command == "info":
             return cmd_info(PETSc)

@@ -16,15 +16,12 @@ from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
-from petsc4py import PETSc
 
 import pcaps
 from pcaps import io, plot
 from pcaps.fem.element import LagrangeTriangle
-from pcaps.mesh import labels
-from pcaps.mesh.curve import EllipseCurve
-from pcaps.mesh.generate import MeshSpec, generate_msh
-from pcaps.mesh.plex import Mesh
+from pcaps.mesh import build, labels
+from pcaps.mesh.generate import MeshSpec
 from pcaps.provenance import write_resolved_scene
 from pcaps.verify import manufactured as mms
 from pcaps.verify.fem import solve_stokes
@@ -32,16 +29,6 @@ from pcaps.verify.fem import solve_stokes
 #: relative L2 errors the demo must reach on the default scene's mesh
 VELOCITY_TOLERANCE = 5e-3
 PRESSURE_TOLERANCE = 1e-2
-
-
-def scene_curve(scene, scale: float = 1.0) -> EllipseCurve | None:
-    """Return the scene's interface as an :class:`EllipseCurve` in units of ``scale``."""
-    if scene["capsule.kind"] == "none":
-        return None
-    cx, cy = scene["capsule.center_m"]
-    d = scene.derived
-    return EllipseCurve((cx / scale, cy / scale), d["a1_m"] / scale, d["a2_m"] / scale,
-                        scene["capsule.orientation_rad"])
 
 
 def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
@@ -54,12 +41,9 @@ def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
         raise ValueError("pcaps demo needs a capsule: capsule.kind must not be 'none'")
     a0 = scene["capsule.radius_m"]
     mspec = MeshSpec.from_scene(scene)
-    msh = outdir / "mesh.msh"
-    stats = generate_msh(mspec, msh, order=1, comm=comm)
+    mesh, stats = build.scene_mesh(scene, comm, path=outdir / "mesh.msh")
     order = scene["mesh.order"]
-    curve = scene_curve(scene, a0)
-    mesh = Mesh.from_file(msh, comm=PETSc.COMM_WORLD if comm.size > 1 else PETSc.COMM_SELF,
-                          order=order, curve=scene_curve(scene), scale=a0)
+    curve = build.scene_curve(scene, a0)
     mu_out = scene["fluid.outer.viscosity_Pa_s"]
     mu_in = scene["fluid.inner.viscosity_Pa_s"]
     ratio = mu_in / mu_out
@@ -76,9 +60,9 @@ def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
 
     # fields on the P3 nodes (coordinates in metres)
     ci = res.integrator
-    lay = res.layout
-    x_nodes = ci.node_coordinates("u")
-    u = lay.fields["u"].cell_values(res.solution_local)
+    lay = res.stokes.layout
+    x_nodes = ci.node_coordinates("v")
+    u = lay.fields["v"].cell_values(res.solution_local)
     p2 = lay.fields["p"].cell_values(res.solution_local)[..., 0]
     to_k = LagrangeTriangle(kp).tabulate(LagrangeTriangle(ku).nodes)
     p_nodes = np.einsum("mn,cn->cm", to_k, p2)

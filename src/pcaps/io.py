@@ -1048,3 +1048,68 @@ def write_timeseries(
 
     _on_root(comm, write)
     return path
+
+
+# --------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------
+#: the checkpoint of a time-dependent run, relative to its output directory
+CHECKPOINT = Path("checkpoint") / "state.npz"
+#: version of the checkpoint layout (arrays and the ``meta`` JSON)
+CHECKPOINT_VERSION = 2
+
+
+def write_checkpoint(outdir: str | os.PathLike[str], comm: Any, arrays: Mapping[str, Any],
+                     meta: Mapping[str, Any]) -> Path:
+    """Write ``outdir/checkpoint/state.npz`` atomically (rank 0).
+
+    Collective on ``comm``.  The file is written to a temporary name, flushed to disk
+    (``fsync``) and renamed, so a crash while writing leaves the previous checkpoint
+    valid.  ``arrays``: numpy-convertible values (the problem's and the stepper's
+    state); ``meta``: JSON-serialisable values (the scene, the rows so far, versions),
+    stored with ``format_version`` = :data:`CHECKPOINT_VERSION`.
+    """
+    comm = _as_comm(comm)
+    path = Path(outdir) / CHECKPOINT
+
+    def write() -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".state.{os.getpid()}.tmp.npz")
+        text = json.dumps(_jsonable({**meta, "format_version": CHECKPOINT_VERSION}))
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, meta=np.array(text), **{k: np.asarray(v) for k, v in arrays.items()})
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+
+    _on_root(comm, write)
+    return path
+
+
+def read_checkpoint(outdir: str | os.PathLike[str]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Read ``outdir/checkpoint/state.npz``: its arrays and its ``meta`` (not collective).
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no checkpoint.
+    ValueError
+        If the file is not a pcaps checkpoint of this format version.
+    """
+    path = Path(outdir) / CHECKPOINT
+    if not path.is_file():
+        raise FileNotFoundError(f"no checkpoint {path} (run without --resume first)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            meta = json.loads(str(data["meta"]))
+            arrays = {k: data[k] for k in data.files if k != "meta"}
+    except Exception as exc:  # a truncated or foreign file
+        raise ValueError(f"{path} is not a readable pcaps checkpoint ({exc})") from None
+    if meta.get("format_version") != CHECKPOINT_VERSION:
+        raise ValueError(f"{path} has checkpoint format {meta.get('format_version')!r}; "
+                         f"this pcaps reads format {CHECKPOINT_VERSION}")
+    return arrays, meta

@@ -64,3 +64,27 @@ def elastic_energy(curve_integrator: fa.CurveIntegrator, stretch_q: np.ndarray,
 
     j = np.asarray(stretch_q)
     return curve_integrator.integrate(strain_energy(law, j, shear_modulus) / j)
+
+
+def tank_treading_rate(state, velocity: np.ndarray | None, centroid,
+                       transport=None) -> float:
+    """Mean angular velocity of the membrane material about ``centroid`` (markers).
+
+    As in :mod:`pcaps.reference.bim`, ``omega_tt`` is the average of ``(r x v) / |r|^2``
+    over the material points, counter-clockwise positive.  With Lagrangian nodes the
+    nodes of ``state`` (a :class:`~pcaps.physics.membrane_state.MembraneState`) are the
+    markers, equally spaced in ``Theta``, and this is their node average; with ALE
+    nodes (``transport`` given, a :class:`~pcaps.physics.curve_ale.CurveTransport`) it is
+    ``(1 / 2 pi) int (r x v) / |r|^2 dTheta`` along the curve (the same measure).
+    ``velocity`` (nn, 2) at the nodes; NaN when None (before the first step).
+    """
+    if velocity is None:
+        return float("nan")
+    r = state.positions() - np.asarray(centroid)
+    rate = (r[:, 0] * velocity[:, 1] - r[:, 1] * velocity[:, 0]) / np.einsum("nd,nd->n", r, r)
+    if transport is None:
+        return float(np.mean(rate))
+    dtheta = np.einsum("qa,ea->eq", transport.dphi,
+                       state.element_labels(state.nodal["labels"]))
+    rate_q = np.einsum("qa,ea->eq", transport.phi, rate[state.edge_nodes])
+    return float(np.einsum("q,eq,eq->", transport.weights, rate_q, dtheta) / (2 * np.pi))

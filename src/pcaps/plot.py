@@ -23,7 +23,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from pcaps.io import _as_comm, _on_root, _validate_collective, gather_cells, subtriangulation
 
-__all__ = ["plot_field", "plot_mesh"]
+__all__ = ["plot_field", "plot_mesh", "plot_streamlines", "plot_traction_jump",
+           "plot_time_series"]
 
 _UM = 1e6  # metres -> micrometres
 
@@ -248,3 +249,74 @@ def plot_mesh(
         _save(fig, path_png, dpi)
 
     _on_root(comm, draw)
+
+
+def plot_streamlines(path_png: str | os.PathLike[str], comm: Any, nodes: ArrayLike,
+                     velocity: ArrayLike, centre: ArrayLike, half_width: float,
+                     outline: ArrayLike | None, title: str, n: int = 160) -> None:
+    """Streamlines of a velocity over its speed on a regular grid near the capsule.
+
+    The P3 nodal values of the cells near the window are gathered on rank 0 and
+    interpolated linearly (``scipy.interpolate.griddata``) onto an ``n x n`` grid
+    (collective; rank 0 draws).  ``nodes`` (nc, nn, 2) and ``velocity`` (nc, nn, 2) in
+    SI units, ``centre`` and ``half_width`` (m) the window.
+    """
+    comm = _as_comm(comm)
+    nodes, velocity = np.asarray(nodes, float), np.asarray(velocity, float)
+    c = np.asarray(centre, float)
+    cen = nodes.mean(axis=1)
+    near = np.all(np.abs(cen - c) < 1.3 * half_width, axis=1)
+    pts = np.concatenate(comm.allgather(nodes[near].reshape(-1, 2)))
+    vals = np.concatenate(comm.allgather(velocity[near].reshape(-1, 2)))
+
+    def draw() -> None:
+        from scipy.interpolate import griddata
+
+        xs = np.linspace(c[0] - half_width, c[0] + half_width, n)
+        ys = np.linspace(c[1] - half_width, c[1] + half_width, n)
+        gx, gy = np.meshgrid(xs, ys)
+        u = griddata(pts, vals[:, 0], (gx, gy), method="linear")
+        v = griddata(pts, vals[:, 1], (gx, gy), method="linear")
+        fig = Figure(figsize=(6.4, 5.4), layout="constrained")
+        ax = fig.add_subplot()
+        art = ax.pcolormesh(gx * _UM, gy * _UM, np.hypot(u, v), shading="auto",
+                            cmap="viridis")
+        fig.colorbar(art, ax=ax, label="|<v2>| (m/s)")
+        ok = np.isfinite(u) & np.isfinite(v)
+        ax.streamplot(xs * _UM, ys * _UM, np.where(ok, u, 0.0), np.where(ok, v, 0.0),
+                      color="white", density=1.6, linewidth=0.6, arrowsize=0.7)
+        if outline is not None:
+            _overlay(ax, [outline], "red")
+        _window(ax, None, None)
+        ax.set_title(title)
+        _save(fig, path_png, 100)
+
+    _on_root(comm, draw)
+
+
+def plot_traction_jump(path_png: str | os.PathLike[str], data: dict, title: str) -> None:
+    """Normal (mean removed) and tangential ``Delta f^a`` against alpha (figure 17; serial)."""
+    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
+    ax = fig.add_subplot()
+    alpha = np.mod(data["angle_rad"], 2 * np.pi)
+    order = np.argsort(alpha)
+    ax.plot(alpha[order] / np.pi, data["normal_Pa"][order], label="normal (mean removed)")
+    ax.plot(alpha[order] / np.pi, data["tangential_Pa"][order], label="tangential")
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_xlabel("position angle alpha / pi")
+    ax.set_ylabel("Delta f^a (Pa)")
+    ax.set_title(title)
+    ax.legend()
+    _save(fig, path_png, 100)
+
+
+def plot_time_series(path_png: str | os.PathLike[str], t: ArrayLike,
+                     series: Sequence[tuple[str, ArrayLike]], xlabel: str) -> None:
+    """Curves side by side against ``t``: ``series`` = [(label, values), ...] (serial)."""
+    fig = Figure(figsize=(4.5 * len(series), 3.5), layout="constrained")
+    for i, (label, values) in enumerate(series):
+        ax = fig.add_subplot(1, len(series), i + 1)
+        ax.plot(np.asarray(t), np.asarray(values))
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(label)
+    _save(fig, path_png, 120)

@@ -323,6 +323,18 @@ def _cavity_centre(r: Any) -> list[float]:
     return [lx / 2.0, ly / 2.0]
 
 
+def _stokes_preset(r: Any) -> str:
+    """Return "lu" with a membrane (its Newton step needs the factorization), else "schur"."""
+    return "lu" if "membrane" in r["scene.physics"] else "schur"
+
+
+def _dt_max(r: Any) -> float:
+    """Return max(dt, 0.5 / k) in shear, else max(dt, end / 20)."""
+    k = abs(r["flow.shear_rate_1_s"])
+    cap = 0.5 / k if k > 0 else r["time.end_s"] / 20.0
+    return max(r["time.dt_s"], cap)
+
+
 def _interface_size(r: Any) -> float:
     """Return 2 pi a0 / 64, 64 cells around a circle of radius a0."""
     return 2.0 * math.pi * r["capsule.radius_m"] / 64.0
@@ -380,6 +392,8 @@ SCHEMA: tuple[Key, ...] = (
         gt=0),
     Key("membrane.bending_modulus_J", "float", 6e-19, "J", "Eb, membrane bending modulus",
         ge=0),
+    Key("membrane.prestretch", "float", 1.0, "",
+        "stretch J_c of the membrane in its rest shape (1: stress-free)", gt=0),
     Key("drive.frequency_Hz", "float", _resonance, "Hz",
         "drive frequency f; \"resonance\" = c_out / (2 Lx)", gt=0, auto="resonance",
         default_doc='"resonance"'),
@@ -394,6 +408,10 @@ SCHEMA: tuple[Key, ...] = (
         "error-controlled steps (TSAdapt basic on the BDF error estimate)"),
     Key("time.tolerance", "float", 1e-4, "",
         "local error tolerance of adaptive steps, relative to a0", gt=0),
+    Key("time.scheme", "str", "bdf2", "", "time scheme of the membrane: BDF2 or implicit Euler",
+        choices=("bdf2", "euler")),
+    Key("time.dt_max_s", "float", _dt_max, "s", "largest adaptive step", gt=0,
+        default_doc="max(dt, 0.5 / k) in shear, else max(dt, end / 20)"),
     Key("mesh.order", "int", 3, "", "geometry and finite-element order of the mesh",
         choices=(1, 2, 3)),
     Key("mesh.interface_size_m", "float", _interface_size, "m",
@@ -416,11 +434,15 @@ SCHEMA: tuple[Key, ...] = (
     Key("mesh.bulk_size_m", "float", 4e-6, "m", "element size in the bulk", gt=0),
     Key("output.fields", "bool", True, "", "write fields.h5 + fields.xdmf"),
     Key("mesh_motion.interface_nodes", "str", "lagrangian", "",
-        "membrane nodes: material points (PETSc TS), or ALE nodes kept at equal arc "
-        "length (linearly implicit BDF2, no bending)", choices=("lagrangian", "ale")),
+        "membrane nodes: material points, or ALE nodes kept at equal arc length (the "
+        "material slides through them)", choices=("lagrangian", "ale")),
     Key("mesh_motion.remesh", "bool", True, "",
         "remesh when the mesh quality drops; false: stop with a checkpoint instead"),
     Key("output.plots", "bool", True, "", "write plots/*.png"),
+    Key("solver.stokes", "str", _stokes_preset, "",
+        "linear solver of the Stokes / streaming flow (pcaps.solvers.STOKES_PRESETS)",
+        choices=("lu", "schur", "schur-krylov"),
+        default_doc='"lu" with a membrane, else "schur"'),
 )
 
 #: The keys by dotted name.
@@ -752,6 +774,11 @@ class Scene(Mapping[str, Any]):
     def __repr__(self) -> str:
         source = str(self.source) if self.source is not None else None
         return f"Scene({self.name!r}, source={source!r})"
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> Scene:
+        """Read, override and validate a scene file (:func:`load_scene`)."""
+        return load_scene(path, overrides)
 
     @property
     def name(self) -> str:

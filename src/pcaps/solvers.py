@@ -1,45 +1,272 @@
-"""Time loop of the capsule problem (issue 5, slice 1).
+"""Solvers in one place: options prefixes, in-code defaults, presets, convergence errors.
 
-:func:`integrate` advances a :class:`~pcaps.problem.ShearProblem` with the linearly
-implicit Euler step of :meth:`~pcaps.problem.ShearProblem.step`: one Stokes solve per
-step on the current geometry, with the membrane load ``F(x^n)`` on the right-hand side
-and its tangent ``dt K(x^n)`` (:func:`~pcaps.physics.membrane.tension_tangent_tensor`)
-added to the velocity block, so that the tension responds implicitly to the displacement
-``dt u`` of the step (``x^{n+1} = x^n + dt u^{n+1}``, ``F(x^{n+1}) ~ F(x^n) - dt K u``).
-This removes the explicit membrane limit ``dt < ~ mu h / Es`` of the stiff tangential
-and tension modes; it is first order in time.  Options (prefix ``membrane_``):
-``-membrane_dt`` overrides ``dt``; the Stokes solve is ``-membrane_stokes_*`` and the mesh
-extension ``-membrane_meshmotion_*`` (MUMPS LU by default).
+Options prefixes
+----------------
+Every problem has one *root* prefix (``capsule_`` for :class:`pcaps.problem.CapsuleProblem`)
+and its solver objects derive theirs from it with :func:`prefix`::
 
-Not yet here (issue 5): PETSc TS (BDF2) over the DAE with a Newton SNES, step rejection
-and retry, progress bar, checkpoints.
+    capsule_ts_          the time stepper (pcaps.timestepper.Stepper)
+    capsule_snes_        its nonlinear solve (Newton), capsule_ksp_ / capsule_pc_ inside
+    capsule_stokes_      the Stokes / streaming solve (fieldsplit v | p:
+                         capsule_stokes_fieldsplit_v_*, capsule_stokes_fieldsplit_p_*)
+    capsule_jacobian_    the Stokes + membrane-tangent solve of the Newton preconditioner
+    capsule_acoustics_   the first-order acoustic solve (MUMPS LU)
+    capsule_membrane_    the membrane's curve solves (curvature, moment projection)
+    capsule_mesh_        the mesh motion (harmonic extension)
+
+In-code settings are *defaults*: :class:`OptionsManager` puts them into PETSc's options
+database under the object's prefix only while the object reads its options
+(``setFromOptions``) and removes them afterwards, so that the command line always wins
+and nothing leaks from one object into the next (the pattern of Firedrake's
+``OptionsManager``, STYLE.md 14).
+
+Presets
+-------
+:data:`STOKES_PRESETS` are the linear solvers of the Stokes / streaming saddle point
+``(v, p)`` (iteration tables in ``docs/results/streaming_solvers.json``):
+
+* ``"lu"``: MUMPS LU of the whole system;
+* ``"schur"``: FGMRES (rtol 1e-12) + ``PCFIELDSPLIT`` Schur, upper factorization, the
+  Schur complement preconditioned by the pressure mass scaled by ``-1/mu`` of each phase
+  (DESIGN.md 3), applied by LU; the velocity block by LU;
+* ``"schur-krylov"``: the same with the velocity block solved by CG (rtol 1e-6)
+  preconditioned by BoomerAMG (GAMG where PETSc has no hypre), since one AMG cycle is not
+  enough for P3 (REFERENCES.md, solver facts).
+
+They are chosen by the scene key ``solver.stokes`` (validated with the scene), and
+:func:`stokes_solver` is the one place that builds them: the streaming problem and the
+solver benchmark use it.
+
+Errors
+------
+A failed linear or nonlinear solve raises :class:`ConvergenceError`, which names the
+solver's prefix and PETSc's converged reason; the time stepper retries a step with a
+smaller step on this error and on nothing else.
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from typing import Any
 
 from petsc4py import PETSc
 
+#: the linear-solver presets of the Stokes / streaming saddle point (module docstring)
+STOKES_PRESETS = ("lu", "schur", "schur-krylov")
 
-def integrate(problem, dt: float, t_end: float, callback=None, every: int = 1) -> list[dict]:
-    """Advance ``problem`` to ``t_end``; return the observables recorded every ``every`` steps.
 
-    ``callback(problem, record)`` is called after each recorded step.  Each record holds
-    the observables of :meth:`ShearProblem.observables`, the step information and the
-    wall time of the step (``step_s``).
+def prefix(root: str, *names: str) -> str:
+    """Return the options prefix derived from ``root``: ``prefix("capsule_", "ts")``.
+
+    >>> prefix("capsule_", "stokes", "fieldsplit_v")
+    'capsule_stokes_fieldsplit_v_'
     """
-    opts = PETSc.Options("membrane_")
-    dt = opts.getReal("dt", dt)
-    records = [dict(problem.observables(), step_s=0.0)]
-    nsteps = int(round(t_end / dt))
-    for n in range(nsteps):
-        t0 = time.perf_counter()
-        info = problem.step(dt)
-        elapsed = time.perf_counter() - t0
-        if (n + 1) % every == 0 or n + 1 == nsteps:
-            rec = dict(problem.observables(), step_s=elapsed, **info)
-            records.append(rec)
-            if callback is not None:
-                callback(problem, rec)
-    return records
+    return root + "".join(f"{n}_" for n in names)
+
+
+class ConvergenceError(RuntimeError):
+    """A linear or nonlinear solve that did not converge.
+
+    Parameters
+    ----------
+    kind : {"linear", "nonlinear"}
+        A KSP or a SNES.
+    prefix : str
+        The solver's options prefix.
+    reason : int
+        PETSc's converged reason (negative).
+    detail : str
+        What was being solved (appended to the message).
+    """
+
+    def __init__(self, kind: str, prefix: str, reason: int, detail: str = ""):
+        self.kind = kind
+        self.prefix = prefix
+        self.reason = int(reason)
+        self.reason_name = reason_name(kind, reason)
+        text = (f"{kind} solve '{prefix}' did not converge: {self.reason_name}"
+                + (f" ({detail})" if detail else ""))
+        super().__init__(text)
+
+
+def reason_name(kind: str, reason: int) -> str:
+    """Name of a KSP (``kind="linear"``) or SNES converged reason."""
+    enum = PETSc.KSP.ConvergedReason if kind == "linear" else PETSc.SNES.ConvergedReason
+    names = {v: k for k, v in vars(enum).items() if isinstance(v, int) and not k.startswith("_")}
+    return names.get(int(reason), str(reason))
+
+
+def solve(ksp: PETSc.KSP, rhs: PETSc.Vec, x: PETSc.Vec, detail: str = "") -> None:
+    """Solve ``ksp`` and raise :class:`ConvergenceError` when it diverged (collective)."""
+    ksp.solve(rhs, x)
+    reason = ksp.getConvergedReason()
+    if reason < 0:
+        raise ConvergenceError("linear", ksp.getOptionsPrefix() or "", reason, detail)
+
+
+class OptionsManager:
+    """In-code defaults of one PETSc object's options, inserted only while it reads them.
+
+    ``with OptionsManager(prefix, defaults).inserted(): obj.setFromOptions()``: each
+    ``key -> value`` of ``defaults`` is put into the options database as
+    ``-<prefix><key>`` unless the user gave that option, and removed again when the
+    block ends (not collective; every rank does the same).
+
+    Parameters
+    ----------
+    prefix : str
+        The object's options prefix.
+    defaults : mapping
+        Option names without the prefix (``"ksp_type"``) and their default values.
+    """
+
+    def __init__(self, prefix: str, defaults: Mapping[str, Any] | None = None):
+        self.prefix = prefix
+        self.defaults = dict(defaults or {})
+
+    def given(self, key: str) -> bool:
+        """Whether the user set ``-<prefix><key>`` (or a default is being inserted)."""
+        return PETSc.Options().hasName(self.prefix + key)
+
+    @contextmanager
+    def inserted(self) -> Iterator[None]:
+        """Insert the defaults the user did not give; remove them on exit."""
+        opts = PETSc.Options()
+        added = []
+        for key, value in self.defaults.items():
+            name = self.prefix + key
+            if not opts.hasName(name):
+                opts[name] = _option_text(value)
+                added.append(name)
+        try:
+            yield
+        finally:
+            for name in added:
+                opts.delValue(name)
+
+
+def _option_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+def direct_solver(mat: PETSc.Mat, prefix: str, comm, refine: bool = False) -> PETSc.KSP:
+    """Create a KSP preset to a MUMPS LU solve; options under ``prefix`` win (collective).
+
+    With ``refine`` the LU factors precondition a Richardson iteration (classic iterative
+    refinement, residual reduced by 1e-14, at most 4 steps): the answer then no longer
+    depends on the pivot order, so runs on different rank counts agree to round-off even
+    for ill-scaled saddle-point systems.
+    """
+    ksp = PETSc.KSP().create(comm=comm)
+    ksp.setOptionsPrefix(prefix)
+    ksp.setOperators(mat)
+    if refine:
+        ksp.setType("richardson")
+        ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+        ksp.setTolerances(rtol=1e-14, atol=0.0, max_it=4)
+        ksp.setConvergenceTest(_refinement_test, kargs={"state": {}})
+    else:
+        ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("lu")
+    pc.setFactorSolverType("mumps")
+    ksp.setFromOptions()
+    return ksp
+
+
+def _refinement_test(ksp, its, rnorm, state):
+    """Stop refinement at rtol * ||r0|| or after max_it steps; both count as converged."""
+    rtol, _, _, max_it = ksp.getTolerances()
+    if its == 0:
+        state["r0"] = rnorm
+        return PETSc.KSP.ConvergedReason.CONVERGED_ATOL if rnorm == 0.0 else False
+    if rnorm <= rtol * state["r0"]:
+        return PETSc.KSP.ConvergedReason.CONVERGED_RTOL
+    if its >= max_it:
+        return PETSc.KSP.ConvergedReason.CONVERGED_ITS
+    return False
+
+
+def _velocity_defaults(preset: str) -> dict[str, str]:
+    """Options of the velocity block (``fieldsplit_v_``) of the Schur presets."""
+    if preset == "schur":
+        return {"ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps"}
+    # "schur-krylov": BoomerAMG with its defaults (Falgout coarsening, classical
+    # interpolation): on the wall-graded anisotropic scene meshes it beat HMIS/ext+i (2x
+    # fewer inner iterations) and GAMG with the rigid-body near null space (3x), which is
+    # the fallback where PETSc has no hypre; rtol 1e-4 instead of 1e-6 costs 1.5x outer
+    # iterations there (docs/results/streaming_solvers.json)
+    amg = ({"pc_type": "hypre", "pc_hypre_type": "boomeramg"}
+           if PETSc.Sys.hasExternalPackage("hypre") else {"pc_type": "gamg"})
+    return {"ksp_type": "cg", "ksp_rtol": "1e-6", "ksp_atol": "1e-50", "ksp_max_it": "500",
+            "ksp_norm_type": "unpreconditioned", **amg}
+
+
+def stokes_solver(matrix: PETSc.Mat, preset: str, prefix: str, comm,
+                  is_v: PETSc.IS | None = None, is_p: PETSc.IS | None = None,
+                  schur_pre: PETSc.Mat | None = None, nullspace: PETSc.NullSpace | None = None,
+                  near_nullspace: PETSc.NullSpace | None = None,
+                  rtol: float = 1e-12) -> PETSc.KSP:
+    """Build (and set up) the KSP of a Stokes preset of :data:`STOKES_PRESETS` (collective).
+
+    Parameters
+    ----------
+    matrix : PETSc.Mat
+        The constrained saddle-point matrix (constrained rows are identity rows).
+    preset : str
+        ``"lu"``, ``"schur"`` or ``"schur-krylov"``.
+    prefix : str
+        Options prefix; the splits are ``<prefix>fieldsplit_v_`` and ``..._p_``.
+    comm : PETSc.Comm
+        Communicator.
+    is_v, is_p : PETSc.IS
+        Velocity (block size 2) and pressure index sets (Schur presets).
+    schur_pre : PETSc.Mat
+        The pressure block that preconditions the Schur complement, ``-M_p / mu``.
+    nullspace : PETSc.NullSpace, optional
+        Pressure levels left free by the constraints (set on ``matrix``).
+    near_nullspace : PETSc.NullSpace, optional
+        Rigid-body modes on the velocity index set (``schur-krylov``: AMG).
+    rtol : float
+        Relative tolerance of the outer FGMRES.
+    """
+    if preset not in STOKES_PRESETS:
+        raise ValueError(f"Stokes solver preset must be one of {', '.join(STOKES_PRESETS)}, "
+                         f"got {preset!r}")
+    if preset == "lu":
+        return direct_solver(matrix, prefix, comm)
+    assert is_v is not None and is_p is not None and schur_pre is not None
+    ksp = PETSc.KSP().create(comm=comm)
+    ksp.setOptionsPrefix(prefix)
+    ksp.setOperators(matrix)
+    ksp.setType("fgmres")
+    ksp.setTolerances(rtol=rtol, atol=1e-50, max_it=1000)
+    ksp.setGMRESRestart(200)
+    if nullspace is not None:
+        matrix.setNullSpace(nullspace)
+    if near_nullspace is not None:
+        is_v.compose("nearnullspace", near_nullspace)
+    pc = ksp.getPC()
+    pc.setType("fieldsplit")
+    pc.setFieldSplitIS(("v", is_v), ("p", is_p))
+    pc.setFieldSplitType(PETSc.PC.CompositeType.SCHUR)
+    pc.setFieldSplitSchurFactType(PETSc.PC.SchurFactType.UPPER)
+    pc.setFieldSplitSchurPreType(PETSc.PC.SchurPreType.USER, schur_pre)
+    defaults = {f"fieldsplit_v_{k}": v for k, v in _velocity_defaults(preset).items()}
+    defaults.update({"fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "lu",
+                     "fieldsplit_p_pc_factor_mat_solver_type": "mumps"})
+    # the sub-solvers read their options at KSPSetUp
+    with OptionsManager(prefix, defaults).inserted():
+        ksp.setFromOptions()
+        ksp.setUp()
+    return ksp
+
+
+def destroy(*objects: Any) -> None:
+    """Destroy PETSc objects (skipping None) (collective on each object's communicator)."""
+    for obj in objects:
+        if obj is not None:
+            obj.destroy()

@@ -1,384 +1,404 @@
-"""PETSc TS over the membrane dynamics: BDF2 (or implicit Euler), Newton, step retry.
+"""The one time stepper: variable-step BDF2 on a PETSc TS, Newton steps, retries.
 
-The state is the position of every membrane node, ``X`` (2 per node), ordered by
-*material* index (:attr:`pcaps.problem.ShearProblem.material`), so that remeshing, which
-renumbers the mesh nodes, leaves the TS history valid.  The Lagrangian membrane obeys the
-ODE ``X' = V(X)`` with ``V`` the interface velocity of the Stokes flow loaded by the
-membrane force ``L(X)`` of (3.6):
+:class:`Stepper` integrates the membrane of a :class:`pcaps.problem.CapsuleProblem`,
+whose state is the membrane node positions ``X`` (2 per node, in the membrane's fixed
+node numbering, so remeshing leaves the history valid), ``X' = V(X)``.
 
-    F(t, X, X') = X' - B A^{-1} (L(X) + lift) = 0,
+The step
+--------
+Variable-step BDF2 with step ratio ``w = dt_n / dt_{n-1}``: ``X = X* + beta dt V(X)``,
+``X* = ((1+w)^2 x^n - w^2 x^{n-1}) / (1+2w)``, ``beta = (1+w) / (1+2w)`` (BDF1, implicit
+Euler, on the first step and with ``scheme = "euler"``).  Each step solves the BDF
+residual ``shift (X - X*) - V(X) = 0``, ``shift = 1 / (beta dt)``, with PETSc SNES
+(Newton, full steps, rtol 1e-10, at most 12 iterations) in the problem's preconditioned
+form :meth:`CapsuleProblem.residual`: the Stokes operator is frozen on the geometry
+extrapolated to the end of the step, ``x_p = x^n + w (x^n - x^{n-1})`` (second-order
+close to ``X``, so BDF2 keeps its order), ``M = A + K0 B / shift`` with the membrane
+tangent at the initial guess is factored once (:meth:`CapsuleProblem.freeze`), and the
+membrane load is evaluated on ``X`` itself.  The residual's Jacobian is ``shift I`` at the
+initial guess (the extrapolation of the history), so Newton's first iteration is the
+linearly implicit BDF2 step and the next ones converge fast (a shell ``shift I``,
+``-capsule_ksp_type preonly``): a step costs one factorization and a few
+back-substitutions.  With bending the tangent in ``M`` is approximate: Newton-Krylov
+with finite-difference Jacobian products (``-capsule_snes_mf_operator``, GMRES).
 
-``A`` the Stokes operator (3.5)-(3.6) without the membrane, ``B`` the trace of the
-velocity at the membrane nodes.  Within a step, ``A`` is assembled on the geometry
-extrapolated from the two last steps, ``x_p = x^n + w (x^n - x^{n-1})`` (second-order
-close to the end of the step, so BDF2 keeps its order), and the membrane force is
-evaluated on the curve ``X`` itself: the nonlinear solve is in ``X`` only.  The Newton
-Jacobian is exact for this residual, ``J = shift I + B A^{-1} K(X)`` with the membrane
-tangent ``K = -dL/dX`` (:func:`pcaps.physics.membrane.tension_tangent_tensor`); it is a
-shell matrix, and its inverse, the preconditioner, is exact too: ``J d = r`` is
+Why pcaps' own BDF2 (a TS of type ``python``) rather than TSBDF: the history must be
+pcaps'.  An ALE remap moves the nodes along the curve and transports the positions of
+the earlier steps with the material (:meth:`CapsuleProblem.accept`), and a checkpoint
+saves the history and the step size so that a resumed run continues exactly; TSBDF keeps
+its history in a private structure and restarts with a BDF1 half-step after every
+set-up.  The TS still provides the time loop, ``-capsule_ts_monitor``,
+``-capsule_ts_max_steps`` and the options prefix (``capsule_ts_``, ``capsule_snes_``,
+``capsule_ksp_``).
 
-    (A + K B / shift) w = K r / shift,   d = (r - B w) / shift,
-
-one Stokes solve with the membrane tangent -- the operator of the linearly implicit step
-of :class:`~pcaps.problem.ShearProblem`.  With ``-ksp_type preonly`` (default) Newton is
-exact; the SNES converges in 2-3 iterations at the default tolerances.
-
-Fixed steps (default, ``TSAdapt`` none): the run starts at ``dt / 16`` (a cheap BDF
-start) and the step doubles back to ``dt``.  A failed Newton solve makes TS retry the
-step with a quarter of the step (``-membrane_ts_adapt_scale_solve_failed``, 0.25 by
-default), after which the step doubles back to ``dt`` too.
-
-Adaptive steps (``adaptive=True``): ``TSAdapt`` basic on the local error estimate of
-TSBDF (the difference between the BDF solution and the extrapolation of the previous
-steps; of the BDF1 start on the first step), in the weighted RMS norm with
-``atol = tolerance`` and ``rtol = 0``: the node positions are in units of ``a0`` and
-measured from the box corner, so a relative tolerance would depend on the box size.
-The run starts at ``dt``; TS rejects a step whose error estimate is above tolerance and
-retries it smaller, a failed Newton solve cuts the step as above, and the step
-grows by at most 2 per step (the TSBDF clip, which keeps variable-step BDF2 stable)
-up to ``dt_max`` (0.5 in ``1/k``, at least ``dt``); a step at ``dt_min`` (1e-6) is
-accepted whatever its error.  Everything stays overridable:
-``-membrane_ts_adapt_type``, ``-membrane_ts_adapt_dt_max``, ``-membrane_ts_atol``,
-``-membrane_ts_rtol``, ``-membrane_ts_adapt_monitor``, ...
-
-Both kinds of rejected steps are counted by ``ts.getStepRejections()`` (Newton failures
-alone by ``ts.getSNESFailures()``; :func:`pcaps.run_shear.run_shear` logs them).  A
-retried step extrapolates the geometry of ``A`` again to its new, smaller end.  After
-each accepted step the mesh follows the membrane (harmonic extension) and is remeshed
-when its quality is too low.  Options prefix ``membrane_`` (``-membrane_ts_type
-bdf|beuler``, ``-membrane_ts_bdf_order``, ``-membrane_ts_adapt_*``,
-``-membrane_snes_*``).  The TS, its vectors and Jacobian are on ``COMM_SELF``, one
-identical copy per rank (the membrane state is replicated, see :mod:`pcaps.problem`);
-the Stokes solves inside are collective on the mesh's communicator.
+Step sizes
+----------
+Fixed steps (default): the run starts with ``dt/16, dt/16, dt/8, dt/4, dt/2`` (a cheap
+first-order start, together ``dt``, so the later steps lie on the ``dt`` grid) and goes
+on with ``dt``; the last step lands on the end time (two equal halves of the rest when
+one step would overshoot and a remainder would be small, TSAdapt's match-step rule).  Adaptive steps
+(``adaptive=True``): the local error estimate of TSBDF (the difference between the BDF2
+solution and the BDF3 formula through one more history point), in the RMS norm with
+``atol = tolerance`` on the node positions (``rtol = 0``: the positions are measured in
+``a0`` from the box corner), and the controller of TSAdaptBasic: accept when the
+weighted error is <= 1, next step ``dt min(2, max(0.1, 0.9 err^(-1/3)))`` (0.45 after a
+rejection), within ``[dt_min, dt_max]``; a step at ``dt_min`` is accepted whatever its
+error.  A failed Newton or linear solve (:class:`pcaps.solvers.ConvergenceError`) retries
+the step with a quarter of it; after ``max_failures`` failures in one step the stepper
+raises :class:`ConvergenceError` naming the time and what to try.
 """
 
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
+from collections.abc import Callable
 
 import numpy as np
 from petsc4py import PETSc
 
-from pcaps.fem import assemble as fa
-from pcaps.physics import membrane as mb
+from pcaps import solvers
+from pcaps.solvers import ConvergenceError, OptionsManager
+
+#: factor of a step retried after a failed solve
+FAILED_SOLVE_SCALE = 0.25
+#: controller constants (TSAdaptBasic's defaults; BDF clips the growth at 2)
+SAFETY, REJECT_SAFETY, CLIP_LOW, CLIP_HIGH = 0.9, 0.5, 0.1, 2.0
 
 
-class MembraneTS:
-    """Integrate a :class:`~pcaps.problem.ShearProblem` with PETSc TS (collective).
+def _lagrange_derivative(times: np.ndarray, t: float) -> np.ndarray:
+    """Weights of the derivative at ``t`` of the Lagrange interpolant through ``times``."""
+    n = len(times)
+    out = np.zeros(n)
+    for k in range(n):
+        for j in range(n):
+            if j == k:
+                continue
+            term = 1.0 / (times[k] - times[j])
+            for i in range(n):
+                if i not in (j, k):
+                    term *= (t - times[i]) / (times[k] - times[i])
+            out[k] += term
+    return out
+
+
+def _lagrange_values(times: np.ndarray, t: float) -> np.ndarray:
+    """Weights of the Lagrange interpolant through ``times`` at ``t``."""
+    out = np.ones(len(times))
+    for k in range(len(times)):
+        for j in range(len(times)):
+            if j != k:
+                out[k] *= (t - times[j]) / (times[k] - times[j])
+    return out
+
+
+class Stepper:
+    """Integrate a time-dependent :class:`~pcaps.problem.CapsuleProblem` (collective).
 
     Parameters
     ----------
-    problem : pcaps.problem.ShearProblem
-        The problem, Lagrangian membrane (``interface_motion = "lagrangian"``).
+    problem : pcaps.problem.CapsuleProblem
+        The problem (its callbacks are the only thing the stepper uses).
     dt : float
-        Time step (scaled, ``1/k``).
+        Step (scaled time); the first step of an adaptive run.
     scheme : {"bdf2", "euler"}
-        TSBDF of order 2 or TSBEULER.
+        BDF2 or implicit Euler.
+    adaptive : bool
+        Error-controlled steps (module docstring).
+    tolerance : float
+        Local error tolerance of adaptive steps, on the node positions (mesh units).
+    dt_min, dt_max : float or None
+        Step limits of adaptive steps (default ``1e-5 dt`` and ``max(dt, 10 dt)``).
     callback : callable, optional
         ``callback(problem, info)`` after each accepted step.
-    prefix : str
-        Options prefix of the TS (and its SNES, KSP, adapt).
-    adaptive : bool
-        Error-controlled steps (``TSAdapt`` basic on the BDF error estimate); ``dt``
-        is then the initial step.  Default: fixed steps ``dt`` after a ``dt / 16``
-        start.
-    tolerance : float
-        Local error tolerance of adaptive steps, on the node positions in units of
-        ``a0`` (TS ``atol``; ``rtol = 0``).
-    dt_min, dt_max : float
-        Step limits of adaptive steps (scaled, ``1/k``); ``dt_max`` is raised to ``dt``
-        if smaller.
+    max_failures : int
+        Failed solves allowed within one step before the run stops.
     """
 
-    def __init__(self, problem, dt: float, scheme: str = "bdf2", callback=None,
-                 prefix: str = "membrane_", adaptive: bool = False,
-                 tolerance: float = 1e-4, dt_min: float = 1e-6, dt_max: float = 0.5):
-        if problem.setup.interface_motion != "lagrangian":
-            raise ValueError("MembraneTS needs interface_motion = 'lagrangian'")
+    def __init__(self, problem, dt: float, *, scheme: str = "bdf2", adaptive: bool = False,
+                 tolerance: float = 1e-4, dt_min: float | None = None,
+                 dt_max: float | None = None, callback: Callable | None = None,
+                 max_failures: int = 8):
         if scheme not in ("bdf2", "euler"):
             raise ValueError(f"scheme must be 'bdf2' or 'euler', got {scheme!r}")
         if not tolerance > 0:
             raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
-        self.pb = pb = problem
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        self.problem = pb = problem
         self.dt = float(dt)
+        self.order = 2 if scheme == "bdf2" else 1
         self.adaptive = bool(adaptive)
         self.tolerance = float(tolerance)
+        self.dt_min = 1e-5 * self.dt if dt_min is None else float(dt_min)
+        self.dt_max = max(self.dt, 10 * self.dt if dt_max is None else float(dt_max))
         self.callback = callback
-        comm = PETSc.COMM_SELF
-        self.n = 2 * len(pb.material)
-        self._history = None                   # (x^{n-1} per material node, dt)
-        self._dt_pred = None                   # the step A was extrapolated for
-        self._records: list[dict] = []
+        self.max_failures = int(max_failures)
+        self.prefix = pb.prefix
+        #: (time, positions (nn, 2)) of the accepted steps, newest first (at most 3)
+        self.history: list[tuple[float, np.ndarray]] = []
+        self.next_dt: float | None = None
+        self.records: list[dict] = []
         self.rejected = 0
-        self.snes_failures = 0
-        opts = PETSc.Options(prefix)
-        if scheme == "bdf2" and not opts.hasName("ts_bdf_order"):
-            opts.setValue("ts_bdf_order", 2)
-        # in-code defaults of TSAdapt (petsc4py 3.18 has no TSAdapt object): put in the
-        # options database for setFromOptions below, unless given, and taken out again,
-        # so that fixed and adaptive instances with the same prefix do not leak into
-        # each other
-        adapt = {"ts_adapt_type": "basic" if self.adaptive else "none"}
-        if self.adaptive:
-            adapt.update(ts_adapt_dt_min=float(dt_min),
-                         ts_adapt_dt_max=max(float(dt_max), self.dt))
-        defaults = [name for name in adapt if not opts.hasName(name)]
-        for name in defaults:
-            opts.setValue(name, adapt[name])
-        if not opts.hasName("snes_linesearch_type"):
-            opts.setValue("snes_linesearch_type", "basic")   # exact Newton: full steps
+        self.solve_failures = 0
+        self._info: dict | None = None
+        comm = PETSc.COMM_SELF          # the membrane state is replicated on every rank
+        self.n = pb.state_size
         ts = PETSc.TS().create(comm=comm)
-        ts.setOptionsPrefix(prefix)
-        ts.setType(PETSc.TS.Type.BDF if scheme == "bdf2" else PETSc.TS.Type.BEULER)
-        ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
-        ts.setEquationType(PETSc.TS.EquationType.ODE_IMPLICIT)
-        self._f = PETSc.Vec().createSeq(self.n, comm=comm)
-        jac = PETSc.Mat().createPython([self.n, self.n], context=_Jacobian(self), comm=comm)
-        jac.setUp()
-        ts.setIFunction(self._ifunction, self._f)
-        ts.setIJacobian(self._ijacobian, jac, jac)
-        ts.setPreStep(self._prestep)
+        ts.setOptionsPrefix(self.prefix)
+        ts.setType(PETSc.TS.Type.PYTHON)
+        ts.setPythonContext(_Step(self))
         ts.setPostStep(self._poststep)
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
-        ts.setMaxSNESFailures(-1)
-        ts.setMaxStepRejections(-1)
-        ts.setTolerances(rtol=0.0, atol=self.tolerance)    # -membrane_ts_rtol/atol win
         snes = ts.getSNES()
         snes.setType("newtonls")
         snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=12)
+        self._f = PETSc.Vec().createSeq(self.n, comm=comm)
+        snes.setFunction(self._residual, self._f)
+        jac = PETSc.Mat().createPython([self.n, self.n], context=_Shift(self), comm=comm)
+        jac.setUp()
+        self._jac = jac
+        snes.setJacobian(self._jacobian, jac, jac)
         ksp = snes.getKSP()
-        if pb.bending is not None:
-            # the bending load (2.13)/(2.16) is not in the assembled Jacobian: Newton-Krylov
-            # with finite-difference products of the residual (a frozen-operator Stokes
-            # solve each), preconditioned by the exact inverse of the tension Jacobian
-            if not opts.hasName("snes_mf_operator"):
-                opts.setValue("snes_mf_operator", True)
-            ksp.setType("gmres")
-            ksp.setGMRESRestart(300)
-            ksp.setTolerances(rtol=1e-8, max_it=300)
-        else:
-            ksp.setType("preonly")
         pc = ksp.getPC()
         pc.setType("python")
-        pc.setPythonContext(_ExactInverse(self))
-        try:
+        pc.setPythonContext(_Shift(self, inverse=True))
+        defaults: dict = {"snes_linesearch_type": "basic"}   # Newton: full steps
+        if pb.exact_jacobian:
+            ksp.setType("preonly")
+        else:
+            # with bending the tangent in the step's operator is approximate: Newton-Krylov
+            # with finite-difference products of the residual (GMRES on
+            # shift I - B M^{-1} (K0 - K(X)), scaled by 1 / shift)
+            defaults["snes_mf_operator"] = True
+            ksp.setType("gmres")
+            ksp.setGMRESRestart(100)
+            ksp.setTolerances(rtol=1e-8, max_it=100)
+        with OptionsManager(self.prefix, defaults).inserted():
             ts.setFromOptions()
-        finally:
-            for name in defaults:
-                opts.delValue(name)
-        self.ts = ts
-        self._ksp_a = None
-        self._ksp_j = None
-        self._remeshes = pb.remeshes
+            snes.setFromOptions()
+        self.ts, self.snes = ts, snes
 
-    # -- state <-> problem ---------------------------------------------------------------
-    def _nodes(self, vec: PETSc.Vec) -> np.ndarray:
-        """Node positions (current mesh numbering) from a material-ordered vector."""
-        return vec.getArray(readonly=True).reshape(-1, 2)[self.pb.material]
+    def destroy(self) -> None:
+        """Free the TS, its SNES and vectors (not collective: on COMM_SELF)."""
+        solvers.destroy(self.ts, self._f, self._jac)
+        self.ts = self.snes = None
 
-    def _to_material(self, nodes: np.ndarray, out: PETSc.Vec) -> None:
-        arr = out.getArray()
-        arr.reshape(-1, 2)[self.pb.material] = nodes
+    # -- vectors <-> node arrays ----------------------------------------------------------
+    @staticmethod
+    def _nodes(vec: PETSc.Vec) -> np.ndarray:
+        return vec.getArray(readonly=True).reshape(-1, 2).copy()
 
-    @contextmanager
-    def _membrane_at(self, nodes: np.ndarray):
-        """Temporarily place the membrane (only the curve geometry) at ``nodes``."""
-        pb = self.pb
-        g = pb.mesh.geometry
-        loc = pb.mesh.coordinates_local
-        saved = loc[g.edge_local].copy()
-        loc[g.edge_local] = nodes[pb._loc_nodes].reshape(g.edge_local.shape)
+    @staticmethod
+    def _fill(vec: PETSc.Vec, nodes: np.ndarray) -> None:
+        vec.getArray()[:] = np.asarray(nodes).ravel()
+
+    # -- one step --------------------------------------------------------------------------
+    def _coefficients(self, dt: float) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+        """``X*``, ``beta``, the initial guess and the frozen geometry of a step ``dt``."""
+        (t_n, x_n), *older = self.history
+        guess = self._guess(t_n + dt)
+        if self.order == 1 or not older:
+            return x_n, 1.0, guess, x_n
+        t_m, x_m = older[0]
+        w = dt / (t_n - t_m)
+        x_star = ((1 + w) ** 2 * x_n - w**2 * x_m) / (1 + 2 * w)
+        beta = (1 + w) / (1 + 2 * w)
+        return x_star, beta, guess, x_n + w * (x_n - x_m)
+
+    def _guess(self, t: float) -> np.ndarray:
+        """Extrapolation of the history (order of the scheme) to ``t``."""
+        pts = self.history[:self.order + 1]
+        times = np.array([p[0] for p in pts])
+        weights = _lagrange_values(times, t)
+        return np.einsum("k,knd->nd", weights, np.array([p[1] for p in pts]))
+
+    def _attempt(self, dt: float) -> np.ndarray:
+        """Solve one step of size ``dt``; raise ConvergenceError when it fails."""
+        x_star, beta, guess, geometry = self._coefficients(dt)
+        self._shift = 1.0 / (beta * dt)
+        self.problem.freeze(geometry, guess, self._shift, x_star)
+        x = PETSc.Vec().createSeq(self.n, comm=PETSc.COMM_SELF)
+        self._fill(x, guess)
         try:
-            yield
+            self.snes.solve(None, x)
+            reason = self.snes.getConvergedReason()
+            if reason < 0:
+                raise ConvergenceError("nonlinear", self.snes.getOptionsPrefix() or "",
+                                       reason)
+            return self._nodes(x)
         finally:
-            loc[g.edge_local] = saved
+            x.destroy()
 
-    def _membrane_terms(self):
-        """Load element vectors and tangent element matrices on the current curve."""
-        pb = self.pb
-        load, mtens = pb.membrane_force()
-        kmat = mb.curve_tensor_stiffness(pb.cu, "u", mtens)
-        m = int(np.sqrt(kmat.shape[1]))
-        return load, kmat.reshape(-1, m, m), mtens
+    def _error(self, t_new: float, x_new: np.ndarray) -> tuple[float, int]:
+        """Weighted local error estimate of TSBDF and its order (module docstring)."""
+        k = min(self.order, len(self.history) - 1)
+        if k < 1:
+            return 0.0, 0
+        times = np.array([t_new] + [h[0] for h in self.history[:k + 1]])
+        states = [x_new] + [h[1] for h in self.history[:k + 1]]
+        a = np.append(_lagrange_derivative(times[:k + 1], t_new), 0.0)
+        b = _lagrange_derivative(times, t_new)
+        alpha = (a - b) / a[0]
+        lte = np.einsum("k,knd->nd", alpha, np.array(states))
+        return float(np.sqrt(np.mean((lte / self.tolerance) ** 2))), k + 1
 
-    def _trace(self, x: PETSc.Vec) -> np.ndarray:
-        """Velocity at the membrane nodes of a global Stokes vector (nn, 2)."""
-        pb = self.pb
-        return pb.node_values(pb.layout.global_to_local(x))
-
-    def _curve_vector(self, element_values: np.ndarray) -> PETSc.Vec:
-        pb = self.pb
-        return fa.assemble_vector(pb.layout, [(pb.cu.local_dofmap("u"), element_values)])
-
-    def _apply_k(self, kmat: np.ndarray, nodes_vec: np.ndarray) -> PETSc.Vec:
-        """``K d`` as a global load vector, ``d`` per membrane node (nn, 2)."""
-        d_e = nodes_vec[self.pb._own_nodes].reshape(len(self.pb._own_nodes), -1)
-        return self._curve_vector(np.einsum("eab,eb->ea", kmat, d_e))
-
-    # -- TS callbacks --------------------------------------------------------------------
-    def _prestep(self, ts) -> None:
-        """Assemble and factor the Stokes operator on the extrapolated geometry."""
-        self._x_now = self._nodes(ts.getSolution())
-        if self.pb.remeshes != self._remeshes:            # new layout: new solvers
-            self._ksp_a = self._ksp_j = None
-            self._remeshes = self.pb.remeshes
-        self._assemble(ts.getTimeStep())
-        self._t_step = time.perf_counter()
-        self._t_start = float(ts.getTime())
-        self._newton0 = ts.getSNES().getIterationNumber()
-
-    def _assemble(self, dt: float) -> None:
-        """Stokes operator ``A`` on the geometry extrapolated to the end of a step ``dt``."""
-        pb = self.pb
-        x_now = self._x_now
-        if self._history is None:
-            x_pred = x_now
-        else:
-            prev, dt_prev = self._history
-            x_pred = x_now + dt / dt_prev * (x_now - prev[pb.material])   # node order
-        self._dt_pred = dt
-        pb.motion.move(x_pred[pb._loc_nodes], check=False)
-        ci = pb.ci
-        self._stokes = [ci.matrix(fa.SYMGRAD, "u", "u", pb.viscosity), ci.matrix(fa.GRAD, "u", "p"),
-                        ci.matrix(fa.DIV, "p", "u"), ci.matrix(fa.MASS, "p", "p", 0.0)]
-        zero_curve = np.zeros((len(pb.cu.local_dofmap("u")),
-                               pb.cu.local_dofmap("u").shape[1] ** 2))
-        a = pb._coo.assemble(self._stokes + [zero_curve]).copy()
-        lift = pb.layout.create_vec()
-        lift.set(0.0)
-        fa.apply_dirichlet(pb.layout, a, lift, pb._fixed, pb._bc)
-        self._lift = lift
-        if self._ksp_a is None:
-            self._ksp_a = fa.direct_solver(a, "membrane_ts_stokes_", pb.mesh.comm)
-        else:
-            self._ksp_a.setOperators(a)
-        self._a = a
-
-    def _velocity(self, nodes: np.ndarray) -> np.ndarray:
-        """``V(X)``: membrane-node velocity of the Stokes flow loaded at ``nodes``."""
-        with self._membrane_at(nodes):
-            load, _, _ = self._membrane_terms()
-            rhs = self._curve_vector(load)
-        rhs.axpy(1.0, self._lift)
-        sol = self.pb.layout.create_vec()
-        fa.solve(self._ksp_a, rhs, sol)
-        self._last_solution = sol
-        return self._trace(sol)
-
-    def _ifunction(self, ts, t, x, xdot, f) -> None:
+    def step(self, ts: PETSc.TS) -> None:
+        """One accepted step (called by the TS; retries inside)."""
+        t = ts.getTime()
+        t_end = ts.getMaxTime()
+        self._info = None
+        if t_end - t <= 1e-12 * max(self.dt, abs(t_end)):     # at the end already
+            ts.setTime(t_end)
+            return
         dt = ts.getTimeStep()
-        if dt != self._dt_pred and self._history is not None:
-            # a retried step (Newton failure or error test): TS changed the step within
-            # TSStep, after the pre-step; extrapolate the geometry to the new end
-            self._assemble(dt)
-        vel = self._velocity(self._nodes(x))
-        f_arr = f.getArray()
-        f_arr[:] = xdot.getArray(readonly=True)
-        f_arr.reshape(-1, 2)[self.pb.material] -= vel
+        remaining = t_end - t
+        # land on the end time without a sliver of a step (TSAdapt's match-step rule:
+        # the last step is the remainder, or the two last ones are halves of it)
+        if 1.01 * dt >= remaining:
+            dt = remaining
+        elif 2.0 * dt > remaining:
+            dt = 0.5 * remaining
+        failures, notes = 0, []
+        t0 = time.perf_counter()
+        while True:
+            try:
+                x_new = self._attempt(dt)
+            except ConvergenceError as err:
+                failures += 1
+                self.solve_failures += 1
+                self.rejected += 1
+                if failures > self.max_failures:
+                    raise ConvergenceError(
+                        err.kind, err.prefix, err.reason,
+                        f"the step at t = {t:.6g} (scaled) failed {failures} times, the "
+                        f"last with dt = {dt:.3g}; try a smaller time.dt_s or a finer "
+                        f"mesh") from err
+                notes.append(f"{err} at dt = {dt:.3g}; retried with "
+                             f"{FAILED_SOLVE_SCALE * dt:.3g}")
+                dt *= FAILED_SOLVE_SCALE
+                continue
+            if not self.adaptive:
+                break
+            wlte, order = self._error(t + dt, x_new)
+            if order == 0 or wlte <= 1.0 or dt <= self.dt_min * (1 + 1e-9):
+                self._choose(dt, wlte, order, SAFETY)
+                break
+            self.rejected += 1
+            new_dt = self._choose(dt, wlte, order, SAFETY * REJECT_SAFETY)
+            notes.append(f"local error {wlte:.3g} x tolerance at dt = {dt:.3g}; retried "
+                         f"with {new_dt:.3g}")
+            dt = new_dt
+        snes = self.snes
+        info = {"newton_iterations": snes.getIterationNumber(),
+                "linear_iterations": snes.getLinearSolveIterations(),
+                "dt": dt, "rejections": notes, "failures": failures}
+        previous = [h[1] for h in self.history]
+        x_new, previous, accepted = self.problem.accept(x_new, dt, previous)
+        self.history = [(t + dt, x_new)] + [(h[0], p) for h, p in
+                                           zip(self.history, previous, strict=True)]
+        self.history = self.history[:3]
+        info.update(accepted, step_s=time.perf_counter() - t0)
+        self._info = info
+        self._fill(ts.getSolution(), x_new)
+        if not self.adaptive:
+            # the start dt/16, dt/16, dt/8, dt/4, dt/2 (together dt, so that the steps then
+            # lie on the dt grid), or after a retried step: double back to dt
+            first = len(self.history) == 2 and not failures and dt == self.dt / 16
+            self.next_dt = dt if first else min(2 * dt, self.dt)
+        # a python TS advances its own time (and the step it took)
+        ts.setTimeStep(dt)
+        ts.setTime(t + dt)
 
-    def _ijacobian(self, ts, t, x, xdot, shift, jmat, pmat) -> None:
-        """Assemble and factor ``A + K(X) B / shift`` for the exact inverse of J."""
-        pb = self.pb
-        self._shift = float(shift)
-        with self._membrane_at(self._nodes(x)):
-            _, kmat, mtens = self._membrane_terms()
-            if pb.bending is not None:
-                # approximate bending stiffness: preconditions the Newton-Krylov step
-                kmat = kmat + pb.bending.tangent("u", pb.setup.bending_modulus)
-            curve = kmat.reshape(len(kmat), -1) / self._shift
-        self._kmat = kmat
-        # the problem's COO matrix (A was copied out of it in the pre-step)
-        m = pb._coo.assemble(self._stokes + [curve])
-        zero = pb.layout.create_vec()
-        zero.set(0.0)
-        zl = np.zeros(pb.layout.local_size)
-        fa.apply_dirichlet(pb.layout, m, zero, pb._fixed, zl)
-        if self._ksp_j is None:
-            self._ksp_j = fa.direct_solver(m, "membrane_ts_jacobian_", pb.mesh.comm)
+    def _choose(self, dt: float, wlte: float, order: int, safety: float) -> float:
+        """TSAdaptBasic: the next step from the error estimate (sets :attr:`next_dt`)."""
+        if order == 0:
+            factor = 1.0
+        elif wlte == 0:
+            factor = CLIP_HIGH
         else:
-            self._ksp_j.setOperators(m)
+            factor = min(CLIP_HIGH, max(CLIP_LOW, safety * wlte ** (-1.0 / order)))
+        self.next_dt = float(min(self.dt_max, max(self.dt_min, dt * factor)))
+        return self.next_dt
+
+    def _poststep(self, ts: PETSc.TS) -> None:
+        """Record the accepted step, set the next step (and the exact end time)."""
+        if self._info is None:
+            return
+        ts.setTimeStep(self.next_dt)
+        self.records.append(self._info)
+        if self.callback is not None:
+            self.callback(self.problem, self._info)
+
+    # -- SNES callbacks --------------------------------------------------------------------
+    def _residual(self, snes, x: PETSc.Vec, f: PETSc.Vec) -> None:
+        self._fill(f, self.problem.residual(self._nodes(x)))
+
+    def _jacobian(self, snes, x: PETSc.Vec, jmat: PETSc.Mat, pmat: PETSc.Mat) -> None:
         jmat.assemble()          # with -snes_mf_operator: sets the base of the MFFD operator
 
-    def _poststep(self, ts) -> None:
-        """Move (or remesh) the mesh to the accepted membrane, record, adapt the start."""
-        pb = self.pb
-        x_new = self._nodes(ts.getSolution())
-        dt = float(ts.getTime()) - self._t_start        # the step taken (after retries)
-        prev = np.empty_like(self._x_now)
-        prev[pb.material] = self._x_now                  # material order: remesh-proof
-        self._history = (prev, dt)
-        pb.node_velocity = self._trace(self._last_solution) if hasattr(
-            self, "_last_solution") else None
-        # the time advances only once the mesh has followed (a MeshQualityError leaves
-        # the problem at the start of the step, a consistent state for a checkpoint)
-        info = pb._finish_step(0.0, None, pb.node_velocity, x_new,
-                               {"labels": pb.labels})
-        pb.time = float(ts.getTime())
-        pb.steps += 1
-        snes = ts.getSNES()
-        info.update(newton_iterations=snes.getIterationNumber(),
-                    linear_iterations=snes.getLinearSolveIterations(),
-                    dt=dt, step_s=time.perf_counter() - self._t_step)
-        if not self.adaptive and dt < self.dt * (1 - 1e-9):
-            # the start (dt/16, dt/8, ...) or after a retried step: double back to dt,
-            # never past the end (the step ratio 2 keeps variable-step BDF2 stable)
-            left = ts.getMaxTime() - float(ts.getTime())
-            if left > 1e-12 * self.dt:
-                ts.setTimeStep(min(2 * dt, self.dt, left))
-        self._records.append(info)
-        if self.callback is not None:
-            self.callback(pb, info)
-
-    # -- driver --------------------------------------------------------------------------
+    # -- driver ----------------------------------------------------------------------------
     def solve(self, t_end: float) -> list[dict]:
-        """Integrate from the problem's time to ``t_end``; return per-step information."""
-        pb = self.pb
+        """Integrate from the problem's time to ``t_end``; return per-step information.
+
+        Collective (every rank takes the same steps: the membrane is replicated).
+        """
+        pb = self.problem
+        if not self.history:
+            self.history = [(pb.time, pb.positions())]
+        if self.next_dt is None:
+            self.next_dt = self.dt if self.adaptive else self.dt / 16
         x = PETSc.Vec().createSeq(self.n, comm=PETSc.COMM_SELF)
-        self._to_material(pb.interface_nodes(), x)
-        self.ts.setTime(pb.time)
-        self.ts.setMaxTime(t_end)
-        self.ts.setStepNumber(0)
-        if self.adaptive:
-            # dt, or where the previous solve left off (its last accepted step)
-            self.ts.setTimeStep(self.dt if self._history is None else self._history[1])
-        else:
-            self.ts.setTimeStep(self.dt / 16 if self._history is None else self.dt)
-        self.ts.setMaxSteps(10**9)
-        self.ts.solve(x)
-        self.rejected = self.ts.getStepRejections()
-        self.snes_failures = self.ts.getSNESFailures()
-        return self._records
+        self._fill(x, self.history[0][1])
+        ts = self.ts
+        ts.setTime(pb.time)
+        ts.setMaxTime(t_end)
+        ts.setStepNumber(0)
+        ts.setTimeStep(self.next_dt)
+        ts.setMaxSteps(10**9)
+        if t_end > pb.time:
+            ts.solve(x)
+        x.destroy()
+        return self.records
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def checkpoint(self) -> dict:
+        """The stepper's state: history, next step, counters (not collective)."""
+        return {"stepper_times": np.array([h[0] for h in self.history]),
+                "stepper_positions": np.array([h[1] for h in self.history]),
+                "stepper_next_dt": self.next_dt if self.next_dt is not None else -1.0,
+                "stepper_rejected": self.rejected, "stepper_failures": self.solve_failures}
+
+    def restore(self, saved: dict) -> None:
+        """Continue from :meth:`checkpoint` (the history in the problem's numbering)."""
+        times = np.asarray(saved["stepper_times"], float)
+        positions = np.asarray(saved["stepper_positions"], float)
+        self.history = [(float(t), p) for t, p in zip(times, positions, strict=True)]
+        nxt = float(saved["stepper_next_dt"])
+        self.next_dt = nxt if nxt > 0 else None
+        self.rejected = int(saved["stepper_rejected"])
+        self.solve_failures = int(saved["stepper_failures"])
 
 
-class _Jacobian:
-    """Shell ``J = shift I + B A^{-1} K(X)`` (used only if a Krylov method is asked for)."""
+class _Step:
+    """The python context of the TS: its step is the stepper's."""
 
-    def __init__(self, owner: MembraneTS):
+    def __init__(self, owner: Stepper):
         self.owner = owner
+
+    def step(self, ts) -> None:
+        self.owner.step(ts)
+
+
+class _Shift:
+    """``shift I`` (the residual's Jacobian at the initial guess) or, as PC, its inverse."""
+
+    def __init__(self, owner: Stepper, inverse: bool = False):
+        self.owner, self.inverse = owner, inverse
 
     def mult(self, mat, d, out) -> None:
-        o = self.owner
-        pb = o.pb
-        dn = o._nodes(d)
-        sol = pb.layout.create_vec()
-        fa.solve(o._ksp_a, o._apply_k(o._kmat, dn), sol)
-        res = o._shift * dn + o._trace(sol)
-        o._to_material(res, out)
-
-
-class _ExactInverse:
-    """Preconditioner applying ``J^{-1}`` exactly through one Stokes+tangent solve."""
-
-    def __init__(self, owner: MembraneTS):
-        self.owner = owner
+        d.copy(out)
+        out.scale(self.owner._shift)
 
     def apply(self, pc, r, out) -> None:
-        o = self.owner
-        pb = o.pb
-        rn = o._nodes(r)
-        rhs = o._apply_k(o._kmat, rn)
-        rhs.scale(1.0 / o._shift)
-        w = pb.layout.create_vec()
-        fa.solve(o._ksp_j, rhs, w)
-        o._to_material((rn - o._trace(w)) / o._shift, out)
+        r.copy(out)
+        out.scale(1.0 / self.owner._shift)

@@ -17,6 +17,8 @@ import time
 
 from petsc4py import PETSc
 
+from pcaps.problem import CapsuleProblem
+from pcaps.solvers import OptionsManager
 from pcaps.verify import acoustics as va
 
 BULK_SIZES = (8e-6, 5.66e-6, 4e-6)
@@ -32,16 +34,16 @@ def _rss_mb() -> float:
 def bench_case(comm, bulk: float, solver: str) -> dict:
     """Time one assembly + factorization + solve on the capsule cavity (collective)."""
     mcomm = comm.tompi4py()
-    PETSc.Options().setValue("bench_acoustics_pc_factor_mat_solver_type", solver)
     rss0 = _rss_mb()
     t0 = time.perf_counter()
     sc = va.scene([f"mesh.bulk_size_m={bulk}"], capsule="elastic")
     mesh = va.scene_mesh(sc, comm)
     t_mesh = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pb = va.problem_from_scene(sc, mesh, va.MICRON, prefix="bench_acoustics_")
-    t_setup = time.perf_counter() - t0
-    pb.solve()
+    with OptionsManager("bench_acoustics_", {"pc_factor_mat_solver_type": solver}).inserted():
+        pb = CapsuleProblem(sc, comm, prefix="bench_", mesh=mesh).acoustics
+        t_setup = time.perf_counter() - t0
+        pb.solve()
     t0 = time.perf_counter()
     pb.set_phase(1.0)
     pb.solve()
@@ -58,7 +60,7 @@ def bench_case(comm, bulk: float, solver: str) -> dict:
            "peak_rss_MB_sum": rss, "rss_increase_MB_sum": rss - mcomm.allreduce(rss0),
            "p1_wall_mid_left_Pa": obs["p1_wall_mid_left_Pa"], "passed": True}
     pb.destroy()
-    PETSc.Options().delValue("bench_acoustics_pc_factor_mat_solver_type")
+    mesh.destroy()
     gc.collect()
     return row
 

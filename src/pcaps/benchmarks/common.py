@@ -18,22 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pcaps.verify.fem import CENTER, RADIUS
 
 #: Coefficient inside the disk and outside (piecewise-constant, per cell region).
 COEF_IN = 10.0
 COEF_OUT = 1.0
-
-
-def disk_spec(h: float):
-    """Mesh specification of the benchmark mesh (that of ``pcaps.verify.fem.disk_mesh``)."""
-    from pcaps.mesh.generate import EllipseSpec, MeshSpec
-
-    return MeshSpec(Lx=1.0, Ly=1.0,
-                    interface=EllipseSpec(center=CENTER, a1=RADIUS, a2=RADIUS, theta=0.0),
-                    wall_layer=0.0, interface_size=h, interface_layer=h,
-                    interface_layer_cells=1, wall_layer_thickness=h, wall_layer_cells=1,
-                    wall_grading="isotropic", growth=1.5, bulk_size=h)
 
 
 def write_disk_msh(h: float, folder: str | Path, order: int = 1, comm=None) -> Path:
@@ -43,6 +31,7 @@ def write_disk_msh(h: float, folder: str | Path, order: int = 1, comm=None) -> P
     runs gmsh unless the file exists already.
     """
     from pcaps.mesh.generate import generate_msh
+    from pcaps.verify.fem import disk_spec
 
     folder = Path(folder)
     path = folder / (f"disk-{h:g}.msh" if order == 1 else f"disk-{h:g}-p{order}.msh")

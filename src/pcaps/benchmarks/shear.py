@@ -1,7 +1,8 @@
 """Speed against error of the capsule in shear (issue 5): which mesh and step to pick.
 
 Ca = 0.05 (Hooke, equal viscosities), box W = 16 a0, integrated to ``k t = 6`` (steady
-tank-treading) with the Lagrangian-membrane BDF2 step, for 32, 48 and 96 curve elements
+tank-treading) with the production stepper (Lagrangian membrane, BDF2, Newton), for
+32, 48 and 96 curve elements
 (the bulk mesh follows the interface size) and ``k dt`` = 0.1, 0.05, 0.025.  Each case
 reports the steady D and theta, the wall time and the cost per step, and two errors:
 
@@ -21,9 +22,12 @@ from __future__ import annotations
 
 import time
 
+from petsc4py import PETSc
+
 from pcaps.benchmarks.common import machine_info
-from pcaps.problem import ShearProblem, ShearSetup
+from pcaps.problem import CapsuleProblem
 from pcaps.reference.bim import simulate_shear
+from pcaps.verify.shear import shear_records, shear_scene
 
 #: (curve elements, k dt) of the full study; the finest is the reference
 SIZES = tuple((nc, dt) for nc in (32, 48, 96) for dt in (0.1, 0.05, 0.025))
@@ -36,21 +40,20 @@ def bench_case(interface_cells: int, dt: float, t_end: float = 6.0) -> dict:
     """Run one setting to ``t_end`` and time it (serial)."""
     t0 = time.perf_counter()
     h = 2 * 3.141592653589793 / interface_cells
-    pb = ShearProblem(ShearSetup(capillary=CAPILLARY, box=BOX, interface_cells=interface_cells,
-                                 bulk_size=min(BOX / 8, 16 * h)))
-    t_setup = time.perf_counter() - t0
-    a0 = pb.observables()["area"]
-    t0 = time.perf_counter()
-    while pb.time < t_end - 1e-9:
-        pb.step(dt)
-    wall = time.perf_counter() - t0
-    ob = pb.observables()
-    return {"name": f"shear nc={interface_cells} dt={dt:g}", "passed": True,
-            "interface_cells": interface_cells, "dt_kt": dt, "t_end_kt": t_end,
-            "cells": int(pb.mesh.global_num_cells()), "steps": pb.steps,
-            "remeshes": pb.remeshes, "D": ob["D"], "theta_rad": ob["theta"],
-            "area_drift": ob["area"] / a0 - 1.0, "setup_s": t_setup, "wall_s": wall,
-            "step_s": wall / max(pb.steps, 1)}
+    scene = shear_scene(CAPILLARY, BOX, interface_cells=interface_cells,
+                        bulk_size=min(BOX / 8, 16 * h), dt=dt, t_end=t_end)
+    with CapsuleProblem(scene, PETSc.COMM_SELF) as pb:
+        t_setup = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        recs = shear_records(pb, dt, t_end, every=10**9)
+        wall = time.perf_counter() - t0
+        ob = recs[-1]
+        return {"name": f"shear nc={interface_cells} dt={dt:g}", "passed": True,
+                "interface_cells": interface_cells, "dt_kt": dt, "t_end_kt": t_end,
+                "cells": int(pb.mesh.global_num_cells()), "steps": pb.steps,
+                "remeshes": pb.remeshes, "D": ob["D"], "theta_rad": ob["theta"],
+                "area_drift": ob["area"] / recs[0]["area"] - 1.0, "setup_s": t_setup,
+                "wall_s": wall, "step_s": wall / max(pb.steps, 1)}
 
 
 def run(comm=None, sizes=SIZES, t_end: float = 6.0) -> dict:

@@ -54,6 +54,7 @@ class CellIntegrator:
     def __init__(self, layout, degree: int):
         self.layout = layout
         self.mesh = layout.mesh
+        self.degree = int(degree)
         self.points, self.weights = triangle_rule(degree)
         self.nq = len(self.weights)
         geom = LagrangeTriangle(self.mesh.order)
@@ -206,6 +207,7 @@ class CurveIntegrator:
     def __init__(self, layout, degree: int):
         self.layout = layout
         self.mesh = layout.mesh
+        self.degree = int(degree)
         self.points, self.weights = line_rule(degree)
         self.nq = len(self.weights)
         geom = LagrangeLine(self.mesh.order)
@@ -349,6 +351,10 @@ class CooMatrix:
         _k.coo_set_values(self.mat, np.ascontiguousarray(flat))
         return self.mat
 
+    def destroy(self) -> None:
+        """Free the matrix (collective)."""
+        self.mat.destroy()
+
 
 def assemble_vector(layout, contributions: list[tuple[np.ndarray, np.ndarray]]
                     ) -> PETSc.Vec:
@@ -370,22 +376,25 @@ def assemble_vector(layout, contributions: list[tuple[np.ndarray, np.ndarray]]
     return vec
 
 
-def nearest_dof(integrator: CellIntegrator, field: str, point) -> np.ndarray:
+def nearest_dof(integrator: CellIntegrator, field: str, point,
+                cells: np.ndarray | None = None) -> np.ndarray:
     """Local index (0 or 1 entries) of the owned DOF of ``field`` nearest to ``point``.
 
-    Collective.  Exactly one rank returns one index: the DOF whose node is closest to
-    ``point``, ties broken by the lowest rank, so the choice does not depend on the
-    partition.  Used for pressure point constraints (3.11).
+    Collective.  Exactly one rank returns one index: the DOF (of the local ``cells``,
+    a boolean mask; default all) whose node is closest to ``point``, ties broken by the
+    lowest rank, so the choice does not depend on the partition.  Used for pressure
+    point constraints (3.11).
     """
     layout = integrator.layout
     fld = layout.fields[field]
-    xn = integrator.node_coordinates(field)
     if fld.ncomp != 1:
         raise ValueError("nearest_dof: scalar fields only")
+    sel = np.ones(layout.mesh.num_cells, bool) if cells is None else np.asarray(cells, bool)
+    xn = integrator.node_coordinates(field)[sel].reshape(-1, 2)
     owned = np.zeros(layout.local_size, dtype=bool)
     owned[layout.owned_local] = True
-    dofs = fld.cell_local.ravel()
-    dist = np.linalg.norm(xn.reshape(-1, 2) - np.asarray(point, float), axis=1)
+    dofs = fld.cell_local[sel].ravel()
+    dist = np.linalg.norm(xn - np.asarray(point, float), axis=1)
     dist = np.where(owned[dofs], dist, np.inf)
     best = int(np.argmin(dist)) if len(dist) else -1
     dmin = float(dist[best]) if best >= 0 else np.inf
@@ -414,52 +423,3 @@ def apply_dirichlet(layout, mat: PETSc.Mat, rhs: PETSc.Vec, local_dofs: np.ndarr
     layout.local_to_global_insert(local_values, x)
     mat.zeroRowsColumns(rows, 1.0, x, rhs)
     x.destroy()
-
-
-def direct_solver(mat: PETSc.Mat, prefix: str, comm, refine: bool = False) -> PETSc.KSP:
-    """Create a KSP preset to a MUMPS LU solve; options under ``prefix`` win (collective).
-
-    With ``refine`` the LU factors precondition a Richardson iteration (classic iterative
-    refinement, residual reduced by 1e-14, at most 4 steps): the answer then no longer
-    depends on the pivot order, so runs on different rank counts agree to round-off even
-    for ill-scaled saddle-point systems.
-    """
-    ksp = PETSc.KSP().create(comm=comm)
-    ksp.setOptionsPrefix(prefix)
-    ksp.setOperators(mat)
-    if refine:
-        ksp.setType("richardson")
-        ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
-        ksp.setTolerances(rtol=1e-14, atol=0.0, max_it=4)
-        ksp.setConvergenceTest(_refinement_test, kargs={"state": {}})
-    else:
-        ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("lu")
-    pc.setFactorSolverType("mumps")
-    ksp.setFromOptions()
-    return ksp
-
-
-def _refinement_test(ksp, its, rnorm, state):
-    """Stop refinement at rtol * ||r0|| or after max_it steps; both count as converged."""
-    rtol, _, _, max_it = ksp.getTolerances()
-    if its == 0:
-        state["r0"] = rnorm
-        return PETSc.KSP.ConvergedReason.CONVERGED_ATOL if rnorm == 0.0 else False
-    if rnorm <= rtol * state["r0"]:
-        return PETSc.KSP.ConvergedReason.CONVERGED_RTOL
-    if its >= max_it:
-        return PETSc.KSP.ConvergedReason.CONVERGED_ITS
-    return False
-
-
-def solve(ksp: PETSc.KSP, rhs: PETSc.Vec, x: PETSc.Vec) -> None:
-    """Solve and raise, naming the reason, when the KSP did not converge (collective)."""
-    ksp.solve(rhs, x)
-    reason = ksp.getConvergedReason()
-    if reason < 0:
-        names = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items()
-                 if isinstance(v, int)}
-        raise RuntimeError(f"linear solve '{ksp.getOptionsPrefix()}' failed: "
-                           f"{names.get(reason, reason)}")

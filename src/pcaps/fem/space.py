@@ -264,6 +264,11 @@ class Layout:
         fld.all_local = np.unique(np.concatenate([fld.cell_local.ravel(),
                                                   fld.edge_local.ravel()]))
 
+    def destroy(self) -> None:
+        """Free the section and the cloned plex of this layout (collective)."""
+        for obj in (self.global_section, self.section, self.dm):
+            obj.destroy()
+
     # -- vectors ------------------------------------------------------------------------
     def create_vec(self) -> PETSc.Vec:
         """Create a global vector of this layout (collective)."""

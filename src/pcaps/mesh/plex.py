@@ -217,6 +217,11 @@ class Mesh:
                 self._affine = (dev <= 1e-12 * size).astype(np.uint8)
         return self._affine
 
+    def destroy(self) -> None:
+        """Free the geometry layout and the plex (collective)."""
+        self.geometry_layout.destroy()
+        self.dm.destroy()
+
     # -- queries ---------------------------------------------------------------------
     @property
     def num_cells(self) -> int:

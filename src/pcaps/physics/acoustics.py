@@ -91,58 +91,16 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from pcaps import solvers
 from pcaps.fem import assemble as fa
 from pcaps.fem.element import LagrangeTriangle
+from pcaps.fem.points import PointLocator
 from pcaps.fem.space import FieldSpec, Layout
+from pcaps.materials import Fluid
 from pcaps.mesh import labels
 
 #: the fields of the acoustic layout, in section order
 FIELDS = ("xi_re", "xi_im", "p_re", "p_im")
-
-
-@dataclass(frozen=True)
-class Fluid:
-    """Acoustic properties of one fluid phase (SI units).
-
-    Parameters
-    ----------
-    density : float
-        rho0 (kg/m^3).
-    sound_speed : float
-        c0 (m/s).
-    viscosity : float
-        Shear viscosity mu (Pa s).
-    bulk_viscosity : float
-        Bulk viscosity mu_b (Pa s).
-    """
-
-    density: float
-    sound_speed: float
-    viscosity: float
-    bulk_viscosity: float
-
-    @classmethod
-    def from_scene(cls, scene, phase: str) -> Fluid:
-        """Read ``fluid.<phase>.*`` of a scene (``phase`` is ``"inner"`` or ``"outer"``)."""
-        f = f"fluid.{phase}."
-        return cls(float(scene[f + "density_kg_m3"]), float(scene[f + "sound_speed_m_s"]),
-                   float(scene[f + "viscosity_Pa_s"]),
-                   float(scene[f + "bulk_viscosity_Pa_s"]))
-
-    @property
-    def bulk_modulus(self) -> float:
-        """Adiabatic bulk modulus ``rho0 c0^2`` (Pa)."""
-        return self.density * self.sound_speed**2
-
-    def stokes_layer(self, omega: float) -> float:
-        """Viscous penetration depth ``delta = sqrt(2 mu / (rho0 omega))`` (m)."""
-        return float(np.sqrt(2.0 * self.viscosity / (self.density * omega)))
-
-    def damped_wavenumber(self, omega: float) -> complex:
-        """Complex wavenumber ``k = omega / c~``, ``c~^2 = c0^2 + i omega (mu_b + 4/3 mu)/rho0``."""
-        c2 = self.sound_speed**2 + 1j * omega * (self.bulk_viscosity
-                                                 + 4.0 / 3.0 * self.viscosity) / self.density
-        return complex(omega / np.sqrt(c2))
 
 
 @dataclass
@@ -420,7 +378,7 @@ class AcousticProblem:
     # -- solve ------------------------------------------------------------------------
     def _ensure_ksp(self) -> PETSc.KSP:
         if self.ksp is None:
-            self.ksp = fa.direct_solver(self.matrix, self.prefix, self.comm)
+            self.ksp = solvers.direct_solver(self.matrix, self.prefix, self.comm)
         return self.ksp
 
     def solve(self, reuse_factorization: bool = False, max_lagged_iterations: int = 30
@@ -470,7 +428,7 @@ class AcousticProblem:
             t1 = time.perf_counter()
             self.timings["factorization_s"] += t1 - t0
             t0 = t1
-        fa.solve(ksp, b, x)
+        solvers.solve(ksp, b, x, detail="acoustics")
         self.ksp_iterations = ksp.getIterationNumber()
         self.timings["solve_s"] += time.perf_counter() - t0
         return self._finish(x, b)
@@ -581,62 +539,18 @@ class AcousticProblem:
     def point_values(self, points_m) -> tuple[np.ndarray, np.ndarray]:
         """``xi`` (npts, 2) and ``p1`` (npts,) at physical points (m), complex (collective).
 
-        Every rank gets the values.  A point is located in the local cells by
-        barycentric coordinates and then Newton's method on the isoparametric map; a
-        point on a shared edge takes the value of the lowest rank that holds it.
+        Every rank gets the values (:class:`~pcaps.fem.points.PointLocator`).
         """
         loc = self._require_solution()
         pts = np.atleast_2d(np.asarray(points_m, float)) / self.length_scale
-        npts = len(pts)
-        mesh = self.mesh
-        v0 = mesh.v_range[0]
-        xv = mesh.vertex_xy[mesh.cell_vertices - v0]          # (nc, 3, 2)
-        a = xv[:, 1] - xv[:, 0]
-        bvec = xv[:, 2] - xv[:, 0]
-        det = a[:, 0] * bvec[:, 1] - a[:, 1] * bvec[:, 0]
-        geom = LagrangeTriangle(mesh.order)
-        found = np.full(npts, -1)
-        ref = np.zeros((npts, 2))
-        for i, p in enumerate(pts):
-            d = p - xv[:, 0]
-            r = (d[:, 0] * bvec[:, 1] - d[:, 1] * bvec[:, 0]) / det
-            s = (a[:, 0] * d[:, 1] - a[:, 1] * d[:, 0]) / det
-            tol = 1e-3
-            cand = np.flatnonzero((r >= -tol) & (s >= -tol) & (r + s <= 1 + tol))
-            for c in cand:
-                xi_ref = np.array([r[c], s[c]])
-                X = mesh.cell_coords[c]
-                for _ in range(12):
-                    xr_ = geom.tabulate(xi_ref[None])[0] @ X
-                    jac = np.einsum("nd,ne->de", X, geom.tabulate_gradients(xi_ref[None])[0])
-                    xi_ref = xi_ref - np.linalg.solve(jac, xr_ - p)
-                e = 1e-9
-                if xi_ref[0] >= -e and xi_ref[1] >= -e and xi_ref.sum() <= 1 + e:
-                    found[i] = c
-                    ref[i] = xi_ref
-                    break
-        mcomm = self.comm.tompi4py()
-        rank = np.where(found >= 0, mcomm.rank, mcomm.size)
-        winner = np.empty_like(rank)
-        mcomm.Allreduce(rank, winner, op=MPI.MIN)
-        if np.any(winner == mcomm.size):
-            raise ValueError(f"point_values: points outside the mesh: "
-                             f"{(pts[winner == mcomm.size] * self.length_scale).tolist()}")
-        vals = np.zeros((npts, 6))
-        mine = np.flatnonzero(winner == mcomm.rank)
+        try:
+            where = PointLocator(self.mesh, pts)
+        except ValueError as err:
+            raise ValueError(f"point_values: {err} (x {self.length_scale:g} m)") from None
         f = self.layout.fields
-        for i in mine:
-            c = found[i]
-            for j, name in enumerate(("xi_re", "xi_im")):
-                phi = LagrangeTriangle(self.degree).tabulate(ref[i][None])[0]
-                vals[i, 2 * j:2 * j + 2] = phi @ f[name].cell_values(loc)[c]
-            phi = LagrangeTriangle(self.degree - 1).tabulate(ref[i][None])[0]
-            vals[i, 4] = phi @ f["p_re"].cell_values(loc)[c][:, 0]
-            vals[i, 5] = phi @ f["p_im"].cell_values(loc)[c][:, 0]
-        total = np.zeros_like(vals)
-        mcomm.Allreduce(vals, total, op=MPI.SUM)
-        xi = self.amplitude * (total[:, 0:2] + 1j * total[:, 2:4])
-        p1 = self.pressure_scale * (total[:, 4] + 1j * total[:, 5])
+        vals = [where.evaluate(f[name], loc) for name in FIELDS]
+        xi = self.amplitude * (vals[0] + 1j * vals[1])
+        p1 = self.pressure_scale * (vals[2][:, 0] + 1j * vals[3][:, 0])
         return xi, p1
 
     @property
@@ -645,10 +559,10 @@ class AcousticProblem:
         return self.layout.global_size
 
     def destroy(self) -> None:
-        """Free the factorization and the matrices (collective)."""
-        for obj in (self.ksp, self.matrix, self.operator, self.solution):
-            if obj is not None:
-                obj.destroy()
+        """Free the factorization, the matrices and the layout (collective)."""
+        solvers.destroy(self.ksp, self.matrix, self.solution)
+        self._coo.destroy()
+        self.layout.destroy()
         self.ksp = self.matrix = self.solution = None
 
 

@@ -285,3 +285,67 @@ def equidistribute(arclength: np.ndarray, length: float, traversal: np.ndarray,
     s_shift = np.mean(arclength - displacement_t - even)
     shift = even + s_shift - arclength
     return np.mod(shift + 0.5 * length, length) - 0.5 * length
+
+
+def equal_arclength_remap(state, transport: CurveTransport, fields: dict[str, np.ndarray],
+                          displacement: np.ndarray, lifted: str = "labels"
+                          ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The remap of a Lagrange-remap ALE step: the nodes back to equal arc length.
+
+    After a Lagrangian step the nodes of ``state`` (a
+    :class:`~pcaps.physics.membrane_state.MembraneState`, at their new positions) are slid
+    along the curve to equal arc-length spacing, anchored in the laboratory frame
+    (:func:`equidistribute`, with the step's Lagrangian ``displacement`` (nn, 2)), and the
+    material fields at the nodes (``fields``: name -> (nn,) or (nn, m)) are transported
+    with the relative displacement (:meth:`CurveTransport.remap`); the angle ``lifted``
+    (the labels ``Theta``) is transported as ``Theta - alpha`` with the winding lift
+    ``alpha``.  The slide is a reparametrization: re-interpolating the curve through the
+    slid nodes changes it by O(h^4), and its (systematic) area change is undone by a
+    uniform normal offset, the only geometric correction.  Returns the new positions
+    (nn, 2) and the transported fields (not collective: the membrane is replicated).
+    """
+    edges, nn = state.edge_nodes, state.nn
+    x = state.positions()
+    tangent, normal = state.frame(x)
+    moved_t = np.einsum("nd,nd->n", displacement, tangent)
+    s, length = node_arclength(x[edges], state.order, edges, nn)
+    shift = equidistribute(s, length, state.traversal, moved_t)
+    new_pos = slide(x[edges], state.order, s + shift)
+    area = enclosed_area(x[edges])
+    for _ in range(2):
+        gap = area - enclosed_area(new_pos[edges])
+        perimeter = node_arclength(new_pos[edges], state.order, edges, nn)[1]
+        new_pos = new_pos + (gap / perimeter) * normal
+    alpha = 2 * np.pi * state.traversal / nn
+    names = list(fields)
+    columns = []
+    for name in names:
+        value = np.asarray(fields[name], float).reshape(nn, -1)
+        if name == lifted:
+            psi = _wrap(value[:, 0] - alpha)
+            at = np.argsort(state.traversal)
+            psi[at] = np.unwrap(psi[at])
+            value = psi[:, None]
+        columns.append(value)
+    values = np.concatenate(columns, axis=1)
+    slope = np.zeros((len(edges), values.shape[1]))
+    if lifted in names:
+        k = names.index(lifted)
+        slope[:, sum(c.shape[1] for c in columns[:k])] = 2 * np.pi / len(edges)
+    curve = x[edges]
+    new = transport.remap(values, lambda f: slide(curve, state.order, s + f * shift), shift,
+                          slope=slope)
+    out, col = {}, 0
+    for name, value in zip(names, columns, strict=True):
+        width = value.shape[1]
+        part = new[:, col:col + width]
+        col += width
+        out[name] = part.reshape(np.shape(fields[name]))
+    if lifted in out:
+        out[lifted] = _wrap(out[lifted] + alpha)
+    return new_pos, out
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to ``[-pi, pi)``."""
+    return np.mod(np.asarray(angle) + np.pi, 2 * np.pi) - np.pi

@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
+from pcaps import solvers
 from pcaps.fem import assemble as fa
 from pcaps.fem.element import LagrangeLine
 
@@ -96,8 +97,45 @@ class _CurveMass:
         return self._coo.assemble([self.integrator.matrix(fa.CURVE_MASS, self.field),
                                    self._ones])
 
+    def destroy(self) -> None:
+        """Free the matrix (collective)."""
+        self._coo.destroy()
 
-class CurvatureSolver:
+
+class _CurveSolve:
+    """A curve mass matrix on one interface field and its direct solver (collective)."""
+
+    def __init__(self, layout, field: str, integrator: fa.CurveIntegrator, prefix: str):
+        self.layout, self.field, self.integrator, self.prefix = layout, field, integrator, prefix
+        self._mass = _CurveMass(layout, field, integrator)
+        self._ksp: PETSc.KSP | None = None
+        self.assemble()
+
+    def assemble(self) -> None:
+        """(Re)assemble the curve mass matrix on the current geometry (collective)."""
+        self._mat = self._mass.assemble()
+        if self._ksp is None:
+            self._ksp = solvers.direct_solver(self._mat, self.prefix, self.layout.mesh.comm)
+        else:
+            self._ksp.setOperators(self._mat)
+
+    def _solve(self, element_vectors: np.ndarray) -> np.ndarray:
+        ci = self.integrator
+        rhs = fa.assemble_vector(self.layout, [(ci.local_dofmap(self.field), element_vectors)])
+        x = self.layout.create_vec()
+        solvers.solve(self._ksp, rhs, x, detail=f"curve mass of {self.field!r}")
+        out = self.layout.global_to_local(x)
+        solvers.destroy(rhs, x)
+        return out
+
+    def destroy(self) -> None:
+        """Free the solver and the matrix (collective)."""
+        solvers.destroy(self._ksp)
+        self._mass.destroy()
+        self._ksp = None
+
+
+class CurvatureSolver(_CurveSolve):
     """Curvature vector ``h`` of the interface from (3.8), in a vector curve field.
 
     Collective.  The curve mass matrix is assembled once per geometry; call
@@ -114,35 +152,19 @@ class CurvatureSolver:
     """
 
     def __init__(self, layout, field: str = "h", prefix: str = "membrane_curvature_"):
-        self.layout = layout
-        self.field = field
         fld = layout.fields[field]
         if fld.spec.support != "interface" or fld.ncomp != 2:
             raise ValueError("CurvatureSolver needs a 2-component interface field")
-        self.integrator = fa.CurveIntegrator(layout, 2 * fld.degree + 2 * layout.mesh.order)
-        self._mass = _CurveMass(layout, field, self.integrator)
-        self.prefix = prefix
-        self._ksp = None
-        self._assemble()
-
-    def _assemble(self) -> None:
-        self._mat = self._mass.assemble()
-        if self._ksp is None:
-            self._ksp = fa.direct_solver(self._mat, self.prefix, self.layout.mesh.comm)
-        else:
-            self._ksp.setOperators(self._mat)
+        super().__init__(layout, field,
+                         fa.CurveIntegrator(layout, 2 * fld.degree + 2 * layout.mesh.order),
+                         prefix)
 
     def solve(self, reassemble: bool = False) -> np.ndarray:
         """Return the local array of the layout with ``h`` filled in (collective)."""
         if reassemble:
-            self._assemble()
-        ci = self.integrator
-        _, _, tangent = ci.geometry()
-        rhs = fa.assemble_vector(self.layout, [(ci.local_dofmap(self.field),
-                                                ci.flux(self.field, tangent))])
-        x = self.layout.create_vec()
-        fa.solve(self._ksp, rhs, x)
-        return self.layout.global_to_local(x)
+            self.assemble()
+        _, _, tangent = self.integrator.geometry()
+        return self._solve(self.integrator.flux(self.field, tangent))
 
     def scalar_curvature(self, local: np.ndarray) -> np.ndarray:
         """Signed curvature ``h = h . n`` at the curve quadrature points (ne, nq)."""
@@ -152,7 +174,7 @@ class CurvatureSolver:
         return np.sum(hvec * outward_normal(tangent), axis=-1)
 
 
-class CurveProjection:
+class CurveProjection(_CurveSolve):
     """L2 projection of values at curve quadrature points onto an interface field.
 
     Collective.  ``project(values_q)`` solves ``int_C f v dl = int_C values v dl`` for the
@@ -176,31 +198,13 @@ class CurveProjection:
         fld = layout.fields[field]
         if fld.spec.support != "interface":
             raise ValueError("CurveProjection needs an interface field")
-        self.layout, self.field, self.ncomp = layout, field, fld.ncomp
-        self.integrator = integrator or fa.CurveIntegrator(
-            layout, 2 * fld.degree + 2 * layout.mesh.order)
-        self._mass = _CurveMass(layout, field, self.integrator)
-        self.prefix = prefix
-        self._ksp = None
-        self.assemble()
-
-    def assemble(self) -> None:
-        """(Re)assemble the curve mass matrix on the current geometry (collective)."""
-        mat = self._mass.assemble()
-        if self._ksp is None:
-            self._ksp = fa.direct_solver(mat, self.prefix, self.layout.mesh.comm)
-        else:
-            self._ksp.setOperators(mat)
-        self._mat = mat
+        self.ncomp = fld.ncomp
+        super().__init__(layout, field, integrator or fa.CurveIntegrator(
+            layout, 2 * fld.degree + 2 * layout.mesh.order), prefix)
 
     def project(self, values_q: np.ndarray) -> np.ndarray:
         """Local array with the projection of ``values_q`` (ne, nq[, ncomp]) (collective)."""
-        ci = self.integrator
-        rhs = fa.assemble_vector(self.layout, [(ci.local_dofmap(self.field),
-                                                ci.source(self.field, values_q))])
-        x = self.layout.create_vec()
-        fa.solve(self._ksp, rhs, x)
-        return self.layout.global_to_local(x)
+        return self._solve(self.integrator.source(self.field, values_q))
 
 
 def membrane_load(integrator: fa.CurveIntegrator, velocity: str, tension_q: np.ndarray,
@@ -285,23 +289,30 @@ class BendingLoad:
         The mesh whose interface is the membrane (its current geometry is used).
     integrator : CurveIntegrator
         The integrator of the velocity layout (the load is assembled with it).
+    prefix : str
+        Options prefix of its curve solves (``<prefix>h_``, ``<prefix>m_``).
     """
 
-    def __init__(self, mesh, integrator: fa.CurveIntegrator):
+    def __init__(self, mesh, integrator: fa.CurveIntegrator, prefix: str = "membrane_bending_"):
         from pcaps.fem.space import FieldSpec, Layout
 
         self.layout = Layout(mesh, [FieldSpec("h", 3, 2, support="interface"),
                                     FieldSpec("m", 3, 1, support="interface")])
         self.target = integrator
-        self.curvature = CurvatureSolver(self.layout, "h", prefix="membrane_bending_h_")
-        self.projection = CurveProjection(self.layout, "m", prefix="membrane_bending_m_")
+        self.curvature = CurvatureSolver(self.layout, "h", prefix=prefix + "h_")
+        self.projection = CurveProjection(self.layout, "m", prefix=prefix + "m_")
+
+    def destroy(self) -> None:
+        """Free the curve solvers and their layout (collective)."""
+        self.curvature.destroy()
+        self.projection.destroy()
+        self.layout.destroy()
 
     def curvature_nodes(self) -> np.ndarray:
         """Signed curvature ``h . n`` of the current curve at the P3 nodes per element."""
         from pcaps.fem.element import LagrangeLine
 
-        self.curvature._assemble()
-        local = self.curvature.solve()
+        local = self.curvature.solve(reassemble=True)
         ci = self.curvature.integrator
         nodal = self.layout.fields["h"].edge_values(local)[ci.owned]        # (ne, 4, 2)
         dx = np.einsum("mn,end->emd", LagrangeLine(self.layout.mesh.order)
@@ -364,3 +375,118 @@ class BendingLoad:
         ci = self.target
         diff = self._at(ci, self.curvature_nodes() - h0_nodes)
         return 0.5 * bending_modulus * ci.integrate(diff**2)
+
+
+class MembraneModel:
+    """The capsule membrane's mechanics on the nodes of a :class:`MembraneState`.
+
+    The material description: every node carries the label ``Theta`` of the material
+    point at it (``state.nodal["labels"]``, the angle on the stress-free reference
+    circle of radius ``a_ref``), so that on a curve element
+    ``J_c = |dx/dxi| / (a_ref |dTheta/dxi|)`` at the quadrature points -- the exact
+    stretch of the discrete membrane, (2.15) without an advection equation.  The tension
+    is neo-Hookean (2.14) or Hooke's; with ``Eb > 0`` the Helfrich moment (2.16) enters
+    in the moment form (2.13) (:class:`BendingLoad`), ``h0`` per node
+    (``state.nodal["h0"]``, the initial curvature).
+
+    Parameters
+    ----------
+    law : {"neo-hookean", "hooke"}
+        Tension law.
+    shear_modulus : float
+        ``Es`` (scaled: 1 in the units of :class:`pcaps.materials.Scales`).
+    bending_modulus : float
+        ``Eb`` (scaled, in units of ``Es a0^2``).
+    """
+
+    def __init__(self, law: str, shear_modulus: float, bending_modulus: float = 0.0):
+        tension(law, 1.0, 1.0)                      # validates the law
+        self.law = law
+        self.es = float(shear_modulus)
+        self.eb = float(bending_modulus)
+        self.a_ref = 1.0
+        self.bending: BendingLoad | None = None
+        self.integrator: fa.CurveIntegrator | None = None
+
+    def attach(self, mesh, integrator: fa.CurveIntegrator, prefix: str) -> None:
+        """Use the curve ``integrator`` of the velocity layout of ``mesh`` (collective)."""
+        self.integrator = integrator
+        self.bending = BendingLoad(mesh, integrator, prefix) if self.eb > 0 else None
+
+    def detach(self) -> None:
+        """Free what depends on the mesh (collective)."""
+        if self.bending is not None:
+            self.bending.destroy()
+        self.bending = self.integrator = None
+
+    def rest_shape(self, state, curve, prestretch: float = 1.0) -> None:
+        """Set the labels, ``a_ref`` and ``h0`` of the rest shape ``curve`` (collective).
+
+        ``curve`` (an :class:`~pcaps.mesh.curve.EllipseCurve`, mesh units) is the
+        stress-free shape stretched by ``prestretch``: ``Theta = 2 pi s / P`` (``s`` the arc
+        length, ``P`` the perimeter; the polar angle for a circle) and
+        ``a_ref = P / (2 pi prestretch)``, so ``J_c = prestretch`` up to the P3
+        interpolation of the labels.  A line membrane without bending only remembers
+        lengths: an elliptical rest shape behaves as a circle of the same perimeter (a
+        deflated capsule) unless ``Eb > 0`` gives it shape memory through ``h0``.
+        """
+        x = state.positions()
+        if curve.a1 == curve.a2:
+            rel = x - np.asarray(curve.center)
+            state.nodal["labels"] = np.arctan2(rel[:, 1], rel[:, 0])
+            self.a_ref = curve.a1 / prestretch
+        else:
+            perimeter = curve.perimeter
+            state.nodal["labels"] = 2 * np.pi * curve.arc_length(curve.parameter(x)) / perimeter
+            self.a_ref = perimeter / (2 * np.pi * prestretch)
+        if self.bending is not None:
+            state.nodal["h0"] = state.node_average(self.bending.curvature_nodes())
+
+    def stretch(self, state) -> np.ndarray:
+        """``J_c`` at the curve quadrature points of the current geometry (ne_own, nq)."""
+        cu = self.integrator
+        dx = np.einsum("qn,end->eqd", cu.dphig, cu.coords)
+        dtheta = np.einsum("qn,en->eq", cu.dphig,
+                           state.element_labels(state.nodal["labels"], state.own_nodes))
+        return np.linalg.norm(dx, axis=2) / (self.a_ref * np.abs(dtheta))
+
+    def tension_tangent(self, state) -> np.ndarray:
+        """Tangent tensor of the tension at the curve points (no load computed)."""
+        _, _, tangent = self.integrator.geometry()
+        return tension_tangent_tensor(self.law, self.stretch(state), self.es, tangent)
+
+    def load(self, state, field: str = "v") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Element vectors of the membrane load of (3.6) on the current curve (local).
+
+        Returns the load (tension and, with ``Eb > 0``, the bending moment), the tangent
+        tensor of the tension at the curve points (:func:`tension_tangent_tensor`) and
+        ``J_c`` there.
+        """
+        cu = self.integrator
+        jc = self.stretch(state)
+        _, _, tangent = cu.geometry()
+        tau = tension(self.law, jc, self.es)
+        mtens = tension_tangent_tensor(self.law, jc, self.es, tangent)
+        load = membrane_load(cu, field, tau)
+        if self.bending is not None:
+            load = load + self.bending.load(field, state.nodal["h0"][state.own_nodes], self.eb)
+        return load, mtens, jc
+
+    def tangent(self, mtens: np.ndarray, field: str = "v", bending: bool = True) -> np.ndarray:
+        """Element matrices (ne_own, n, n) of the linearized load (``K = -dL/dx``).
+
+        The tension part is exact; with ``bending`` the element-wise bending stiffness of
+        :meth:`BendingLoad.tangent` is added (a preconditioner, not the exact tangent).
+        """
+        kmat = curve_tensor_stiffness(self.integrator, field, mtens)
+        m = int(np.sqrt(kmat.shape[1]))
+        kmat = kmat.reshape(-1, m, m)
+        if bending and self.bending is not None:
+            kmat = kmat + self.bending.tangent(field, self.eb)
+        return kmat
+
+    def bending_energy(self, state) -> float:
+        """Helfrich energy ``Eb/2 int_C (h - h0)^2 dl`` (appendix A) (collective)."""
+        if self.bending is None:
+            return 0.0
+        return self.bending.energy(state.nodal["h0"][state.own_nodes], self.eb)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from mpi4py import MPI
 
+from pcaps import solvers
 from pcaps.fem import assemble as fa
 from pcaps.fem.element import LagrangeTriangle
 from pcaps.mesh import labels
@@ -86,7 +87,7 @@ class MeshMotion:
     """
 
     def __init__(self, mesh, min_scaled_jacobian: float = 0.1, stiffening: float = 2.0,
-                 prefix: str = "membrane_meshmotion_"):
+                 prefix: str = "mesh_"):
         from pcaps.fem.space import FieldSpec, Layout
 
         self.mesh = mesh
@@ -103,7 +104,7 @@ class MeshMotion:
         # differently on each rank: a partition-dependent extension)
         mean = mesh.comm.tompi4py().allreduce(float(area.sum())) / max(
             mesh.global_num_cells(), 1)
-        coo = fa.CooMatrix(lay, [(fld.cell_global, fld.cell_global)])
+        self._coo = coo = fa.CooMatrix(lay, [(fld.cell_global, fld.cell_global)])
         a0 = coo.assemble([ci.matrix(fa.LAPLACE, "d", "d", (mean / area) ** stiffening)])
         self._a0 = a0.copy()          # unconstrained operator, for the lifting
         self.fixed = np.unique(np.concatenate([lay.boundary_dofs("d", labels.WALLS),
@@ -113,8 +114,14 @@ class MeshMotion:
         self._fixed_owned = self.fixed[owned[self.fixed]]
         a0.zeroRowsColumns(lay.local_to_global[self._fixed_owned].astype(np.int32), 1.0)
         self._mat = a0
-        self._ksp = fa.direct_solver(a0, prefix, mesh.comm)
+        self._ksp = solvers.direct_solver(a0, prefix, mesh.comm)
         self.last_quality = cell_quality(mesh)
+
+    def destroy(self) -> None:
+        """Free the solver, the operators and the layout (collective)."""
+        solvers.destroy(self._ksp, self._a0)
+        self._coo.destroy()
+        self.layout.destroy()
 
     def reference_interface(self) -> np.ndarray:
         """Return the reference interface geometry nodes per element (ne, k+1, 2)."""
@@ -142,8 +149,9 @@ class MeshMotion:
         arr[lay.owned_global_offset[np.searchsorted(lay.owned_local, self._fixed_owned)]] = \
             d[self._fixed_owned]
         sol = lay.create_vec()
-        fa.solve(self._ksp, rhs, sol)
+        solvers.solve(self._ksp, rhs, sol, detail="mesh motion")
         dv = self._d.cell_values(lay.global_to_local(sol))            # (nc, 3, 2)
+        solvers.destroy(dvec, rhs, sol)
         xv = self.reference_cells[:, :3] + dv
         el = LagrangeTriangle(mesh.order)
         bary = np.stack([1 - el.nodes[:, 0] - el.nodes[:, 1], el.nodes[:, 0],
@@ -164,5 +172,6 @@ class MeshMotion:
                 f"{self.threshold:g}), min signed corner area {quality['min_signed_area']:.3g}"
                 f"; remesh or use a smaller step (the geometry was left unchanged)")
         mesh.set_geometry(new)
-        self.last_quality = quality
+        if check:
+            self.last_quality = quality          # the quality of the accepted geometry
         return quality

@@ -23,28 +23,33 @@ Cases (DESIGN.md section 5 shapes):
 * ``acoustics_ranks``: the solve on the study's communicator against ``COMM_SELF``
   (1e-10 relative; meaningful under ``mpirun -n 2``).
 
-Lengths are scaled by 1 um inside (DESIGN.md 1.5).
+The cavity cases solve the first-order problem of the
+:class:`~pcaps.problem.CapsuleProblem` that ``pcaps run`` builds for the scene (lengths
+in units of ``a0`` with a capsule, 1 um without, DESIGN.md 1.5); the 1-D problem is the
+acoustic block alone, in units of 1 um.
 """
 
 from __future__ import annotations
 
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 from petsc4py import PETSc
 
+from pcaps.materials import Fluid
+from pcaps.mesh import build
+from pcaps.mesh.build import MeshFiles
 from pcaps.mesh.curve import EllipseCurve
-from pcaps.mesh.generate import MeshSpec, generate_msh
+from pcaps.mesh.generate import MeshSpec
 from pcaps.mesh.plex import Mesh
-from pcaps.physics.acoustics import AcousticProblem, Fluid, problem_from_scene
+from pcaps.physics.acoustics import AcousticProblem
+from pcaps.problem import CapsuleProblem
 from pcaps.scene import scene_from_dict
 from pcaps.verify import comparison_case, convergence_case
 
 MICRON = 1e-6
 WATER = Fluid(998.0, 1495.0, 0.89e-3, 2.47e-3)  #: Table 1 outer fluid (+ mu_b of water)
-_cache: dict = {}
+_FILES = MeshFiles("pcaps-acoustics-")
 
 
 def _comm(comm):
@@ -59,28 +64,15 @@ def scene(overrides=(), capsule: str = "none"):
 
 
 def spec_mesh(spec: MeshSpec, comm, curve: EllipseCurve | None = None, order: int = 3,
-              key=None) -> Mesh:
-    """Mesh a :class:`MeshSpec` (metres) and load it in units of 1 um (collective).
-
-    The gmsh file is written once per spec by rank 0 and cached for the process.
-    """
-    mcomm = comm.tompi4py()
-    k = (spec, mcomm.size) if key is None else (key, mcomm.size)
-    if k not in _cache:
-        folder = tempfile.mkdtemp(prefix="pcaps-acoustics-") if mcomm.rank == 0 else None
-        folder = mcomm.bcast(folder, root=0)
-        path = Path(folder) / "mesh.msh"
-        generate_msh(spec, path, order=1, comm=mcomm)
-        _cache[k] = path
-    return Mesh.from_file(_cache[k], comm=comm, order=order, curve=curve, scale=MICRON)
+              scale: float = MICRON) -> Mesh:
+    """Mesh a :class:`MeshSpec` (metres) in units of ``scale`` (collective, cached)."""
+    return _FILES.mesh(spec, comm, order=order, curve=curve, scale=scale)
 
 
 def scene_mesh(sc, comm) -> Mesh:
-    """Mesh of a scene in units of 1 um (collective)."""
-    from pcaps.demo import scene_curve
-
-    return spec_mesh(MeshSpec.from_scene(sc), comm, curve=scene_curve(sc),
-                     order=int(sc["mesh.order"]))
+    """The mesh of a scene as the runner builds it (collective; gmsh once per spec)."""
+    return _FILES.mesh(MeshSpec.from_scene(sc), comm, order=int(sc["mesh.order"]),
+                       curve=build.scene_curve(sc), scale=build.scene_length_scale(sc))
 
 
 # --------------------------------------------------------------------------- 1-D exact
@@ -136,14 +128,15 @@ def one_d_cases(comm=None, sizes=(4, 8, 16, 32)) -> list[dict]:
 # --------------------------------------------------------------------------- cavity
 def cavity_problem(comm, capsule: str = "none", wall_cells: int = 4, bulk_size_m=4e-6,
                    overrides=()) -> AcousticProblem:
-    """Build the default cavity problem (Table 1, L = 100 um, f = c/(2L)) (collective).
+    """The acoustics of the default cavity scene (Table 1, L = 100 um, f = c/(2L)).
 
-    ``wall_cells`` cells across the wall layer ``2 delta``.
+    Collective: the first-order problem of the :class:`~pcaps.problem.CapsuleProblem`
+    that ``pcaps run`` builds for the scene; ``wall_cells`` cells across the wall layer
+    ``2 delta``.
     """
     sc = scene([f"mesh.wall_layer_cells={wall_cells}", f"mesh.bulk_size_m={bulk_size_m}",
                 *overrides], capsule=capsule)
-    mesh = scene_mesh(sc, comm)
-    return problem_from_scene(sc, mesh, MICRON, prefix="verify_acoustics_")
+    return CapsuleProblem(sc, comm, prefix="verify_", mesh=scene_mesh(sc, comm)).acoustics
 
 
 def cavity_observables(pb: AcousticProblem, L: float = 100e-6) -> dict:

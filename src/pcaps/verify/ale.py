@@ -2,7 +2,7 @@
 
 The hard case of the issue: a material profile advected around a circle of radius 1 for
 10 revolutions must stay within 1 % of the exact one.  The run uses the code path of the
-ALE shear problem (:meth:`pcaps.problem.ShearProblem._remap_ale`): each step is a
+ALE membrane (:func:`pcaps.physics.curve_ale.equal_arclength_remap`): each step is a
 Lagrangian move (the material, rotating rigidly at ``Omega = 1``, carries the nodes
 forward by ``Omega dt`` along the circle) followed by the remap
 (:meth:`pcaps.physics.curve_ale.CurveTransport.remap`) that slides the nodes to their
@@ -44,7 +44,7 @@ def circle_curve(elements: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     Counter-clockwise.  Vertex ``k`` is node ``k``; the interior nodes of element ``k``
     (at xi = 1/3, 2/3) are ``ne + 2k`` and ``ne + 2k + 1``.  The position of a node is
     its index ``0 .. N-1`` along the curve from node 0 (the traversal of
-    :class:`~pcaps.problem.ShearProblem`).
+    :class:`~pcaps.physics.membrane_state.MembraneState`).
     """
     ne = elements
     k = np.arange(ne)

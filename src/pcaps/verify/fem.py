@@ -14,19 +14,21 @@ jumps by ``JUMP`` across it, on curved (isoparametric) meshes, fitted over >= 3 
 
 from __future__ import annotations
 
-import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from petsc4py import PETSc
 
+from pcaps import solvers
 from pcaps.fem import assemble as fa
 from pcaps.fem.space import FieldSpec, Layout
 from pcaps.mesh import labels
+from pcaps.mesh.build import MeshFiles
 from pcaps.mesh.curve import EllipseCurve
+from pcaps.mesh.generate import EllipseSpec, MeshSpec
 from pcaps.mesh.plex import Mesh
+from pcaps.physics.stokes import StokesProblem
 from pcaps.verify import comparison_case, convergence_case
 from pcaps.verify import manufactured as mms
 
@@ -36,38 +38,28 @@ JUMP = 10.0  #: inner coefficient / outer coefficient
 SIZES = (0.1, 0.05, 0.025)
 QUICK_SIZES = (0.2, 0.1, 0.05)
 
-_cache: dict = {}
+_FILES = MeshFiles("pcaps-verify-")
 
 
 def _comm(comm):
     return PETSc.COMM_WORLD if comm is None else comm
 
 
-def disk_mesh(h: float, order: int, comm=None, curve: EllipseCurve | None = None) -> Mesh:
-    """Mesh the unit square with an elliptic (default circular) interface, cell size ``h``.
-
-    Collective.  The gmsh file is written once per (h, curve) by rank 0 into a
-    temporary folder shared by all ranks and cached for the process.
-    """
-    from pcaps.mesh.generate import EllipseSpec, MeshSpec, generate_msh
-
-    comm = _comm(comm)
+def disk_spec(h: float, curve: EllipseCurve | None = None) -> MeshSpec:
+    """The unit square with an elliptic (default circular) interface, cell size ``h``."""
     curve = curve or EllipseCurve(CENTER, RADIUS, RADIUS)
-    mcomm = comm.tompi4py()
-    key = (h, curve, mcomm.size)
-    if key not in _cache:
-        folder = tempfile.mkdtemp(prefix="pcaps-verify-") if mcomm.rank == 0 else None
-        folder = mcomm.bcast(folder, root=0)
-        path = Path(folder) / f"disk-{h:g}.msh"
-        spec = MeshSpec(Lx=1.0, Ly=1.0,
-                        interface=EllipseSpec(center=curve.center, a1=curve.a1, a2=curve.a2,
-                                              theta=curve.theta),
-                        wall_layer=0.0, interface_size=h, interface_layer=h,
-                        interface_layer_cells=1, wall_layer_thickness=h, wall_layer_cells=1,
-                        wall_grading="isotropic", growth=1.5, bulk_size=h)
-        generate_msh(spec, path, order=1, comm=mcomm)
-        _cache[key] = path
-    return Mesh.from_file(_cache[key], comm=comm, order=order, curve=curve)
+    return MeshSpec(Lx=1.0, Ly=1.0,
+                    interface=EllipseSpec(center=curve.center, a1=curve.a1, a2=curve.a2,
+                                          theta=curve.theta),
+                    wall_layer=0.0, interface_size=h, interface_layer=h,
+                    interface_layer_cells=1, wall_layer_thickness=h, wall_layer_cells=1,
+                    wall_grading="isotropic", growth=1.5, bulk_size=h)
+
+
+def disk_mesh(h: float, order: int, comm=None, curve: EllipseCurve | None = None) -> Mesh:
+    """The mesh of :func:`disk_spec` (collective; gmsh runs once per spec per process)."""
+    curve = curve or EllipseCurve(CENTER, RADIUS, RADIUS)
+    return _FILES.mesh(disk_spec(h, curve), _comm(comm), order=order, curve=curve)
 
 
 def _mesh_h(mesh: Mesh) -> float:
@@ -103,7 +95,7 @@ def _solve_elliptic(mesh, k, ncomp, form, sol: mms.Manufactured, coef_in, coef_o
     bc = ci.interpolate("u", lambda x: sol.solution(x, coef_out))
     fa.apply_dirichlet(lay, mat, rhs, lay.boundary_dofs("u", labels.WALLS), bc)
     x = lay.create_vec()
-    fa.solve(fa.direct_solver(mat, prefix, mesh.comm), rhs, x)
+    solvers.solve(solvers.direct_solver(mat, prefix, mesh.comm), rhs, x)
     coef_q = np.repeat(coef[:, None], ci.nq, axis=1)
     return _norms(ci, "u", lay.global_to_local(x), sol.solution, sol.gradient, coef_q)
 
@@ -140,7 +132,7 @@ class StokesResult:
     pressure_L2: float
     velocity_norm: float
     pressure_norm: float
-    layout: Layout
+    stokes: StokesProblem
     solution_local: np.ndarray
     integrator: fa.CellIntegrator
     ksp_iterations: int
@@ -150,44 +142,30 @@ class StokesResult:
 def solve_stokes(mesh: Mesh, ku: int, kp: int, sol: mms.Manufactured, mu_in: float,
                  mu_out: float, discontinuous: bool = False, p_jump: float = 0.0,
                  prefix: str = "verify_stokes_") -> StokesResult:
-    """Solve the manufactured Stokes problem and measure the errors.
+    """Solve the manufactured Stokes problem with :class:`StokesProblem`, measure the errors.
 
-    Collective.  The pressure is fixed at one wall vertex (the point constraint of
-    (3.11)); a pressure jump ``p_jump`` (inside minus outside) enters as the interface
-    load ``-p_jump int_C n . v dl``.
+    Collective.  Velocity ``ku``, pressure ``kp = ku - 1`` (continuous, or
+    discontinuous across the interface); the exact velocity on the walls, the pressure
+    fixed at the corner (0, 0) (the point constraint of (3.11)); a pressure jump
+    ``p_jump`` (inside minus outside) enters as the interface load
+    ``-p_jump int_C n . v dl``.  LU with iterative refinement (rank-independent).
     """
-    lay = Layout(mesh, [FieldSpec("u", ku, 2), FieldSpec("p", kp, 1, discontinuous=discontinuous)])
-    u, p = lay.fields["u"], lay.fields["p"]
-    ci = fa.CellIntegrator(lay, 2 * ku + 4)
-    mu = fa.region_coefficient(mesh, {labels.INNER: mu_in, labels.OUTER: mu_out,
-                                      labels.WALL_STRIP: mu_out})
-    blocks = [(u.cell_global, u.cell_global), (u.cell_global, p.cell_global),
-              (p.cell_global, u.cell_global), (p.cell_global, p.cell_global)]
-    coo = fa.CooMatrix(lay, blocks)
-    mat = coo.assemble([ci.matrix(fa.SYMGRAD, "u", "u", mu), ci.matrix(fa.GRAD, "u", "p"),
-                        ci.matrix(fa.DIV, "p", "u"), ci.matrix(fa.MASS, "p", "p", 0.0)])
-    xq, _, _ = ci.geometry()
-    contributions = [(u.cell_local, ci.source("u", sol.source(xq)))]
-    if p_jump:
-        cu = fa.CurveIntegrator(lay, 2 * ku + 4)
-        _, _, tangent = cu.geometry()
-        normal = np.stack([tangent[..., 1], -tangent[..., 0]], axis=-1)
-        contributions.append((cu.local_dofmap("u"), cu.source("u", -p_jump * normal)))
-    rhs = fa.assemble_vector(lay, contributions)
+    if kp != ku - 1:
+        raise ValueError("solve_stokes: the pressure degree is ku - 1")
+    st = StokesProblem(mesh, 1.0, mu_out, mu_in, interface="free", degree=ku,
+                       discontinuous_pressure=discontinuous, solver="lu", prefix=prefix,
+                       refine=True)
+    lay, ci = st.layout, st.integrator
     inside_cell = mesh.cell_region == labels.INNER
-    bc = ci.interpolate("u", lambda x: sol.solution(x, mu_out))
-    ci.interpolate("p", lambda x: sol.pressure(x, inside_cell[:, None]), bc)
-    # pressure point constraint (3.11) at the corner (0, 0), the same on any rank count
-    dofs = [lay.boundary_dofs("u", labels.WALLS), fa.nearest_dof(ci, "p", (0.0, 0.0))]
-    fa.apply_dirichlet(lay, mat, rhs, np.concatenate(dofs), bc)
-    x = lay.create_vec()
-    ksp = fa.direct_solver(mat, prefix, mesh.comm, refine=True)
-    t0 = time.perf_counter()
-    fa.solve(ksp, rhs, x)
-    elapsed = time.perf_counter() - t0
-    loc = lay.global_to_local(x)
+    res = st.solve(body_force=sol.source,
+                   interface_traction=(lambda x, n: -p_jump * n) if p_jump else None,
+                   boundary_velocity=lambda x: sol.solution(x, mu_out),
+                   pressure_value=lambda x, inside: sol.pressure(x, inside > 0.5))
+    loc = res.local
+    xq, _, _ = ci.geometry()
+    mu = np.where(inside_cell, mu_in, mu_out)
     mu_q = np.repeat(mu[:, None], ci.nq, axis=1)
-    eu0, eu1, usize = _norms(ci, "u", loc, sol.solution, sol.gradient, mu_q)
+    eu0, eu1, usize = _norms(ci, "v", loc, sol.solution, sol.gradient, mu_q)
     ph = ci.evaluate("p", loc)
     # the pressure error modulo constants (Stokes fixes p up to one): the pinned point
     # (3.11) only selects the constant, and measuring without it keeps the norm
@@ -198,8 +176,8 @@ def solve_stokes(mesh: Mesh, ku: int, kp: int, sol: mms.Manufactured, mu_in: flo
     perr = perr - ci.integrate(perr) / volume
     ep = np.sqrt(ci.integrate(perr**2))
     psize = np.sqrt(ci.integrate(np.sum(ph**2, axis=-1)))
-    return StokesResult(eu0, eu1, ep, usize, psize, lay, loc, ci, ksp.getIterationNumber(),
-                        elapsed)
+    iterations = st.flow_solver().getIterationNumber()
+    return StokesResult(eu0, eu1, ep, usize, psize, st, loc, ci, iterations, res.solve_s)
 
 
 def stokes_cases(comm=None, sizes=SIZES) -> list[dict]:
@@ -242,7 +220,7 @@ def curve_cases(comm=None, sizes=SIZES) -> list[dict]:
             f = (9.0 / RADIUS**2 + 1.0) * np.cos(3 * theta)
             rhs = fa.assemble_vector(lay, [(cu.local_dofmap("c"), cu.source("c", f))])
             x = lay.create_vec()
-            fa.solve(fa.direct_solver(mat, "verify_curve_", mesh.comm), rhs, x)
+            solvers.solve(solvers.direct_solver(mat, "verify_curve_", mesh.comm), rhs, x)
             loc = lay.global_to_local(x)
             val, der = cu.evaluate("c", loc, derivative=True)
             # exact values as functions of the arc-length parameter on the exact circle

@@ -26,8 +26,7 @@ curvature, ``m = Eb (h - h0)`` vanishes and so does the bending load
 ``-int_C (d_l m) n . d_l v dl`` of (3.6) (1e-13 of the load of ``m = Eb h``), also after a
 rigid rotation of the mesh (the curvature is rotation invariant; the round-off of the
 rotated coordinates is amplified by about ``(a/h)^3`` through ``h`` and ``d_l m``:
-3e-11 at 32, 3e-10 at 64 elements).  The time stepper
-(:class:`pcaps.problem.ShearProblem`) has no bending yet: this checks the pieces
+3e-11 at 32, 3e-10 at 64 elements).  This checks the pieces
 (:class:`~pcaps.physics.membrane.CurveProjection`,
 :func:`~pcaps.physics.membrane.bending_moment`, ``membrane_load`` with ``d_l m``).
 Taking the exact curvature as ``h0`` instead leaves the curvature error in ``m`` (an
@@ -44,7 +43,7 @@ the part of the discrete load (curvature oscillation, ``J_c`` interpolation) tha
 P2 pressure, discontinuous across C, cannot balance.
 
 Stress-free ellipse (a1 = 1.2, a2 = 1/1.2): the material labels of
-:class:`~pcaps.problem.ShearProblem` are set to the arc length on a reference circle of
+:class:`~pcaps.physics.membrane.MembraneModel` are set to the arc length on a reference circle of
 the ellipse's perimeter, so that ``J_c = 1`` up to the P3 interpolation of the labels
 (``O(h^3)``); at rest it stays put (velocity and displacement reported with their rates).
 
@@ -59,8 +58,9 @@ membrane through a fixed and through a sliding mesh (issue: within 1 %; measured
 7e-6 at 48 elements, 100 steps per revolution), the transport's spatial rate (4.5 on
 12, 24, 48 elements) and the winding material angle after one revolution (1.1e-5 rad).
 
-The curvature cases run on ``comm``; the others use the serial ``ShearProblem``
-(``PETSc.COMM_SELF``, repeated on every rank).
+The curvature cases run on ``comm``; the others solve the
+:class:`~pcaps.problem.CapsuleProblem` of a membrane scene at rest with the production
+stepper, serially (``PETSc.COMM_SELF``, repeated on every rank).
 """
 
 from __future__ import annotations
@@ -347,14 +347,14 @@ def reference_curvature_cases(comm=None, size: float = 0.025) -> list[dict]:
             name, consistent / zero_h0, 0.0, 1e-8 if angle else 1e-12, absolute=True,
             quantity="|bending load| / |load with h0 = 0|", max_abs_moment_over_Eb=m_max,
             exact_h0_load_ratio=exact_h0 / zero_h0, rotation_rad=angle,
-            note="h0 = P3 projection of the initial curvature; bending is not in "
-                 "ShearProblem yet (pieces checked here)"))
+            note="h0 = P3 projection of the initial curvature (the pieces of "
+                 "MembraneModel's bending load)"))
     return cases
 
 
-# -- capsule at rest (ShearProblem, serial) ---------------------------------------------
+# -- capsule at rest (the CapsuleProblem of a membrane scene, serial) ------------------
 def _pressure_jump(pb, loc) -> float:
-    ci = pb.ci
+    ci = pb.stokes.integrator
     _, wdet, _ = ci.geometry()
     p = ci.evaluate("p", loc)[..., 0]
     inner = pb.mesh.cell_region == labels.INNER
@@ -362,23 +362,29 @@ def _pressure_jump(pb, loc) -> float:
                  - np.sum(wdet[~inner] * p[~inner]) / np.sum(wdet[~inner]))
 
 
+def _at_rest(cells: int, box: float, **options):
+    """The CapsuleProblem of a membrane scene at rest (serial; units a0, mu, Es)."""
+    from pcaps.problem import CapsuleProblem
+    from pcaps.verify.shear import shear_scene
+
+    scene = shear_scene(1.0, box, shear=False, interface_cells=cells, **options)
+    return CapsuleProblem(scene, PETSc.COMM_SELF)
+
+
 def laplace_rows(law: str, cells=LAPLACE_CELLS, box: float = 4.0) -> list[dict]:
     """Pre-tensioned circle at rest: pressure jump and spurious current per mesh."""
-    from pcaps.problem import ShearProblem, ShearSetup
-
     rows = []
     for n in cells:
-        setup = ShearSetup(capillary=1.0, shear_rate=0.0, box=box, bulk_size=box / 8,
-                           reference_radius=1.0 / PRESTRETCH, interface_cells=n, law=law)
-        pb = ShearProblem(setup)
-        loc = pb.solve_flow(0.0)
-        tau = float(mb.tension(law, PRESTRETCH, pb.es))
-        speed = np.linalg.norm(pb.ci.evaluate("u", loc), axis=-1).max()
-        rows.append({"interface_cells": n, "h": 2 * np.pi * setup.radius / n,
-                     "jump": _pressure_jump(pb, loc), "reference": tau / setup.radius,
-                     "spurious_over_tau": float(speed / tau),
-                     "max_abs_J_error": float(np.abs(pb.stretch() - PRESTRETCH).max()),
-                     "cells": int(pb.mesh.global_num_cells())})
+        with _at_rest(n, box, bulk_size=box / 8, law=law, prestretch=PRESTRETCH) as pb:
+            loc = pb.solve_flow()
+            tau = float(mb.tension(law, PRESTRETCH, pb.membrane.es))
+            speed = np.linalg.norm(pb.stokes.integrator.evaluate("v", loc), axis=-1).max()
+            rows.append({"interface_cells": n, "h": 2 * np.pi / n,
+                         "jump": _pressure_jump(pb, loc), "reference": tau,
+                         "spurious_over_tau": float(speed / tau),
+                         "max_abs_J_error": float(np.abs(pb.membrane.stretch(pb.state)
+                                                         - PRESTRETCH).max()),
+                         "cells": int(pb.mesh.global_num_cells())})
     return rows
 
 
@@ -403,44 +409,43 @@ def laplace_cases(cells=LAPLACE_CELLS) -> list[dict]:
 
 def ellipse_problem(cells: int, reference_radius: float | None = None, law="hooke",
                     box: float = 8.0, stress_free: bool = False):
-    """Build a ShearProblem at rest with the capsule ellipse (a1 = 1.2, a2 = 1/1.2), Ca = 1.
+    """The capsule ellipse (a1 = 1.2, a2 = 1/1.2) at rest, Ca = 1 (serial).
 
     ``stress_free``: the reference circle has the ellipse's perimeter and the labels are
-    arc lengths (:class:`~pcaps.problem.ShearSetup` ``aspect_ratio``), so that
-    ``J_c = 1`` up to the interpolation of the labels.  Otherwise the labels are the
-    polar angles on a reference circle of radius ``reference_radius`` (default 1: the
-    ellipse is stretched and compressed).
+    arc lengths (the elliptical rest shape of the scene), so that ``J_c = 1`` up to the
+    interpolation of the labels.  Otherwise the labels are the polar angles on a
+    reference circle of radius ``reference_radius`` (default 1: the ellipse is stretched
+    and compressed).
     """
-    from pcaps.problem import ShearProblem, ShearSetup
-
-    setup = ShearSetup(capillary=1.0, shear_rate=0.0, box=box, bulk_size=1.0,
-                       interface_cells=cells, law=law, aspect_ratio=ELLIPSE_AXIS**-2,
-                       reference_radius=None if stress_free else reference_radius or 1.0)
-    pb = ShearProblem(setup)
+    pb = _at_rest(cells, box, law=law, aspect_ratio=ELLIPSE_AXIS**-2)
     if not stress_free:
-        rel = pb.interface_nodes() - pb.center
-        pb.labels = np.arctan2(rel[:, 1], rel[:, 0])
+        rel = pb.positions() - pb.center
+        pb.state.nodal["labels"] = np.arctan2(rel[:, 1], rel[:, 0])
+        pb.membrane.a_ref = reference_radius or 1.0
     return pb
 
 
 def energy(pb) -> float:
     """Membrane strain energy ``int_C W(J_c) / J_c dl`` for the problem's law."""
-    jc = pb.stretch()
-    return pb.cu.integrate(mb.strain_energy(pb.setup.law, jc, pb.es) / jc)
+    m = pb.membrane
+    jc = m.stretch(pb.state)
+    return m.integrator.integrate(mb.strain_energy(m.law, jc, m.es) / jc)
 
 
 def stress_free_ellipse_row(cells: int, dt: float = 0.1, steps: int = 3) -> dict:
     """Run the stress-free ellipse at rest for ``steps`` steps; velocity, displacement."""
-    pb = ellipse_problem(cells, stress_free=True)
-    x0 = pb.interface_nodes().copy()
-    d0 = pb.observables()["D"]
-    jerr = float(np.abs(pb.stretch() - 1).max())
-    vmax = max(pb.step(dt)["max_velocity"] for _ in range(steps))
-    return {"interface_cells": cells,
-            "h": pb.cu.integrate(np.ones_like(pb.stretch())) / cells,
-            "max_abs_J_minus_1": jerr, "max_velocity_over_Es": vmax / pb.es,
-            "max_displacement": float(np.abs(pb.interface_nodes() - x0).max()),
-            "D_change": pb.observables()["D"] - d0, "steps": steps, "dt": dt}
+    from pcaps.verify.shear import shear_records
+
+    with ellipse_problem(cells, stress_free=True) as pb:
+        x0 = pb.positions().copy()
+        d0 = pb.observables()["D"]
+        jerr = float(np.abs(pb.membrane.stretch(pb.state) - 1).max())
+        recs = shear_records(pb, dt, steps * dt, capillary=1.0)
+        vmax = max(r["max_velocity"] for r in recs[1:])
+        return {"interface_cells": cells, "h": pb.observables()["perimeter"] / cells,
+                "max_abs_J_minus_1": jerr, "max_velocity_over_Es": vmax / pb.membrane.es,
+                "max_displacement": float(np.abs(pb.positions() - x0).max()),
+                "D_change": pb.observables()["D"] - d0, "steps": len(recs) - 1, "dt": dt}
 
 
 def stress_free_ellipse_cases(cells=(32, 64, 128), dt: float = 0.1, steps: int = 3):
@@ -459,22 +464,21 @@ def stress_free_ellipse_cases(cells=(32, 64, 128), dt: float = 0.1, steps: int =
 def relaxation_run(law: str, dt: float, t_end: float, cells: int = 32,
                    reference_radius: float = 0.9) -> dict:
     """Relax the pre-tensioned, stretched ellipse at rest: energy, area, D per step."""
-    pb = ellipse_problem(cells, reference_radius=reference_radius, law=law)
-    obs = pb.observables()
-    energies, areas, ds = [energy(pb)], [obs["area"]], [obs["D"]]
-    for _ in range(int(round(t_end / dt))):
-        pb.step(dt)
-        obs = pb.observables()
-        energies.append(energy(pb))
-        areas.append(obs["area"])
-        ds.append(obs["D"])
-    e, a = np.array(energies), np.array(areas)
+    from pcaps.verify.shear import shear_records
+
+    with ellipse_problem(cells, reference_radius=reference_radius, law=law) as pb:
+        recs = shear_records(pb, dt, t_end, capillary=1.0)
+        remeshes = pb.remeshes
+    e = np.array([r["energy_elastic"] for r in recs])
+    a = np.array([r["area"] for r in recs])
+    ds = np.array([r["D"] for r in recs])
     return {"law": law, "dt": dt, "t_end": t_end, "interface_cells": cells,
             "energy": [float(e[0]), float(e[-1])],
             "max_energy_increase": float(np.diff(e).max()),
             "energy_monotone": bool(np.all(np.diff(e) < 0)),
             "D": [float(ds[0]), float(ds[-1])], "D_monotone": bool(np.all(np.diff(ds) < 0)),
-            "area_drift": float(np.abs(a / a[0] - 1).max()), "remeshes": pb.remeshes}
+            "area_drift": float(np.abs(a / a[0] - 1).max()), "remeshes": remeshes,
+            "steps": len(recs) - 1}
 
 
 def relaxation_cases(dts=(0.2, 0.1, 0.05), t_end: float = 4.0) -> list[dict]:
@@ -497,7 +501,7 @@ def relaxation_cases(dts=(0.2, 0.1, 0.05), t_end: float = 4.0) -> list[dict]:
 
 
 def run(comm=None, quick: bool = False) -> list[dict]:
-    """All cases (the ShearProblem ones are serial, on ``PETSc.COMM_SELF``).
+    """All cases (the capsule-at-rest ones are serial, on ``PETSc.COMM_SELF``).
 
     ``quick`` shortens the stress-free and relaxation runs (about 45 s instead of 2 min
     on the 2-core VM); the curvature and Laplace cases are the same.

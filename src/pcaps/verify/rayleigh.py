@@ -112,13 +112,14 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from mpi4py import MPI
 from petsc4py import PETSc
 
-from pcaps.fem.element import LagrangeTriangle
+from pcaps.fem.points import PointLocator
+from pcaps.materials import Fluid
 from pcaps.mesh.generate import MeshSpec
-from pcaps.physics.acoustics import AcousticProblem, Fluid
-from pcaps.physics.streaming import Phase, StreamingProblem, acoustic_stress_of
+from pcaps.physics.acoustics import AcousticProblem
+from pcaps.physics.stokes import StokesProblem
+from pcaps.physics.stress import acoustic_stress_of
 from pcaps.verify import comparison_case, convergence_case
 from pcaps.verify.acoustics import MICRON, WATER, spec_mesh
 
@@ -408,95 +409,6 @@ class ChannelAcoustics(AcousticProblem):
         return out
 
 
-class PointEvaluator:
-    """Values and gradients of layout fields at given points (collective).
-
-    Points (in mesh units) are located once among the local cells (barycentric
-    coordinates, then Newton's method on the isoparametric map).  A point on an edge or
-    a vertex gets the mean of the values (and gradients, which jump there) of the cells
-    that hold it, on the lowest rank that holds it; every rank receives all values.
-
-    Parameters
-    ----------
-    mesh : pcaps.mesh.plex.Mesh
-        The mesh.
-    points : array_like (npts, 2)
-        Points in mesh units.
-    """
-
-    def __init__(self, mesh, points):
-        self.mesh = mesh
-        pts = np.atleast_2d(np.asarray(points, float))
-        self.points = pts
-        x = mesh.cell_coords
-        xv = x[:, :3]
-        a = xv[:, 1] - xv[:, 0]
-        b = xv[:, 2] - xv[:, 0]
-        det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        geom = LagrangeTriangle(mesh.order)
-        n = len(pts)
-        pairs: list[tuple[int, int, float, float]] = []      # (point, cell, r, s)
-        for i, p in enumerate(pts):
-            d = p - xv[:, 0]
-            r = (d[:, 0] * b[:, 1] - d[:, 1] * b[:, 0]) / det
-            s = (a[:, 0] * d[:, 1] - a[:, 1] * d[:, 0]) / det
-            tol = 1e-6
-            for c in np.flatnonzero((r >= -tol) & (s >= -tol) & (r + s <= 1 + tol)):
-                xr = np.array([r[c], s[c]])
-                for _ in range(8):
-                    res = geom.tabulate(xr[None])[0] @ x[c] - p
-                    jac = np.einsum("nd,ne->de", x[c], geom.tabulate_gradients(xr[None])[0])
-                    xr = xr - np.linalg.solve(jac, res)
-                e = 1e-9
-                if xr[0] >= -e and xr[1] >= -e and xr.sum() <= 1 + e:
-                    pairs.append((i, int(c), float(xr[0]), float(xr[1])))
-        found = np.zeros(n, bool)
-        if pairs:
-            found[[q[0] for q in pairs]] = True
-        mcomm = mesh.comm.tompi4py()
-        rank = np.where(found, mcomm.rank, mcomm.size)
-        winner = np.empty_like(rank)
-        mcomm.Allreduce(rank, winner, op=MPI.MIN)
-        if np.any(winner == mcomm.size):
-            raise ValueError(f"PointEvaluator: points outside the mesh: "
-                             f"{pts[winner == mcomm.size].tolist()}")
-        keep = [q for q in pairs if winner[q[0]] == mcomm.rank]
-        self.point = np.array([q[0] for q in keep], dtype=int)
-        self.cell = np.array([q[1] for q in keep], dtype=int)
-        self.ref = np.array([q[2:] for q in keep], float).reshape(-1, 2)
-        # a point on an edge or a vertex takes the mean over the cells that hold it
-        count = np.bincount(self.point, minlength=n).astype(float)
-        self.weight = 1.0 / count[self.point] if len(keep) else np.zeros(0)
-        if len(keep):
-            jac = np.einsum("pnd,pne->pde", x[self.cell], geom.tabulate_gradients(self.ref))
-            self.inv = np.linalg.inv(jac)
-        else:
-            self.inv = np.zeros((0, 2, 2))
-
-    def evaluate(self, fld, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Values (npts, ncomp) and gradients (npts, ncomp, 2) of a field (collective).
-
-        Parameters
-        ----------
-        fld : pcaps.fem.space.Field
-            A field of a layout on this mesh.
-        local : ndarray
-            The layout's local array.
-        """
-        el = LagrangeTriangle(fld.degree)
-        u = fld.cell_values(local)[self.cell]                       # (p, nn, ncomp)
-        val = np.einsum("pn,pnk->pk", el.tabulate(self.ref), u)
-        gref = np.einsum("pnb,pnk->pkb", el.tabulate_gradients(self.ref), u)
-        grad = np.einsum("pkb,pba->pka", gref, self.inv)
-        n, k = len(self.points), fld.ncomp
-        buf = np.zeros((n, 3 * k))
-        both = np.concatenate([val, grad.reshape(len(self.cell), 2 * k)], axis=1)
-        np.add.at(buf, self.point, both * self.weight[:, None])
-        out = np.zeros_like(buf)
-        self.mesh.comm.tompi4py().Allreduce(buf, out, op=MPI.SUM)
-        return out[:, :k], out[:, k:].reshape(n, k, 2)
-
-
 @dataclass(frozen=True)
 class ChannelCase:
     """Geometry, fluid and mesh of one channel run (SI units).
@@ -573,7 +485,7 @@ class ChannelRun:
     case: ChannelCase
     mesh: object
     acoustics: ChannelAcoustics
-    streaming: StreamingProblem
+    streaming: StokesProblem
     local: np.ndarray
     timings: dict = field(default_factory=dict)
 
@@ -593,10 +505,9 @@ def solve_channel(case: ChannelCase, comm=None) -> ChannelRun:
     pb = ChannelAcoustics(mesh, MICRON, fl, case.omega)
     pb.solve()
     t2 = time.perf_counter()
-    st = StreamingProblem(mesh, MICRON, Phase(fl.viscosity, fl.bulk_viscosity,
-                                              fl.bulk_modulus),
-                          include_wall_strip=True, stress_scale_Pa=pb.mean_energy_density(),
-                          prefix="verify_rayleigh_streaming_")
+    st = StokesProblem(mesh, MICRON, fl.viscosity, include_wall_strip=True,
+                       stress_scale_Pa=pb.mean_energy_density(),
+                       prefix="verify_rayleigh_streaming_")
     res = st.solve(stress_Pa=acoustic_stress_of(pb, st.integrator))
     t3 = time.perf_counter()
     return ChannelRun(case, mesh, pb, st, res.local,
@@ -608,13 +519,13 @@ def solve_channel(case: ChannelCase, comm=None) -> ChannelRun:
 def fields_at(run: ChannelRun, points_m) -> dict[str, np.ndarray]:
     """FE ``xi``, ``grad xi``, ``u_L``, ``u_SD`` at points (m), SI units (collective)."""
     pb, st = run.acoustics, run.streaming
-    ev = PointEvaluator(run.mesh, np.asarray(points_m, float) / MICRON)
+    ev = PointLocator(run.mesh, np.asarray(points_m, float) / MICRON)
     f = pb.layout.fields
-    xr, gr = ev.evaluate(f["xi_re"], pb.solution_local)
-    xi_, gi = ev.evaluate(f["xi_im"], pb.solution_local)
+    xr, gr = ev.evaluate(f["xi_re"], pb.solution_local, gradient=True)
+    xi_, gi = ev.evaluate(f["xi_im"], pb.solution_local, gradient=True)
     xi = (xr + 1j * xi_) * pb.amplitude
     gxi = (gr + 1j * gi) * (pb.amplitude / MICRON)
-    v, _ = ev.evaluate(st.layout.fields["v"], run.local)
+    v, _ = ev.evaluate(st.layout.fields["v"], run.local, gradient=True)
     drift = 0.5 * pb.omega * np.imag(np.einsum("pj,pij->pi", xi, np.conj(gxi)))
     return {"xi": xi, "grad_xi": gxi, "u_L": v * st.velocity_scale, "u_SD": drift}
 

@@ -42,15 +42,19 @@ from petsc4py import PETSc
 from pcaps.fem import assemble as fa
 from pcaps.mesh.generate import MeshSpec
 from pcaps.physics.membrane import outward_normal
-from pcaps.physics.streaming import SOLVERS, Phase, StreamingProblem, acoustic_stress
+from pcaps.materials import Fluid
+from pcaps.physics.stokes import StokesProblem
+from pcaps.physics.stress import acoustic_stress
+from pcaps.solvers import STOKES_PRESETS
 from pcaps.verify import comparison_case, convergence_case
 from pcaps.verify import manufactured as mms
 from pcaps.verify.fem import CENTER, RADIUS, _mesh_h, disk_mesh
 
 X, Y = mms.X, mms.Y
 OMEGA = 1.3                       #: angular frequency of the manufactured case
-OUTER = Phase(1.0, 3.0, 5.0)      #: mu, mu_b, rho0 c0^2 (scaled)
-INNER = Phase(10.0, 2.0, 4.0)
+#: scaled phases: mu, mu_b and rho0 c0^2 = density (sound speed 1) of each
+OUTER = Fluid(density=5.0, sound_speed=1.0, viscosity=1.0, bulk_viscosity=3.0)
+INNER = Fluid(density=4.0, sound_speed=1.0, viscosity=10.0, bulk_viscosity=2.0)
 P_JUMP = 2.0
 SIZES = (0.1, 0.05, 0.025)
 QUICK_SIZES = (0.2, 0.1, 0.05)
@@ -124,7 +128,7 @@ class ManufacturedForcing:
         """Complex ``p1`` (...)."""
         return self._pr(x) + 1j * self._pi(x)
 
-    def exact_stress(self, x: np.ndarray, phase: Phase) -> np.ndarray:
+    def exact_stress(self, x: np.ndarray, phase: Fluid) -> np.ndarray:
         """``S^a`` of one phase from the symbolic transcription (..., 2, 2)."""
         s = self.stress[phase]
         return np.stack([np.stack([s[a][b](x) for b in range(2)], -1) for a in range(2)], -2)
@@ -143,8 +147,8 @@ def mms_errors(mesh, forcing: ManufacturedForcing, solver: str = "lu",
     """
     sol = mms.stokes(CENTER, RADIUS, p_jump=P_JUMP)
     t0 = time.perf_counter()
-    pb = StreamingProblem(mesh, 1.0, OUTER, INNER, interface="fixed", solver=solver,
-                          prefix=f"verify_streaming_{solver.replace('-', '_')}_")
+    pb = StokesProblem(mesh, 1.0, OUTER.viscosity, INNER.viscosity, interface="fixed",
+                       solver=solver, prefix=f"verify_streaming_{solver.replace('-', '_')}_")
     ci = pb.integrator
     xq, _, _ = ci.geometry()
     inner = pb.inner_cells
@@ -283,7 +287,7 @@ def solver_cases(comm, meshes, lu_rows, forcing: ManufacturedForcing | None = No
     return cases
 
 
-def solver_table(comm=None, sizes=SIZES, solvers=SOLVERS, repeats: int = 2) -> list[dict]:
+def solver_table(comm=None, sizes=SIZES, solvers=STOKES_PRESETS, repeats: int = 2) -> list[dict]:
     """Measure iterations and times of each solver preset on the MMS problem (collective).
 
     Rows per mesh and preset: DOFs, outer (FGMRES) and summed inner (velocity CG)
@@ -326,7 +330,7 @@ def one_d_cases(comm=None, cells=(8, 16)) -> list[dict]:
     v_a = omega * amp
     rayleigh = v_a**2 / WATER.sound_speed
     e_ac = 0.25 * WATER.density * v_a**2
-    phase = Phase(WATER.viscosity, WATER.bulk_viscosity, WATER.bulk_modulus)
+    phase = WATER
     vmax, prange = [], []
     for n in cells:
         h = L / n
@@ -335,8 +339,8 @@ def one_d_cases(comm=None, cells=(8, 16)) -> list[dict]:
                         wall_layer_cells=1, wall_grading="isotropic", growth=1.5,
                         bulk_size=h)
         mesh = spec_mesh(spec, comm)
-        pb = StreamingProblem(mesh, MICRON, phase, stress_scale_Pa=e_ac,
-                              prefix="verify_streaming_1d_")
+        pb = StokesProblem(mesh, MICRON, phase.viscosity, stress_scale_Pa=e_ac,
+                           prefix="verify_streaming_1d_")
         xq, _, _ = pb.integrator.geometry()
         x = xq[..., 0] * MICRON
         xi, p1 = exact_1d(x, omega, L, u0)
@@ -364,8 +368,8 @@ def laplace_cases(comm=None, h: float = 0.1, f0: float = 3.0) -> list[dict]:
     """Uniform normal force density on a free interface: exact jump, no velocity."""
     comm = _comm(comm)
     mesh = disk_mesh(h, order=3, comm=comm)
-    pb = StreamingProblem(mesh, 1.0, OUTER, INNER, interface="free",
-                          prefix="verify_streaming_laplace_")
+    pb = StokesProblem(mesh, 1.0, OUTER.viscosity, INNER.viscosity, interface="free",
+                       prefix="verify_streaming_laplace_")
     res = pb.solve(interface_traction=lambda x, n: f0 * n)
     ci = pb.integrator
     ph = ci.evaluate("p", res.local)[..., 0]

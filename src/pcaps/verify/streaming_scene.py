@@ -56,7 +56,10 @@ comes from the slip only, and the curvature corrections of the layer, of the sam
 order, are left out: the theory is exact to leading order in ``delta / a``, and the
 correction term only indicates the trend (it changes sign near ``a = 3 delta``, the
 inversion the references report for ``a ~ delta``).  ``U`` is measured from the FE
-acoustic field by :func:`pcaps.run_streaming.background_velocity`.
+acoustic field by :func:`pcaps.physics.streaming.background_velocity`.
+
+Every case solves the :class:`~pcaps.problem.CapsuleProblem` of its scene
+(``scene.physics = [acoustics, streaming]``), what ``pcaps run`` solves.
 """
 
 from __future__ import annotations
@@ -67,9 +70,10 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from pcaps.physics.acoustics import Fluid, problem_from_scene
-from pcaps.physics.streaming import SOLVERS
-from pcaps.run_streaming import background_velocity, solve_streaming, streaming_problem
+from pcaps.materials import Fluid
+from pcaps.physics.streaming import background_velocity, fixed_capsule_stokes, solve_streaming
+from pcaps.problem import CapsuleProblem
+from pcaps.solvers import STOKES_PRESETS
 from pcaps.verify import acoustics as va
 from pcaps.verify import comparison_case
 
@@ -117,9 +121,14 @@ def torque_theory(U, omega: float, fluid: Fluid, radius_m: float) -> dict:
 
 
 def _scene(capsule: str, radius_m: float, bulk_size_m: float, wall_cells: int,
-           extra=()):
-    return va.scene([f"capsule.radius_m={radius_m}", f"mesh.bulk_size_m={bulk_size_m}",
+           extra=(), solver: str = "lu"):
+    return va.scene(["scene.physics=acoustics,streaming", f"solver.stokes={solver}",
+                     f"capsule.radius_m={radius_m}", f"mesh.bulk_size_m={bulk_size_m}",
                      f"mesh.wall_layer_cells={wall_cells}", *extra], capsule=capsule)
+
+
+def _problem(sc, comm) -> CapsuleProblem:
+    return CapsuleProblem(sc, comm, prefix="verify_streaming_scene_", mesh=va.scene_mesh(sc, comm))
 
 
 def rigid_rows(comm=None, radius_m: float = 3.1e-6, phases=(np.pi / 4, np.pi / 2),
@@ -132,15 +141,13 @@ def rigid_rows(comm=None, radius_m: float = 3.1e-6, phases=(np.pi / 4, np.pi / 2
     """
     comm = _comm(comm)
     t0 = time.perf_counter()
-    sc = _scene("rigid", radius_m, bulk_size_m, wall_cells, mesh_overrides)
-    mesh = va.scene_mesh(sc, comm)
-    pb = problem_from_scene(sc, mesh, MICRON, prefix="verify_streaming_scene_acoustics_")
-    st = streaming_problem(pb, CENTRE, solver=solver, prefix="verify_streaming_scene_")
+    sc = _scene("rigid", radius_m, bulk_size_m, wall_cells, mesh_overrides, solver)
+    cp = _problem(sc, comm)
+    pb, mesh = cp.acoustics, cp.mesh
     rows, rotation = [], None
     for phi in phases:
-        pb.set_phase(float(phi))
-        pb.solve()
-        res = solve_streaming(pb, st, rotation)
+        cp.set_phase(float(phi))
+        res = cp.solve_streaming(rotation)
         rotation = res.rotation
         U = background_velocity(pb, CENTRE, 3.0 * radius_m)
         th = torque_theory(U, pb.omega, pb.outer, radius_m)
@@ -159,8 +166,7 @@ def rigid_rows(comm=None, radius_m: float = 3.1e-6, phases=(np.pi / 4, np.pi / 2
     elapsed = time.perf_counter() - t0
     for r in rows:
         r["time_s"] = elapsed
-    st.destroy()
-    pb.destroy()
+    cp.destroy()
     return rows
 
 
@@ -179,14 +185,12 @@ def elastic_moments(comm=None, phases=(0.0, np.pi / 4), aspect_ratio: float = 1.
                 (f"capsule.aspect_ratio={aspect_ratio}",
                  f"capsule.orientation_rad={orientation_rad}",
                  f"drive.amplitude_m={amplitude_m}", *mesh_overrides))
-    mesh = va.scene_mesh(sc, comm)
-    pb = problem_from_scene(sc, mesh, MICRON, prefix="verify_streaming_scene_acoustics_")
-    st = streaming_problem(pb, CENTRE, prefix="verify_streaming_scene_")
+    cp = _problem(sc, comm)
+    mesh = cp.mesh
     rows = []
     for phi in phases:
-        pb.set_phase(float(phi))
-        pb.solve()
-        res = solve_streaming(pb, st)
+        cp.set_phase(float(phi))
+        res = cp.solve_streaming()
         rows.append({"phase_rad": float(phi), "moment_N": res.moment_N,
                      "force_N_m": [float(f) for f in res.fixed.force_N_m],
                      "v2_max_m_s": res.fixed.v_max_m_s, "cells": mesh.global_num_cells(),
@@ -194,16 +198,16 @@ def elastic_moments(comm=None, phases=(0.0, np.pi / 4), aspect_ratio: float = 1.
     elapsed = time.perf_counter() - t0
     for r in rows:
         r["time_s"] = elapsed
-    st.destroy()
-    pb.destroy()
+    cp.destroy()
     return rows
 
 
 def scene_solver_rows(comm=None, scene_path: str = "scenes/streaming.toml", overrides=(),
-                      solvers=SOLVERS, repeats: int = 2) -> list[dict]:
+                      solvers=STOKES_PRESETS, repeats: int = 2) -> list[dict]:
     """Solve the streaming of a scene with each solver preset (collective).
 
-    One mesh and one acoustic solve; per preset a fresh :class:`StreamingProblem` solved
+    One mesh and one acoustic solve; per preset a fresh fixed-capsule
+    :class:`~pcaps.physics.stokes.StokesProblem` (the production one) solved
     ``repeats`` times with the same forcing (the first solve includes the set-up:
     factorizations, AMG hierarchy; the later ones reuse it).  Reports outer and inner
     iterations, times, ``M^a`` and ``max |<v2>|`` (their difference to the first preset
@@ -213,20 +217,21 @@ def scene_solver_rows(comm=None, scene_path: str = "scenes/streaming.toml", over
 
     comm = _comm(comm)
     mcomm = comm.tompi4py()
-    sc = load_scene(scene_path, overrides)
+    sc = load_scene(scene_path, ["scene.physics=acoustics", *overrides])
     t0 = time.perf_counter()
     mesh = va.scene_mesh(sc, comm)
     t_mesh = time.perf_counter() - t0
     t0 = time.perf_counter()
-    pb = problem_from_scene(sc, mesh, MICRON, prefix="verify_solvers_acoustics_")
-    pb.solve()
+    cp = CapsuleProblem(sc, comm, prefix="verify_solvers_", mesh=mesh)
+    pb = cp.acoustics
+    cp.solve_acoustics()
     t_ac = time.perf_counter() - t0
     centre = list(sc["capsule.center_m"] or [sc.derived["Lx_m"] / 2, sc.derived["Ly_m"] / 2])
     rows = []
     for solver in solvers:
         t0 = time.perf_counter()
-        st = streaming_problem(pb, centre, solver=solver,
-                               prefix=f"verify_solvers_{solver.replace('-', '_')}_")
+        st = fixed_capsule_stokes(pb, centre, solver=solver,
+                                  prefix=f"verify_solvers_{solver.replace('-', '_')}_")
         t_setup = time.perf_counter() - t0
         sols = [solve_streaming(pb, st) for _ in range(repeats)]
         first = sols[0].fixed
@@ -245,7 +250,7 @@ def scene_solver_rows(comm=None, scene_path: str = "scenes/streaming.toml", over
     for r in rows:
         r["moment_rel_diff"] = abs(r["moment_N"] - ref["moment_N"]) / abs(ref["moment_N"])
         r["v2_max_rel_diff"] = abs(r["v2_max_m_s"] - ref["v2_max_m_s"]) / ref["v2_max_m_s"]
-    pb.destroy()
+    cp.destroy()
     return rows
 
 

@@ -1,0 +1,736 @@
+"""The one Stokes operator: the time-averaged flow (3.4)-(3.6) on B' or the whole box.
+
+Every mean-flow solve of pcaps goes through :class:`StokesProblem` -- the streaming
+around a fixed or rigid capsule, the capsule in shear and the coupled capsule (membrane
+loads and their tangent), and the manufactured solutions of the verification studies.
+
+Weak form (3.4)-(3.6)
+---------------------
+Find ``(v, p)`` (P3 vector, P2 -- discontinuous across the membrane by default) on the
+active cells (B' = INNER + OUTER; WALL_STRIP cells are left out and their DOFs carry
+identity rows; a rigid particle leaves out the INNER cells too) such that for all
+``(w, q)``
+
+``int 2 mu eps(v) : eps(w) - int p div w + [tangent] = -int S^a : grad w + int_C f . w
++ int b . w``,  ``-int q div v = 0``.
+
+``S^a : grad w`` is integrated region by region, so the jump of the acoustic stress
+(2.11) across the membrane acts on it; ``f`` is a given interface traction or the
+membrane load of (3.6) (element vectors from :mod:`pcaps.physics.membrane`); the optional
+``[tangent]`` is the curve block ``int_C d_l w . M d_l v dl`` of a linearized membrane
+load (:func:`pcaps.physics.membrane.curve_tensor_stiffness`), the operator of the
+implicit membrane step.
+
+Constraints
+-----------
+The velocity on the boundary of B' (the walls where there is no wall strip) is given:
+no-slip (3.10) by default, or any ``boundary_velocity`` (e.g. the imposed simple shear
+``(k (y - y_c), 0)``).  The interface is ``"fixed"`` (its velocity prescribed: zero, a
+rigid rotation) or ``"free"`` (loaded).  The pressure is pinned at the lower-left corner
+of B' (3.11); a fixed membrane isolates the inner fluid, whose level is pinned at the
+inner node nearest to the centre.  The LU preset imposes the pins as constraints; the
+Krylov presets use the null space of the pressure levels instead (a point pin is a
+weak, local constraint that leaves the level ill-conditioned) and shift the levels to
+the pinned values after the solve.
+
+Fixed membrane and the traction jump it carries
+-----------------------------------------------
+With the interface velocity prescribed, the residual of the unconstrained momentum
+equation at the interface DOFs is the reaction: integrating by parts region by region,
+``R(w) = int <P2> : grad w = -int_C Delta f . w dl`` with
+``Delta f = (<P2_out> - <P2_in>) . n`` (``n`` outward; the paper's section 4.3).  Its L2
+projection onto the P3 curve space is ``Delta f^a`` (``Delta f^s = 0`` for a membrane at
+rest), and the acoustic moment about the capsule centre ``x_c`` is read exactly as
+``M^a = e_z . int_C (x - x_c) x Delta f^a dl = -R(e_z x (x - x_c))``.  A uniform inner
+pressure changes ``Delta f`` by a uniform normal load and nothing else: reported normal
+loads have their curve mean removed.
+
+Scaled units (DESIGN.md 1.5)
+----------------------------
+Lengths in the mesh unit ``l = length_scale_m``, stresses in ``S0 = stress_scale_Pa``,
+viscosities in ``mu_ref`` (the outer fluid), velocities in ``U = S0 l / mu_ref``; the
+capsule problems use the :class:`pcaps.materials.Scales` (``l = a0``, ``S0 = Es / a0``).
+
+Solver
+------
+A preset of :data:`pcaps.solvers.STOKES_PRESETS` (:func:`pcaps.solvers.stokes_solver`),
+options prefix ``prefix`` (splits ``<prefix>fieldsplit_v_``, ``..._p_``).  A second
+system with the membrane tangent (:meth:`StokesProblem.assemble` with ``system``) has its
+own direct solver under ``<system prefix>``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from pcaps import solvers
+from pcaps.fem import assemble as fa
+from pcaps.fem.space import FieldSpec, Layout
+from pcaps.mesh import labels
+from pcaps.physics.membrane import outward_normal
+
+
+@dataclass
+class StokesSolution:
+    """Result of one Stokes solve (SI units; per-rank local arrays where noted).
+
+    Attributes
+    ----------
+    local : ndarray
+        Local solution array (scaled units).
+    v_max_m_s : float
+        Max of ``|<v2>|`` over the velocity nodes of B'.
+    moment_N : float
+        Fixed interface: ``M^a`` (or the torque on a rigid particle) about the capsule
+        centre, per unit length (N), from the reaction; 0 otherwise.
+    force_N_m : ndarray (2,)
+        Net traction-jump force ``int_C Delta f dl`` per unit length (N/m).
+    iterations : int
+        Outer Krylov iterations (0 for LU).
+    solve_s : float
+        Solve time (the first solve includes the solver set-up).
+    reaction : PETSc.Vec or None
+        ``A x - forcing`` (fixed interface).
+    inner_iterations, inner_solves : int
+        ``schur-krylov``: velocity-block iterations and solves of this solve.
+    """
+
+    local: np.ndarray
+    v_max_m_s: float
+    moment_N: float
+    force_N_m: np.ndarray
+    iterations: int
+    solve_s: float
+    reaction: PETSc.Vec | None = None
+    inner_iterations: int = 0
+    inner_solves: int = 0
+
+    def destroy(self) -> None:
+        """Free the reaction vector (collective)."""
+        if self.reaction is not None:
+            self.reaction.destroy()
+            self.reaction = None
+
+
+class StokesProblem:
+    """Stokes (3.4)-(3.6) on a mesh (collective on the mesh's communicator).
+
+    Parameters
+    ----------
+    mesh : pcaps.mesh.plex.Mesh
+        Mesh in units of ``length_scale_m``.
+    length_scale_m : float
+        Mesh unit (m).
+    viscosity_outer, viscosity_inner : float
+        ``mu`` outside and inside the capsule (Pa s; ``viscosity_outer`` is ``mu_ref``).
+    interface : {"fixed", "free"}
+        ``"fixed"``: the interface velocity is prescribed; ``"free"``: it is loaded.
+    rigid : bool
+        The capsule is a rigid body: INNER cells are left out (implies ``"fixed"``).
+    include_wall_strip : bool
+        Solve on all of B (B' = B), e.g. for Rayleigh streaming.
+    stress_scale_Pa : float
+        Stress unit ``S0``.
+    degree : int
+        Velocity degree (pressure ``degree - 1``).
+    quadrature_degree : int or None
+        Rule exactness (default ``2 degree + 4``).
+    discontinuous_pressure : bool
+        Pressure discontinuous across the interface (the membrane's Laplace jump).
+    membrane : bool
+        Reserve the curve block of the membrane tangent in the matrix pattern.
+    solver : str
+        Preset of :data:`pcaps.solvers.STOKES_PRESETS`.
+    prefix : str
+        Options prefix of the flow solver.
+    center_m : sequence or None
+        Capsule centre for moments and rotation (default: the centroid of the INNER
+        cells).
+    refine : bool
+        LU preset: iterative refinement of the solution (rank-independent to round-off,
+        :func:`pcaps.solvers.direct_solver`).
+    """
+
+    def __init__(self, mesh, length_scale_m: float, viscosity_outer: float,
+                 viscosity_inner: float | None = None, *, interface: str = "fixed",
+                 rigid: bool = False, include_wall_strip: bool = False,
+                 stress_scale_Pa: float = 1.0, degree: int = 3,
+                 quadrature_degree: int | None = None, discontinuous_pressure: bool = True,
+                 membrane: bool = False, solver: str = "lu", prefix: str = "stokes_",
+                 center_m=None, refine: bool = False):
+        if interface not in ("fixed", "free"):
+            raise ValueError(f"StokesProblem: interface must be 'fixed' or 'free', "
+                             f"got {interface!r}")
+        if solver not in solvers.STOKES_PRESETS:
+            raise ValueError(f"StokesProblem: solver must be one of "
+                             f"{', '.join(solvers.STOKES_PRESETS)}, got {solver!r}")
+        self.mesh = mesh
+        self.comm = mesh.comm
+        self.length_scale = float(length_scale_m)
+        self.viscosity_outer = float(viscosity_outer)
+        self.viscosity_inner = float(viscosity_outer if viscosity_inner is None
+                                     else viscosity_inner)
+        self.rigid = bool(rigid)
+        self.interface = "fixed" if rigid else interface
+        self.stress_scale = float(stress_scale_Pa)
+        self.mu_ref = self.viscosity_outer
+        self.velocity_scale = self.stress_scale * self.length_scale / self.mu_ref
+        self.degree = degree
+        self.prefix = prefix
+        self.solver = solver
+        self.refine = bool(refine)
+        self.layout = Layout(mesh, [FieldSpec("v", degree, 2),
+                                    FieldSpec("p", degree - 1, 1,
+                                              discontinuous=discontinuous_pressure)])
+        self.integrator = fa.CellIntegrator(self.layout, quadrature_degree or 2 * degree + 4)
+        self.curve = fa.CurveIntegrator(self.layout, self.integrator.degree)
+        region = mesh.cell_region
+        self.inner_cells = region == labels.INNER
+        active = np.ones(mesh.num_cells, bool)
+        if not include_wall_strip:
+            active &= region != labels.WALL_STRIP
+        if self.rigid:
+            active &= ~self.inner_cells
+        self.active = active
+        mcomm = self.comm.tompi4py()
+        self.has_capsule = bool(mcomm.allreduce(int(self.inner_cells.sum())) > 0)
+        self.center = self._center(center_m)
+        self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
+        self.membrane = bool(membrane)
+        self._owned = self._owned_mask()
+        self._constraints()
+        self._pattern()
+        self._element: list[np.ndarray] = []
+        self.operator: PETSc.Mat | None = None       # unconstrained flow operator
+        self.matrix: PETSc.Mat | None = None         # constrained flow matrix
+        self.ksp: PETSc.KSP | None = None
+        self._systems: dict[str, tuple[PETSc.Mat, PETSc.KSP | None]] = {}
+        self._inner = {"solves": 0, "iterations": 0}
+        self._aux: list = []
+        self.update_geometry()
+
+    # -- set-up -----------------------------------------------------------------------
+    def _center(self, center_m) -> np.ndarray:
+        """Given centre, or the area centroid of the INNER region (collective)."""
+        if center_m is not None:
+            return np.asarray(center_m, float) / self.length_scale
+        if not self.has_capsule:
+            return np.zeros(2)
+        ci = self.integrator
+        xq, _, _ = ci.geometry()
+        ind = np.repeat(self.inner_cells[:, None].astype(float), ci.nq, axis=1)
+        area = ci.integrate(ind)
+        return np.array([ci.integrate(ind * xq[..., 0]), ci.integrate(ind * xq[..., 1])]) / area
+
+    def _viscosity(self) -> np.ndarray:
+        """Scaled viscosity per cell (zero on inactive cells)."""
+        mu = np.where(self.inner_cells, self.viscosity_inner, self.viscosity_outer)
+        return mu / self.mu_ref * self.active
+
+    def _owned_mask(self) -> np.ndarray:
+        owned = np.zeros(self.layout.local_size, dtype=bool)
+        owned[self.layout.owned_local] = True
+        return owned
+
+    def _used_dofs(self) -> np.ndarray:
+        """Local flags of the DOFs touched by an active cell on any rank (collective)."""
+        lay = self.layout
+        used = np.zeros(lay.local_size)
+        for name in ("v", "p"):
+            used[lay.fields[name].cell_local[self.active].ravel()] = 1.0
+        vec = lay.create_vec()
+        lay.local_to_global_add(used, vec)
+        out = lay.global_to_local(vec) > 0
+        vec.destroy()
+        return out
+
+    def _global_corner(self) -> np.ndarray:
+        """Lower-left corner of the active region (the pressure point P of (3.11))."""
+        xn = self.integrator.node_coordinates("p")[self.active].reshape(-1, 2)
+        loc = xn.min(axis=0) if len(xn) else np.full(2, np.inf)
+        out = np.zeros(2)
+        self.comm.tompi4py().Allreduce(loc, out, op=MPI.MIN)
+        return out
+
+    def _constraints(self) -> None:
+        """Constrained DOFs: boundary of B', fixed interface, pressure pins and levels."""
+        lay = self.layout
+        act = self.active
+        owned = self._owned
+        used = self._used_dofs()
+        self._idle_local = np.flatnonzero(owned & ~used)
+        # no-slip (or given velocity) on the boundary of B' (3.10), the fixed interface
+        tags = list(labels.WALLS) + [labels.BPRIME_BOUNDARY]
+        vdofs = [lay.boundary_dofs("v", tags)]
+        if self.interface == "fixed" and self.has_capsule:
+            vdofs.append(lay.boundary_dofs("v", [labels.INTERFACE]))
+        self._velocity_bc = np.unique(np.concatenate(vdofs)).astype(np.int32)
+        self._interface_v = np.unique(lay.boundary_dofs("v", [labels.INTERFACE]))
+        outer_cells = act & ~self.inner_cells
+        pins = [fa.nearest_dof(self.integrator, "p", self._global_corner(), outer_cells)]
+        if self.interface == "fixed" and self.has_capsule and not self.rigid:
+            pins.append(fa.nearest_dof(self.integrator, "p", self.center,
+                                        act & self.inner_cells))
+        self._pressure_pins = np.concatenate(pins).astype(np.int32)
+        # pressure levels: one per region the fixed velocity isolates
+        p_cells = lay.fields["p"].cell_local
+        if self.interface == "fixed":
+            regions = [act & ~self.inner_cells]
+            if self.has_capsule and not self.rigid:
+                regions.append(act & self.inner_cells)
+        else:
+            regions = [act]
+        self._levels = []
+        for cells in regions:
+            ind = np.zeros(lay.local_size)
+            ind[p_cells[cells].ravel()] = 1.0
+            self._levels.append(ind)
+        pinned = self._pressure_pins if self.solver == "lu" else np.zeros(0, np.int32)
+        self._bc_local = np.unique(np.concatenate([self._velocity_bc, pinned]))
+        self._rows = lay.local_to_global[self._bc_local[owned[self._bc_local]]].astype(np.int32)
+
+    def _pattern(self) -> None:
+        """The COO patterns of the operator and of the Schur preconditioner."""
+        lay = self.layout
+        v, p = lay.fields["v"], lay.fields["p"]
+        act = self.active
+        vg, pg = v.cell_global[act], p.cell_global[act]
+        idle_g = lay.local_to_global[self._idle_local].astype(np.int32)[:, None]
+        blocks = [(vg, vg), (vg, pg), (pg, vg), (pg, pg), (idle_g, idle_g)]
+        if self.membrane:
+            udof = self.curve.dofmap("v")
+            blocks.append((udof, udof))
+            self._curve_zero = np.zeros((len(udof), udof.shape[1] ** 2))
+        self._coo = fa.CooMatrix(lay, blocks)
+        diag_l = lay.owned_local
+        diag_g = lay.local_to_global[diag_l].astype(np.int32)[:, None]
+        self._diag_v = np.zeros((len(diag_l), 1))
+        self._diag_v[np.isin(diag_l, self._idle_local), 0] = 1.0
+        self._schur_coo = fa.CooMatrix(lay, [(pg, pg), (diag_g, diag_g)])
+
+    def update_geometry(self) -> None:
+        """Recompute the element matrices on the mesh's current geometry and reassemble.
+
+        Collective.  Call after the mesh moved; the flow matrix is refilled (same
+        pattern) and the next solve refactorizes.
+        """
+        t0 = time.perf_counter()
+        ci, act = self.integrator, self.active
+        mu = self._viscosity()
+        # (3.5): 2 mu eps(v) : eps(w) - p div w; (3.4): -q div v (sign kept symmetric)
+        self._element = [ci.matrix(fa.SYMGRAD, "v", "v", mu)[act],
+                         ci.matrix(fa.GRAD, "v", "p")[act], ci.matrix(fa.DIV, "p", "v")[act],
+                         ci.matrix(fa.MASS, "p", "p", 0.0)[act],
+                         np.ones((len(self._idle_local), 1))]
+        # Schur preconditioner: -M_p / mu of the phase (DESIGN.md 3); constrained rows
+        # become identity rows; its pressure block is extracted for the solver
+        inv_mu = np.divide(1.0, mu, out=np.zeros_like(mu), where=mu > 0)
+        schur = self._schur_coo.assemble([ci.matrix(fa.MASS, "p", "p", -inv_mu)[act],
+                                          self._diag_v])
+        self.schur_pre = schur.copy() if getattr(self, "schur_pre", None) is None else \
+            schur.copy(self.schur_pre, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        self.schur_pre.zeroRowsColumns(self._rows, 1.0)
+        if self.ksp is not None and self.solver != "lu":
+            # the Schur sub-matrix and the AMG hierarchy belong to the old geometry
+            solvers.destroy(self.ksp, *self._aux)
+            self.ksp, self._aux = None, []
+        self.timings["assembly_s"] += time.perf_counter() - t0
+        self._assemble_flow()
+
+    def _fill(self, tangent: np.ndarray | None) -> PETSc.Mat:
+        values = list(self._element)
+        if self.membrane:
+            values.append(self._curve_zero if tangent is None else tangent)
+        elif tangent is not None:
+            raise ValueError("StokesProblem: a membrane tangent needs membrane=True")
+        return self._coo.assemble(values)
+
+    def _assemble_flow(self) -> None:
+        t0 = time.perf_counter()
+        mat = self._fill(None)
+        if self.operator is None:
+            self.operator = mat.duplicate(copy=True)
+            self.matrix = mat.duplicate(copy=True)
+        else:
+            same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
+            mat.copy(self.operator, structure=same)
+            mat.copy(self.matrix, structure=same)
+        self.matrix.zeroRowsColumns(self._rows, 1.0)
+        if self.ksp is not None:
+            self.ksp.setOperators(self.matrix)
+        self.timings["assembly_s"] += time.perf_counter() - t0
+
+    def assemble_system(self, name: str, tangent: np.ndarray, prefix: str) -> PETSc.Mat:
+        """Assemble and factor the flow operator plus a membrane tangent (collective).
+
+        ``tangent``: element matrices of the curve block ((ne_owned, (2n)^2), e.g.
+        ``K / shift`` of the Newton preconditioner); the system ``name`` gets a MUMPS LU
+        solver with options prefix ``prefix`` (built once, refactored on each call).
+        """
+        mat = self._fill(tangent)
+        old = self._systems.get(name)
+        if old is None:
+            m = mat.duplicate(copy=True)
+        else:
+            m = old[0]
+            mat.copy(m, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        m.zeroRowsColumns(self._rows, 1.0)
+        ksp = old[1] if old is not None else solvers.direct_solver(m, prefix, self.comm)
+        ksp.setOperators(m)
+        self._systems[name] = (m, ksp)
+        return m
+
+    # -- solver -----------------------------------------------------------------------
+    def _velocity_near_nullspace(self, is_v: PETSc.IS) -> PETSc.NullSpace:
+        """Rigid-body modes ``(1, 0), (0, 1), (-y, x)`` on the velocity DOFs (collective)."""
+        lay = self.layout
+        fld = lay.fields["v"]
+        xn = self.integrator.node_coordinates("v")              # (nc, nn, 2)
+        nn = xn.shape[1]
+        coords = np.zeros((lay.local_size, 2))
+        comp = np.zeros(lay.local_size, dtype=int)
+        dofs = fld.cell_local.reshape(-1, nn, 2)
+        for c in range(2):
+            coords[dofs[..., c].ravel()] = xn.reshape(-1, 2)
+            comp[dofs[..., c].ravel()] = c
+        x = coords - self.center
+        modes = [(comp == 0).astype(float), (comp == 1).astype(float),
+                 np.where(comp == 0, -x[:, 1], x[:, 0])]
+        vecs = []
+        for m in modes:
+            full = lay.create_vec()
+            full.zeroEntries()
+            lay.local_to_global_insert(m, full)
+            sub = full.getSubVector(is_v)
+            vec = sub.copy()
+            full.restoreSubVector(is_v, sub)
+            full.destroy()
+            vecs.append(vec)
+        # orthonormalize (MatNullSpaceCreate wants orthonormal vectors)
+        for i, v in enumerate(vecs):
+            for w in vecs[:i]:
+                v.axpy(-v.dot(w), w)
+            v.normalize()
+        out = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+        for v in vecs:
+            v.destroy()
+        return out
+
+    def flow_solver(self) -> PETSc.KSP:
+        """The KSP of the flow system, built (and for Krylov presets set up) on first use."""
+        if self.ksp is not None:
+            return self.ksp
+        if self.solver == "lu":
+            self.ksp = solvers.direct_solver(self.matrix, self.prefix, self.comm,
+                                             refine=self.refine)
+            return self.ksp
+        vecs = []
+        for ind in self._levels:
+            vec = self.layout.create_vec()
+            vec.zeroEntries()
+            self.layout.local_to_global_insert(ind, vec)
+            vec.normalize()
+            vecs.append(vec)
+        nullspace = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+        for vec in vecs:
+            vec.destroy()
+        is_v = self.layout.field_is("v")
+        is_v.setBlockSize(2)
+        is_p = self.layout.field_is("p")
+        near = self._velocity_near_nullspace(is_v) if self.solver == "schur-krylov" else None
+        schur_sub = self.schur_pre.createSubMatrix(is_p, is_p)
+        self._aux = [nullspace, is_v, is_p, near, schur_sub]
+        self._inner = {"solves": 0, "iterations": 0}
+        ksp = solvers.stokes_solver(self.matrix, self.solver, self.prefix, self.comm,
+                                    is_v=is_v, is_p=is_p, schur_pre=schur_sub,
+                                    nullspace=nullspace, near_nullspace=near)
+        sub = ksp.getPC().getFieldSplitSubKSP()[0]
+        if self.solver == "schur-krylov":
+            def count(k, it, rnorm, state=self._inner):
+                if it == 0:
+                    state["solves"] += 1
+                else:
+                    state["iterations"] += 1
+            sub.setMonitor(count)
+        self.ksp = ksp
+        return ksp
+
+    # -- right-hand side ------------------------------------------------------------
+    def forcing(self, stress_Pa=None, body_force=None, interface_traction=None,
+                curve_load: np.ndarray | None = None) -> PETSc.Vec:
+        """The right-hand side of the momentum equation before constraints (collective).
+
+        ``stress_Pa`` (nc, nq, 2, 2) the acoustic stress at this problem's quadrature
+        points; ``body_force(x_m)`` (N/m^3); ``interface_traction(x_m, n)`` (Pa);
+        ``curve_load`` element vectors on the owned interface elements in scaled units
+        (the membrane load of (3.6)).
+        """
+        lay, ci = self.layout, self.integrator
+        v = lay.fields["v"]
+        act = self.active[:, None, None, None]
+        parts = []
+        if stress_Pa is not None:
+            # -int S^a : grad w, region by region (3.5) with (2.11)
+            s_hat = np.asarray(stress_Pa, float) / self.stress_scale * act
+            parts.append((v.cell_local, -ci.flux("v", s_hat)))
+        if body_force is not None:
+            xq, _, _ = ci.geometry()
+            b = np.asarray(body_force(xq * self.length_scale), float)
+            b = b * self.length_scale / self.stress_scale * self.active[:, None, None]
+            parts.append((v.cell_local, ci.source("v", b)))
+        if interface_traction is not None:
+            cu = self.curve
+            xq, _, tangent = cu.geometry()
+            f = np.asarray(interface_traction(xq * self.length_scale, outward_normal(tangent)),
+                           float) / self.stress_scale
+            parts.append((cu.local_dofmap("v"), cu.source("v", f)))
+        if curve_load is not None:
+            parts.append((self.curve.local_dofmap("v"), curve_load))
+        return fa.assemble_vector(lay, parts)
+
+    def boundary_values(self, boundary_velocity=None, interface_velocity=None,
+                        pressure_value=None) -> np.ndarray:
+        """Local array of the constrained values (scaled; collective only via DOFs)."""
+        lay, ci = self.layout, self.integrator
+        ell, U = self.length_scale, self.velocity_scale
+        full = np.zeros(lay.local_size)
+        if boundary_velocity is not None:
+            ci.interpolate("v", lambda x: np.asarray(boundary_velocity(x * ell)) / U, full)
+        vals = np.zeros(lay.local_size)
+        vals[self._velocity_bc] = full[self._velocity_bc]
+        if interface_velocity is not None and self.interface == "fixed":
+            tmp = ci.interpolate("v", lambda x: np.asarray(interface_velocity(x * ell)) / U)
+            vals[self._interface_v] = tmp[self._interface_v]
+        if pressure_value is not None and len(self._pressure_pins):
+            inside = np.repeat(self.inner_cells[:, None], lay.fields["p"].cell_local.shape[1],
+                               axis=1)
+            tmp = ci.interpolate("p", lambda x: np.asarray(
+                pressure_value(x * ell, inside.astype(float))) / self.stress_scale)
+            vals[self._pressure_pins] = tmp[self._pressure_pins]
+        return vals
+
+    def constrain(self, forcing: PETSc.Vec, values_local: np.ndarray | None = None
+                  ) -> PETSc.Vec:
+        """``forcing - A x_bc`` with the constrained rows set to ``x_bc`` (collective).
+
+        ``values_local`` from :meth:`boundary_values` (None: homogeneous constraints,
+        which only zero the constrained rows).  Returns a new vector.
+        """
+        rhs = forcing.duplicate()
+        r0 = rhs.getOwnershipRange()[0]
+        if values_local is None:
+            forcing.copy(rhs)
+            rhs.getArray()[self._rows - r0] = 0.0
+            return rhs
+        lift = values_local.copy()
+        if self.solver != "lu":            # levels are set after the solve, not lifted
+            lift[self._pressure_pins] = 0.0
+        xbc = self.layout.create_vec()
+        xbc.zeroEntries()
+        self.layout.local_to_global_insert(lift, xbc)
+        self.operator.mult(xbc, rhs)
+        rhs.aypx(-1.0, forcing)                 # forcing - A x_bc
+        rhs.getArray()[self._rows - r0] = xbc.getArray(readonly=True)[self._rows - r0]
+        xbc.destroy()
+        return rhs
+
+    def rotation(self, omega_rad_s: float) -> Callable[[np.ndarray], np.ndarray]:
+        """Rigid rotation ``Omega e_z x (x - x_c)`` (m/s) about the capsule centre."""
+        c = self.center * self.length_scale
+
+        def vel(x: np.ndarray) -> np.ndarray:
+            d = x - c
+            return omega_rad_s * np.stack([-d[..., 1], d[..., 0]], axis=-1)
+
+        return vel
+
+    # -- solve ------------------------------------------------------------------------
+    def solve_rhs(self, rhs: PETSc.Vec, system: str | None = None,
+                  values_local: np.ndarray | None = None) -> PETSc.Vec:
+        """Solve the flow system (or ``system``) for a constrained right-hand side.
+
+        Collective; returns a new global vector.  ``values_local``: the constrained
+        values, to which the Krylov presets shift the pressure levels.
+        """
+        t0 = time.perf_counter()
+        x = self.layout.create_vec()
+        if system is not None:
+            solvers.solve(self._systems[system][1], rhs, x, detail=f"Stokes system {system}")
+        else:
+            solvers.solve(self.flow_solver(), rhs, x, detail="Stokes flow")
+            if self.solver != "lu":
+                self._shift_levels(x, np.zeros(self.layout.local_size)
+                                   if values_local is None else values_local)
+        self.timings["solve_s"] += time.perf_counter() - t0
+        return x
+
+    def solve(self, stress_Pa: np.ndarray | None = None,
+              body_force: Callable | None = None,
+              interface_traction: Callable | None = None,
+              boundary_velocity: Callable | None = None,
+              interface_velocity: Callable | None = None,
+              pressure_value: Callable | None = None,
+              curve_load: np.ndarray | None = None) -> StokesSolution:
+        """Solve (3.4)-(3.6) with the given forcing and constraints (collective).
+
+        Parameters
+        ----------
+        stress_Pa : ndarray (nc, nq, 2, 2) or None
+            Acoustic stress ``S^a`` (2.11) at this problem's quadrature points (Pa).
+        body_force : callable or None
+            ``b(x_m) -> (..., 2)`` (N/m^3), for manufactured solutions.
+        interface_traction : callable or None
+            ``f(x_m, n) -> (..., 2)`` (Pa): a load on a free interface.
+        boundary_velocity : callable or None
+            ``v(x_m)`` (m/s) on the boundary of B' (default no-slip (3.10)).
+        interface_velocity : callable or None
+            Prescribed membrane velocity (m/s), e.g. :meth:`rotation`; default zero.
+        pressure_value : callable or None
+            ``p(x_m, inside) -> (..., 1)`` (Pa) at the pressure points (default 0).
+        curve_load : ndarray or None
+            Membrane load element vectors (scaled units), see :meth:`forcing`.
+        """
+        t0 = time.perf_counter()
+        forcing = self.forcing(stress_Pa, body_force, interface_traction, curve_load)
+        values = self.boundary_values(boundary_velocity, interface_velocity, pressure_value)
+        rhs = self.constrain(forcing, values)
+        self.timings["assembly_s"] += time.perf_counter() - t0
+        ksp = self.flow_solver()
+        inner0 = dict(self._inner)
+        t0 = time.perf_counter()
+        x = self.solve_rhs(rhs, values_local=values)
+        elapsed = time.perf_counter() - t0
+        reaction = None
+        if self.interface == "fixed":
+            # reaction: R(w) = A x - forcing at the interface velocity DOFs
+            reaction = forcing.duplicate()
+            self.operator.mult(x, reaction)
+            reaction.axpy(-1.0, forcing)
+        local = self.layout.global_to_local(x)
+        res = StokesSolution(local=local, v_max_m_s=self.velocity_max(local),
+                             moment_N=0.0, force_N_m=np.zeros(2),
+                             iterations=ksp.getIterationNumber() if self.solver != "lu"
+                             else 0, solve_s=elapsed, reaction=reaction,
+                             inner_iterations=self._inner["iterations"]
+                             - inner0["iterations"],
+                             inner_solves=self._inner["solves"] - inner0["solves"])
+        if reaction is not None:
+            res.moment_N, res.force_N_m = self._moment_and_force(reaction)
+        solvers.destroy(forcing, rhs, x)
+        return res
+
+    def _shift_levels(self, x: PETSc.Vec, targets_local: np.ndarray) -> None:
+        """Shift each pressure level so that its pin takes its prescribed value."""
+        lay = self.layout
+        loc = lay.global_to_local(x)
+        owned = self._owned
+        shift = np.zeros(lay.local_size)
+        mcomm = self.comm.tompi4py()
+        for ind in self._levels:
+            pins = [d for d in self._pressure_pins if ind[d] > 0 and owned[d]]
+            mine = np.array([targets_local[pins[0]] - loc[pins[0]], 1.0]) if pins \
+                else np.zeros(2)
+            tot = np.zeros(2)
+            mcomm.Allreduce(mine, tot, op=MPI.SUM)
+            if tot[1] > 0:
+                shift += ind * tot[0] / tot[1]
+        vec = lay.create_vec()
+        vec.zeroEntries()
+        lay.local_to_global_insert(shift, vec)
+        x.axpy(1.0, vec)
+        vec.destroy()
+
+    def velocity_max(self, local: np.ndarray) -> float:
+        """Max ``|<v2>|`` over the velocity nodes of the active cells (m/s, collective)."""
+        vals = self.layout.fields["v"].cell_values(local)[self.active]
+        m = float(np.max(np.linalg.norm(vals, axis=-1))) if vals.size else 0.0
+        return self.comm.tompi4py().allreduce(m, op=MPI.MAX) * self.velocity_scale
+
+    def _moment_and_force(self, reaction: PETSc.Vec) -> tuple[float, np.ndarray]:
+        """``M^a`` and ``int Delta f dl`` from the reaction (exact test functions)."""
+        if not self.has_capsule or self.interface != "fixed":
+            return 0.0, np.zeros(2)
+        lay, ci = self.layout, self.integrator
+        rloc = lay.global_to_local(reaction)
+        dofs = self._interface_v[self._owned[self._interface_v]]
+        c = self.center
+        tests = [lambda x: np.stack([-(x[..., 1] - c[1]), x[..., 0] - c[0]], axis=-1),
+                 lambda x: np.stack([np.ones(x.shape[:-1]), np.zeros(x.shape[:-1])], -1),
+                 lambda x: np.stack([np.zeros(x.shape[:-1]), np.ones(x.shape[:-1])], -1)]
+        vals = []
+        for t in tests:
+            w = ci.interpolate("v", t)
+            vals.append(-float(np.dot(rloc[dofs], w[dofs])))
+        tot = np.zeros(3)
+        self.comm.tompi4py().Allreduce(np.array(vals), tot, op=MPI.SUM)
+        s = self.stress_scale
+        ell = self.length_scale
+        return tot[0] * s * ell**2, tot[1:] * s * ell
+
+    def traction_jump(self, solution: StokesSolution) -> dict[str, np.ndarray]:
+        """``Delta f^a`` on the membrane: L2 projection of the reaction (collective).
+
+        Returns, at the curve quadrature points of the owned interface elements (local),
+        ``points_m``, ``angle_rad`` (position angle about the centre), ``normal_Pa``
+        (curve mean removed), ``normal_raw_Pa``, ``tangential_Pa``, ``weights_m`` and
+        ``vector_Pa``.
+        """
+        lay = self.layout
+        flay = Layout(self.mesh, [FieldSpec("f", self.degree, 2, support="interface")])
+        cu = fa.CurveIntegrator(flay, self.integrator.degree)
+        dmap = cu.dofmap("f")
+        coo = fa.CooMatrix(flay, [(dmap, dmap)])
+        mat = coo.assemble([cu.matrix(fa.CURVE_MASS, "f")])
+        rloc = lay.global_to_local(solution.reaction)
+        floc = np.zeros(flay.local_size)
+        floc[flay.fields["f"].edge_local] = -rloc[lay.fields["v"].edge_local]
+        rhs = flay.create_vec()
+        rhs.zeroEntries()
+        flay.local_to_global_insert(floc, rhs)
+        x = flay.create_vec()
+        ksp = solvers.direct_solver(mat, self.prefix + "traction_", self.comm)
+        solvers.solve(ksp, rhs, x, detail="traction projection")
+        val = cu.evaluate("f", flay.global_to_local(x)) * self.stress_scale
+        xq, wl, tangent = cu.geometry()
+        n = outward_normal(tangent)
+        fn = np.sum(val * n, axis=-1)
+        ft = np.sum(val * tangent, axis=-1)
+        perim = cu.integrate(np.ones_like(fn))
+        mean_n = cu.integrate(fn) / perim if perim > 0 else 0.0
+        d = xq - self.center
+        solvers.destroy(ksp, mat, rhs, x)
+        flay.destroy()
+        return {"points_m": xq * self.length_scale, "angle_rad": np.arctan2(d[..., 1], d[..., 0]),
+                "normal_Pa": fn - mean_n, "normal_raw_Pa": fn, "tangential_Pa": ft,
+                "weights_m": wl * self.length_scale, "vector_Pa": val}
+
+    def pressure_at_cells(self, local: np.ndarray) -> np.ndarray:
+        """Mean pressure ``<p2>`` (Pa) at the quadrature points (local)."""
+        return self.integrator.evaluate("p", local)[..., 0] * self.stress_scale
+
+    def velocity_at_cells(self, local: np.ndarray, gradient: bool = False):
+        """``<v2>`` (m/s) at the quadrature points (and its gradient, 1/s) (local)."""
+        U, ell = self.velocity_scale, self.length_scale
+        if not gradient:
+            return self.integrator.evaluate("v", local) * U
+        val, grad = self.integrator.evaluate("v", local, gradient=True)
+        return val * U, grad * U / ell
+
+    def destroy(self) -> None:
+        """Free the solvers, matrices and index sets (collective)."""
+        for mat, ksp in self._systems.values():
+            solvers.destroy(ksp, mat)
+        self._systems = {}
+        solvers.destroy(self.ksp, self.matrix, self.operator, getattr(self, "schur_pre", None),
+                        *self._aux)
+        self._aux = []
+        self.ksp = self.matrix = self.operator = self.schur_pre = None
+        self._coo.destroy()
+        self._schur_coo.destroy()
+        self.layout.destroy()

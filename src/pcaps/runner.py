@@ -1,0 +1,444 @@
+"""The one runner: ``pcaps run SCENE`` and ``pcaps.run(scene, outdir)``.
+
+:func:`run` builds the :class:`~pcaps.problem.CapsuleProblem` of a scene -- the set of
+``scene.physics``, in any order, decides what it solves -- runs it and writes the output
+contract of DESIGN.md section 5 into ``outdir``:
+
+* ``scene.resolved.toml`` and ``summary.json`` (``pcaps_version``, ``scene``, ``ranks``,
+  ``wall_time_s``, ``steps`` and one group per physics) for every run;
+* quasi-static scenes (``acoustics``; ``acoustics, streaming``): the fields
+  (``fields.h5``/``.xdmf``: ``xi``, ``v1``, ``p1``, RMS pressure and energy density; with
+  streaming ``v2``, ``p2`` and for a rigid particle ``v2_free``, ``p2_free``), the groups
+  ``acoustics``, ``streaming``, ``mesh``, ``solver``, ``timings`` and the plots
+  (``p1_rms*.png``, figures 6a/7a; ``streaming_speed*.png``, figure 6b;
+  ``traction_jump.png``, figure 17);
+* time-dependent scenes (``membrane, mesh_motion``): ``timeseries.csv`` (one row per step,
+  SI units in the column names; ``dt_s`` the step that ended at the row), the groups
+  ``observables`` (the final values) and ``shear`` (the run: steps accepted and
+  rejected, remeshes, step range, area drift), ``plots/shape.png`` (D and theta against
+  ``k t``) and ``checkpoint/state.npz`` every tenth of the run and at its end, from which
+  ``resume=True`` (``pcaps run ... --resume``) continues -- also to a later
+  ``time.end_s``.
+
+The time-dependent runs use :class:`pcaps.timestepper.Stepper`, the same object that
+``pcaps verify`` drives.  With ``mesh_motion.remesh = false`` a step that would degrade
+a cell, and a step whose solves keep failing, stop the run with a checkpoint and
+:class:`pcaps.RunStopped` (``pcaps run`` exits with status 3).
+
+Scripts use the same call as the command line::
+
+    import pcaps
+    scene = pcaps.Scene.load("scenes/shear.toml").with_overrides(["time.end_s=0.01"])
+    summary = pcaps.run(scene, "runs/s", comm=None)      # COMM_WORLD; any communicator
+
+Collective on ``comm``; rank 0 writes the files.  (The module is ``pcaps.runner``; the
+function is also ``pcaps.run``.)
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+import pcaps
+from pcaps import RunStopped, io, plot
+from pcaps.mesh import build
+from pcaps.physics.meshmotion import MeshQualityError
+from pcaps.physics.streaming import background_velocity, nodal_flow, traction_curve
+from pcaps.problem import SUPPORTED, CapsuleProblem
+from pcaps.provenance import write_resolved_scene
+from pcaps.solvers import ConvergenceError
+from pcaps.timestepper import Stepper
+
+#: scene keys a resumed run may change (they do not change the state it continues)
+RESUMABLE = ("time.end_s", "mesh_motion.remesh", "output.fields", "output.plots",
+             "scene.name", "scene.description")
+
+
+def check_scene(scene) -> None:
+    """Raise SceneError when the runner cannot run ``scene`` as asked (not collective)."""
+    from pcaps.scene import SceneError
+
+    physics = frozenset(scene.physics)
+    if physics not in SUPPORTED:
+        known = ", ".join("[" + ", ".join(sorted(k)) + "]" for k in SUPPORTED)
+        raise SceneError([f"scene.physics = {list(scene.physics)} cannot be run yet: pcaps "
+                          f"run implements {known} (in any order); the coupled capsule "
+                          f"[acoustics, streaming, membrane, mesh_motion] is in progress"])
+    errors = []
+    if "acoustics" not in physics and scene["drive.amplitude_m"] != 0.0:
+        errors.append(f"drive.amplitude_m must be 0: the physics {list(scene.physics)} has "
+                      f"no acoustic field")
+    if "streaming" in physics and scene["capsule.kind"] == "none":
+        errors.append("scene.physics has 'streaming': the fixed-capsule streaming needs a "
+                      "capsule (capsule.kind = \"elastic\" or \"rigid\")")
+    if errors:
+        raise SceneError(errors)
+
+
+def run(scene, outdir, comm=None, *, resume: bool = False, command_line=()) -> dict:
+    """Run ``scene`` and write its outputs into ``outdir`` (collective on ``comm``).
+
+    Parameters
+    ----------
+    scene : pcaps.scene.Scene
+        The resolved scene.
+    outdir : path
+        Output folder (created; see :func:`pcaps.io.prepare_outdir` for reuse).
+    comm : mpi4py or PETSc communicator, optional
+        Default ``COMM_WORLD``; a sub-communicator runs the scene on its ranks only.
+    resume : bool
+        Continue a time-dependent run from ``outdir/checkpoint``.
+    command_line : sequence of str
+        Recorded in ``scene.resolved.toml``.
+
+    Returns
+    -------
+    dict
+        The summary (also written to ``summary.json``).
+    """
+    check_scene(scene)
+    pcomm = build.petsc_comm(comm)
+    mcomm = pcomm.tompi4py()
+    outdir = Path(outdir)
+    t_start = time.perf_counter()
+    if "membrane" in scene.physics:
+        summary = _time_dependent(scene, outdir, pcomm, resume)
+    else:
+        if resume:
+            from pcaps.scene import SceneError
+
+            raise SceneError([f"--resume continues time-dependent runs; scene.physics = "
+                              f"{list(scene.physics)} is a single quasi-static solve: run "
+                              f"it again instead"])
+        summary = _quasi_static(scene, outdir, pcomm)
+    summary = {"pcaps_version": pcaps.__version__, "scene": scene.name, "ranks": mcomm.size,
+               "wall_time_s": time.perf_counter() - t_start, **summary}
+    io.write_summary(outdir, mcomm, summary)
+    write_resolved_scene(outdir, mcomm, scene, command_line)
+    mcomm.Barrier()
+    return summary
+
+
+# -- quasi-static scenes ---------------------------------------------------------------
+def _quasi_static(scene, outdir: Path, pcomm) -> dict:
+    """Acoustics (and the fixed-capsule streaming) of a scene, solved once."""
+    mcomm = pcomm.tompi4py()
+    phases: dict[str, float] = {}
+    t0 = time.perf_counter()
+    mesh, stats = build.scene_mesh(scene, pcomm, path=outdir / "mesh.msh")
+    phases["mesh_s"] = time.perf_counter() - t0
+    with CapsuleProblem(scene, pcomm, mesh=mesh) as pb:
+        ac = pb.acoustics
+        t0 = time.perf_counter()
+        if pb.stokes is None:
+            pb.solve_acoustics()
+            res = None
+        else:
+            res = pb.solve_streaming()
+        phases["acoustics_s"] = ac.timings["assembly_s"] + ac.timings["factorization_s"] \
+            + ac.timings["solve_s"]
+        phases["streaming_s"] = time.perf_counter() - t0 - phases["acoustics_s"]
+        t0 = time.perf_counter()
+        summary = {"steps": 0, **_acoustics_outputs(scene, outdir, pb, res is None)}
+        if res is not None:
+            summary.update(_streaming_outputs(scene, outdir, pb, res))
+        summary["mesh"] = {"cells": stats.ncells, "min_edge_m": stats.min_edge,
+                           "max_edge_m": stats.max_edge, "worst_quality": stats.worst_quality}
+        summary["solver"] = {"acoustics_ksp": "preonly+lu(mumps)",
+                             **{f"acoustics_{k}": v for k, v in ac.timings.items()},
+                             "frequency_Hz": ac.omega / (2 * np.pi),
+                             "length_scale_m": pb.length}
+        if res is not None:
+            summary["solver"].update({f"streaming_{k}": v for k, v in pb.stokes.timings.items()})
+            summary["solver"]["streaming_preset"] = scene["solver.stokes"]
+            phases["output_s"] = time.perf_counter() - t0
+            summary["timings"] = {k: mcomm.allreduce(v, op=MPI.MAX) for k, v in phases.items()}
+        if res is not None:
+            res.fixed.destroy()
+            if res.rotation is not None:
+                res.rotation.destroy()
+    return summary
+
+
+def _acoustics_outputs(scene, outdir: Path, pb: CapsuleProblem, write_fields: bool) -> dict:
+    """Fields, plots and the ``acoustics`` group of the first-order field."""
+    ac = pb.acoustics
+    lx, ly = scene.derived["Lx_m"], scene.derived["Ly_m"]
+    centre = list(scene["capsule.center_m"] or [lx / 2, ly / 2])
+    xi, p1 = ac.point_values([[0.0, ly / 2], centre])
+    nodes, fields = ac.nodal_fields()
+    comm = pb.comm.tompi4py()
+    if write_fields and scene["output.fields"]:
+        names = ("xi_re", "xi_im", "v1_re", "v1_im", "p1_re", "p1_im", "p1_rms",
+                 "energy_density")
+        io.write_fields(outdir, comm, ac.degree, nodes, {n: fields[n] for n in names},
+                        cell_region=pb.mesh.cell_region)
+    if scene["output.plots"]:
+        _p1_plots(scene, outdir, comm, ac.degree, nodes, fields["p1_rms"], centre)
+    v1c = 1j * ac.omega * xi[1]
+    group = {"p1_max_Pa": ac.pressure_max(exclude_wall_strip=True),
+             "p1_wall_mid_left_Pa": float(abs(p1[0])), "p1_center_Pa": float(abs(p1[1])),
+             "v1_center_m_s": [[float(v1c[0].real), float(v1c[0].imag)],
+                               [float(v1c[1].real), float(v1c[1].imag)]],
+             "energy_density_mean_J_m3": ac.mean_energy_density(), "dofs": ac.dofs,
+             "solve_time_s": ac.timings["factorization_s"] + ac.timings["solve_s"]}
+    # p1_max_Pa is the max over B' (the wall strip, where the corners carry a local spike
+    # of the conflicting wall conditions (3.2)/(3.3), excluded)
+    details = {"p1_max_with_corners_Pa": ac.pressure_max(),
+               "frequency_Hz": ac.omega / (2 * np.pi), "amplitude_m": ac.amplitude,
+               "phase_rad": ac.phase,
+               "xi_center_m": [[float(xi[1][0].real), float(xi[1][0].imag)],
+                               [float(xi[1][1].real), float(xi[1][1].imag)]]}
+    return {"acoustics": group, "acoustics_details": details}
+
+
+def _p1_plots(scene, outdir: Path, comm, k: int, nodes, p_rms, centre) -> None:
+    """RMS pressure around the capsule (figures 6a/7a) and in the whole cavity."""
+    curve = build.scene_curve(scene)
+    curves = [curve.point(np.linspace(0, 2 * np.pi, 400))] if curve is not None else None
+    c = np.asarray(centre, float)
+    win = 6.0 * scene["capsule.radius_m"]
+    centroid = nodes[:, :3].mean(axis=1)
+    shown = (np.abs(centroid - c) < win).all(axis=1)
+    lo = p_rms[shown].min() if shown.any() else np.inf
+    hi = p_rms[shown].max() if shown.any() else -np.inf
+    lo, hi = comm.allreduce(lo, op=MPI.MIN), comm.allreduce(hi, op=MPI.MAX)
+    phi = scene["drive.phase_rad"]
+    plot.plot_field(outdir / "plots" / "p1_rms.png", k, nodes, p_rms,
+                    f"RMS acoustic pressure around the capsule, phi = {phi:.3g} rad",
+                    "p1 RMS (Pa)", curves=curves, comm=comm,
+                    xlim=(c[0] - win, c[0] + win), ylim=(c[1] - win, c[1] + win),
+                    vmin=lo, vmax=hi)
+    plot.plot_field(outdir / "plots" / "p1_rms_cavity.png", k, nodes, p_rms,
+                    f"RMS acoustic pressure in the cavity, phi = {phi:.3g} rad",
+                    "p1 RMS (Pa)", curves=curves, comm=comm)
+
+
+def _streaming_outputs(scene, outdir: Path, pb: CapsuleProblem, res) -> dict:
+    """Fields, plots and the ``streaming`` group of the fixed-capsule streaming."""
+    st, comm = pb.stokes, pb.comm.tompi4py()
+    rigid = scene["capsule.kind"] == "rigid"
+    centre = list(scene["capsule.center_m"])
+    curve_data = traction_curve(st, res.fixed)
+    v_nodes = st.integrator.node_coordinates("v") * pb.length
+    v2, p2 = nodal_flow(st, res.fixed.local)
+    fields = {"v2": v2, "p2": p2}
+    if res.free_local is not None:
+        fields["v2_free"], fields["p2_free"] = nodal_flow(st, res.free_local)
+    if scene["output.fields"]:
+        io.write_fields(outdir, comm, st.degree, v_nodes, fields,
+                        cell_region=pb.mesh.cell_region)
+    if scene["output.plots"]:
+        _streaming_plots(scene, outdir, comm, st.degree, v_nodes, fields, centre, curve_data)
+    preset = scene["solver.stokes"]
+    streaming = {"v2_max_m_s": res.fixed.v_max_m_s,
+                 "moment_acoustic_N": None if rigid else res.moment_N,
+                 "torque_N": res.moment_N if rigid else None,
+                 "omega_rigid_rad_s": res.omega_rad_s,
+                 "schur_iterations": res.fixed.iterations if preset != "lu" else None,
+                 "velocity_inner_iterations": res.fixed.inner_iterations
+                 if preset == "schur-krylov" else None,
+                 "dofs": st.layout.global_size,
+                 "solve_time_s": st.timings["solve_s"]}
+    details = {"interface": "rigid particle" if rigid else "membrane held fixed",
+               "force_N_m": [float(f) for f in res.fixed.force_N_m],
+               "acoustic_stress_max_Pa": res.stress_max_Pa,
+               "traction_jump_normal_max_Pa": float(np.max(np.abs(curve_data["normal_Pa"]))),
+               "traction_jump_tangential_max_Pa":
+                   float(np.max(np.abs(curve_data["tangential_Pa"]))),
+               "solver_preset": preset}
+    if rigid:
+        u_bg = background_velocity(pb.acoustics, centre, 3.0 * pb.length)
+        details.update({"torque_per_rate_N_s": res.torque_per_rate_N_s,
+                        "rotation_rev_s": res.omega_rad_s / (2 * np.pi),
+                        "v2_max_free_m_s": st.velocity_max(res.free_local),
+                        "background_v1_m_s": [[float(u.real), float(u.imag)] for u in u_bg]})
+    return {"streaming": streaming, "streaming_details": details}
+
+
+def _streaming_plots(scene, outdir: Path, comm, k: int, nodes, fields, centre,
+                     curve_data) -> None:
+    """Streamlines over the speed around the capsule (fig. 6b) and ``Delta f^a`` (fig. 17)."""
+    plots = outdir / "plots"
+    curve = build.scene_curve(scene)
+    outline = curve.point(np.linspace(0, 2 * np.pi, 400)) if curve is not None else None
+    phi = scene["drive.phase_rad"]
+    name = "v2_free" if "v2_free" in fields else "v2"
+    plot.plot_streamlines(plots / "streaming_speed.png", comm, nodes, fields[name], centre,
+                          3.0 * scene["capsule.radius_m"], outline,
+                          f"Mean Lagrangian velocity <v2>, phi = {phi:.3g} rad"
+                          + (" (free rigid particle)" if name == "v2_free" else ""))
+    plot.plot_field(plots / "streaming_speed_cavity.png", k, nodes, fields["v2"],
+                    f"|<v2>| in the cavity, phi = {phi:.3g} rad", "|<v2>| (m/s)",
+                    curves=[outline] if outline is not None else None, comm=comm)
+    if comm.rank == 0:
+        plot.plot_traction_jump(plots / "traction_jump.png", curve_data,
+                                f"Acoustic stress jump on the fixed interface, "
+                                f"phi = {phi:.3g} rad")
+    comm.Barrier()
+
+
+# -- time-dependent scenes -------------------------------------------------------------
+def _resumable(scene, saved_scene: dict) -> list[str]:
+    """The keys in which ``scene`` differs from a checkpoint's, except :data:`RESUMABLE`."""
+    now = {k: scene[k] for k in scene}
+    return [f"{k}: checkpoint {saved_scene.get(k)!r}, scene {v!r}" for k, v in now.items()
+            if k not in RESUMABLE and saved_scene.get(k) != v]
+
+
+def _scene_values(scene) -> dict:
+    return {k: scene[k] for k in scene}
+
+
+def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
+    """Integrate the membrane of a scene and write the time series (collective)."""
+    from pcaps.scene import SceneError
+
+    mcomm = pcomm.tompi4py()
+    scales = None
+    if resume:
+        try:
+            saved, meta = io.read_checkpoint(outdir)
+        except (FileNotFoundError, ValueError) as err:
+            raise SceneError([f"--resume: {err}"]) from None
+        diff = _resumable(scene, meta["scene"])
+        if diff:
+            raise SceneError([f"--resume: the scene differs from the checkpoint "
+                              f"{outdir / io.CHECKPOINT} (only {', '.join(RESUMABLE)} may "
+                              f"change): " + "; ".join(diff)])
+        pb = CapsuleProblem.restore(scene, saved, pcomm)
+        rows = _rows_from(saved["rows"], meta["row_columns"], meta["row_int_columns"])
+    else:
+        pb = CapsuleProblem(scene, pcomm)
+        rows = []
+    scales = pb.scales
+    ts_ = scales.time_s
+    stepper = Stepper(pb, scene["time.dt_s"] / ts_, scheme=scene["time.scheme"],
+                      adaptive=scene["time.adaptive"], tolerance=scene["time.tolerance"],
+                      dt_max=scene["time.dt_max_s"] / ts_)
+    if resume:
+        stepper.restore(saved)
+    else:
+        rows.append(_row(pb, {}, 0.0))
+    t_end = scene["time.end_s"] / ts_
+    t_first, wall0 = pb.time, time.perf_counter()
+    marks = {"save": pb.time + 0.1 * t_end, "show": 0.0}
+
+    def checkpoint() -> None:
+        columns = list(rows[0])
+        arrays = {**pb.checkpoint(), **stepper.checkpoint(),
+                  "rows": np.array([[r[c] for c in columns] for r in rows], float)}
+        io.write_checkpoint(outdir, mcomm, arrays, {
+            "scene": _scene_values(scene), "row_columns": columns,
+            "row_int_columns": [c for c in columns if isinstance(rows[0][c], int)],
+            "pcaps_version": pcaps.__version__})
+
+    def log(text: str) -> None:
+        if mcomm.rank == 0:
+            sys.stderr.write(text)
+            sys.stderr.flush()
+
+    def record(problem, info) -> None:
+        rows.append(_row(problem, info, info["step_s"]))
+        for note in info["rejections"]:
+            log(f"\n  step rejected at t = {(problem.time - info['dt']) * ts_:.6g} s: {note}\n")
+        if problem.time >= marks["save"] - 1e-12 * t_end:
+            checkpoint()
+            marks["save"] += 0.1 * t_end
+        now = time.perf_counter()
+        if now - marks["show"] > 0.5 or problem.time >= t_end - 1e-12 * t_end:
+            done = (problem.time - t_first) / max(t_end - t_first, 1e-300)
+            eta = (now - wall0) * (1 - done) / max(done, 1e-12)
+            log(f"\r  t = {problem.time * ts_:.4g} / {t_end * ts_:.4g} s  "
+                f"D = {rows[-1]['D']:.4f}  theta = {rows[-1]['theta_rad']:.4f}  "
+                f"dt = {info['dt'] * ts_:.3g} s  Newton {info['newton_iterations']}  "
+                f"ETA {eta:6.1f} s ")
+            marks["show"] = now
+
+    stepper.callback = record
+    try:
+        records = stepper.solve(t_end)
+    except (MeshQualityError, ConvergenceError) as err:
+        # stop before a cell degenerates / after repeated failures: keep what was computed
+        log("\n")
+        checkpoint()
+        io.write_timeseries(outdir, mcomm, rows)
+        what = ("--resume and --set mesh_motion.remesh=true" if isinstance(err, MeshQualityError)
+                else "--resume after changing what the message suggests")
+        stepper.destroy()
+        pb.destroy()
+        raise RunStopped(f"stopped at t = {pb.time * ts_:.6g} s: {err}. The state of the last "
+                         f"step is in {outdir / io.CHECKPOINT} and the rows so far in "
+                         f"{outdir / 'timeseries.csv'}; continue with {what}") from err
+    log("\n")
+    checkpoint()
+    io.write_timeseries(outdir, mcomm, rows)
+    if scene["output.plots"] and mcomm.rank == 0:
+        t = np.array([r["t_s"] for r in rows])
+        k = pb.shear_rate
+        plot.plot_time_series(outdir / "plots" / "shape.png", t * k if k else t,
+                              [("D", [r["D"] for r in rows]),
+                               ("theta / pi", [r["theta_rad"] / np.pi for r in rows])],
+                              "k t" if k else "t (s)")
+    final = rows[-1]
+    steps = np.array([r["dt"] for r in records]) * ts_          # this run's accepted steps
+    summary = {"steps": pb.steps, "resumed": resume,
+               "observables": {key: final[key] for key in (
+                   "t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
+                   "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1")},
+               "shear": _run_group(scene, pb, stepper, rows, steps)}
+    stepper.destroy()
+    pb.destroy()
+    return summary
+
+
+def _run_group(scene, pb: CapsuleProblem, stepper: Stepper, rows: list, steps) -> dict:
+    """The ``shear`` group: the membrane problem's parameters and its time stepping."""
+    k = pb.shear_rate
+    sc = pb.scales
+    return {"capillary_number": sc.viscosity_Pa_s * k * sc.length_m / sc.modulus_N_m,
+            "box_over_a0": scene.derived["Lx_m"] / sc.length_m,
+            "viscosity_ratio": pb.fluids.viscosity_ratio,
+            "interface_cells": int(len(pb.state.edge_nodes)),
+            "dt_s": scene["time.dt_s"], "adaptive": scene["time.adaptive"],
+            "tolerance": scene["time.tolerance"], "ts_type": f"pcaps-{scene['time.scheme']}",
+            "remeshes": pb.remeshes, "accepted_steps": len(steps),
+            "cells": pb.mesh.global_num_cells(),
+            "newton_iterations_mean": float(np.mean([r["newton_iterations"] for r in rows[1:]]))
+            if len(rows) > 1 else 0.0,
+            "interface_nodes": scene["mesh_motion.interface_nodes"],
+            "rejected_steps": stepper.rejected, "newton_failures": stepper.solve_failures,
+            "min_dt_s": float(steps.min()) if len(steps) else None,
+            "max_dt_s": float(steps.max()) if len(steps) else None,
+            "area_drift": rows[-1]["area_m2"] / rows[0]["area_m2"] - 1.0,
+            "mean_step_s": float(np.mean([r["step_s"] for r in rows[1:]])) if len(rows) > 1
+            else 0.0}
+
+
+def _rows_from(values: np.ndarray, columns: list[str], ints: list[str]) -> list[dict]:
+    """The time-series rows of a checkpoint (floats exact; integer columns as int)."""
+    return [{c: (int(v) if c in ints else float(v)) for c, v in zip(columns, row, strict=True)}
+            for row in np.asarray(values, float)]
+
+
+def _row(pb: CapsuleProblem, info: dict, step_s: float) -> dict:
+    """One ``timeseries.csv`` row in SI units (per unit length in 2-D) (collective)."""
+    ob = pb.observables()
+    sc = pb.scales
+    a0, ts_ = sc.length_m, sc.time_s
+    return {"t_s": ob["t"] * ts_, "D": ob["D"], "theta_rad": ob["theta"],
+            "omega_tt_rad_s": ob["omega_tt"] / ts_, "area_m2": ob["area"] * a0**2,
+            "perimeter_m": ob["perimeter"] * a0,
+            "energy_elastic_J": ob["energy_elastic"] * sc.energy_J_m,
+            "energy_bending_J": ob["energy_bending"] * sc.energy_J_m,
+            "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
+            "newton_iterations": info.get("newton_iterations", 0),
+            "linear_iterations": info.get("linear_iterations", 0),
+            "remeshed": int(info.get("remeshed", 0)),
+            "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
+            "dt_s": info.get("dt", 0.0) * ts_, "step_s": step_s}
