@@ -52,6 +52,7 @@ demo: setup
 
 lint: setup
 	$(VENV)/bin/ruff check src tests bench
+	$(VENV)/bin/mypy
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH cython-lint --max-line-length 100 csrc
 
 test-serial: setup

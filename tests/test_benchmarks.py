@@ -44,7 +44,7 @@ def test_assembly_shape(mesh_dir):
 
 def test_solvers_shape(mesh_dir):
     out = benchmarks.run("solvers", PETSc.COMM_WORLD, quick=True, mesh_dir=mesh_dir,
-                         direct=["mumps", "umfpack"], fieldsplit=["schur-upper/u-lu"])
+                         direct=["mumps", "umfpack"], fieldsplit=["schur"])
     _check_common(out, "solvers")
     for c in out["cases"]:
         if c.get("skipped"):

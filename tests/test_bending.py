@@ -15,7 +15,6 @@ Serial (COMM_SELF).  Measured on the 2-core dev VM:
 
 import numpy as np
 import pytest
-
 from petsc4py import PETSc
 
 from pcaps.problem import CapsuleProblem

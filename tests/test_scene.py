@@ -145,7 +145,7 @@ def test_as_dict_is_nested_by_section():
     """as_dict has one table per section, fluid phases nested."""
     nested = scene_from_dict({}).as_dict()
     assert set(nested) == {"scene", "domain", "capsule", "fluid", "membrane", "drive",
-                           "flow", "time", "mesh", "mesh_motion", "output"}
+                           "flow", "time", "mesh", "mesh_motion", "output", "solver"}
     assert nested["fluid"]["inner"]["viscosity_Pa_s"] == 6e-3
     assert nested["drive"]["frequency_Hz"] == pytest.approx(7.475e6)
 

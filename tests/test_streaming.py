@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from pcaps.physics.streaming import acoustic_stress
+from pcaps.physics.stress import acoustic_stress
 from pcaps.verify import streaming as vs
 
 SELF = PETSc.COMM_SELF

@@ -44,6 +44,7 @@ def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
     mesh, stats = build.scene_mesh(scene, comm, path=outdir / "mesh.msh")
     order = scene["mesh.order"]
     curve = build.scene_curve(scene, a0)
+    assert curve is not None                      # the demo needs a capsule (checked above)
     mu_out = scene["fluid.outer.viscosity_Pa_s"]
     mu_in = scene["fluid.inner.viscosity_Pa_s"]
     ratio = mu_in / mu_out

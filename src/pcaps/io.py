@@ -753,7 +753,7 @@ def _vtu_array(parent: ET.Element, data: NDArray[Any], vtk_type: str, **attrs: s
     """Append a base64 ``binary`` DataArray (UInt64 byte-count header)."""
     raw = np.ascontiguousarray(data).tobytes()
     payload = np.array([len(raw)], dtype="<u8").tobytes() + raw
-    el = ET.SubElement(parent, "DataArray", type=vtk_type, format="binary", **attrs)
+    el = ET.SubElement(parent, "DataArray", {"type": vtk_type, "format": "binary", **attrs})
     el.text = base64.b64encode(payload).decode("ascii")
 
 

@@ -295,7 +295,10 @@ def plot_streamlines(path_png: str | os.PathLike[str], comm: Any, nodes: ArrayLi
 
 
 def plot_traction_jump(path_png: str | os.PathLike[str], data: dict, title: str) -> None:
-    """Normal (mean removed) and tangential ``Delta f^a`` against alpha (figure 17; serial)."""
+    """Plot the normal (mean removed) and tangential ``Delta f^a`` against alpha (fig. 17).
+
+    Serial (rank 0 calls it).
+    """
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax = fig.add_subplot()
     alpha = np.mod(data["angle_rad"], 2 * np.pi)

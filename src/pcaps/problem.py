@@ -63,6 +63,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
+from petsc4py import PETSc
 
 from pcaps import observables
 from pcaps.fem import assemble as fa
@@ -85,6 +86,13 @@ SUPPORTED = (frozenset({"acoustics"}), frozenset({"acoustics", "streaming"}),
 class CapsuleProblem:
     """The active fields of a scene: one state, one residual (collective).
 
+    The parts exist for the physics that need them (accessing another one raises
+    AttributeError): ``acoustics`` (:class:`~pcaps.physics.acoustics.AcousticProblem`)
+    with "acoustics"; ``stokes`` (:class:`~pcaps.physics.stokes.StokesProblem`) with
+    "streaming" or "membrane"; ``state``, ``membrane`` (the membrane's nodes and
+    mechanics) with "membrane"; ``motion`` (:class:`MeshMotion`) with "mesh_motion";
+    ``transport`` with ALE membrane nodes.
+
     Parameters
     ----------
     scene : pcaps.scene.Scene
@@ -102,6 +110,13 @@ class CapsuleProblem:
     min_scaled_jacobian, remesh_below : float
         Quality threshold of the mesh motion, and the quality below which to remesh.
     """
+
+    acoustics: AcousticProblem
+    stokes: StokesProblem
+    motion: MeshMotion
+    state: MembraneState
+    membrane: mb.MembraneModel
+    transport: CurveTransport
 
     def __init__(self, scene, comm=None, *, prefix: str = "capsule_", mesh=None,
                  positions: np.ndarray | None = None, min_scaled_jacobian: float = 0.1,
@@ -129,15 +144,11 @@ class CapsuleProblem:
         self.allow_remesh = bool(scene["mesh_motion.remesh"])
         self.ale = scene["mesh_motion.interface_nodes"] == "ale"
         self.time_dependent = "membrane" in physics
-        self.acoustics: AcousticProblem | None = None
-        self.stokes: StokesProblem | None = None
-        self.motion: MeshMotion | None = None
-        self.state: MembraneState | None = None
-        self.transport: CurveTransport | None = None
-        self.membrane = (mb.MembraneModel(scene["membrane.law"], 1.0,
-                                          scene["membrane.bending_modulus_J"]
-                                          / self.scales.bending_J)
-                         if self.time_dependent else None)
+        self.last_flow: PETSc.Vec | None = None
+        if self.time_dependent:
+            self.membrane = mb.MembraneModel(scene["membrane.law"], 1.0,
+                                             scene["membrane.bending_modulus_J"]
+                                             / self.scales.bending_J)
         self.shear_rate = float(scene["flow.shear_rate_1_s"])
         self.mesh_stats = None
         if mesh is None:
@@ -149,7 +160,7 @@ class CapsuleProblem:
     # -- mesh and its operators ---------------------------------------------------------
     @staticmethod
     def _mesh_around(scene, elements: np.ndarray, comm):
-        """A mesh of the scene's spec around membrane elements (mesh units; collective)."""
+        """Return a mesh of the scene's spec around membrane elements (mesh units; collective)."""
         return build.remesh(MeshSpec.from_scene(scene), elements, elements[:, 0].mean(axis=0),
                             comm, order=3, scale=build.scene_length_scale(scene))
 
@@ -171,7 +182,7 @@ class CapsuleProblem:
                                         stress_scale_Pa=self.scales.stress_Pa, membrane=True,
                                         solver=scene["solver.stokes"], prefix=pre + "stokes_",
                                         center_m=scene["capsule.center_m"])
-            if self.state is None:
+            if not hasattr(self, "state"):
                 self.state = MembraneState(mesh, positions)
             else:
                 self.state.attach(mesh, positions)
@@ -185,15 +196,15 @@ class CapsuleProblem:
 
     def _detach(self) -> None:
         """Free the mesh and everything built on it (collective)."""
-        if getattr(self, "last_flow", None) is not None:
+        if self.last_flow is not None:
             self.last_flow.destroy()
             self.last_flow = None
-        for part in (self.stokes, self.acoustics, self.motion):
+        for name in ("stokes", "acoustics", "motion"):
+            part = self.__dict__.pop(name, None)
             if part is not None:
                 part.destroy()
-        if self.membrane is not None:
+        if self.time_dependent:
             self.membrane.detach()
-        self.stokes = self.acoustics = self.motion = None
         self.mesh.destroy()
 
     def destroy(self) -> None:
@@ -248,7 +259,7 @@ class CapsuleProblem:
         return 2 * self.state.nn
 
     def positions(self) -> np.ndarray:
-        """Current membrane node positions (nn, 2), mesh units (collective)."""
+        """Return the current membrane node positions (nn, 2), mesh units (collective)."""
         return self.state.positions()
 
     @property
@@ -257,7 +268,7 @@ class CapsuleProblem:
         return self.membrane.bending is None
 
     def wall_velocity(self, x_m: np.ndarray) -> np.ndarray:
-        """The imposed simple shear ``(k (y - y_c), 0)`` (m/s) at points (m)."""
+        """Return the imposed simple shear ``(k (y - y_c), 0)`` (m/s) at points (m)."""
         yc = self.scene["capsule.center_m"][1]
         return np.stack([self.shear_rate * (x_m[..., 1] - yc), 0.0 * x_m[..., 0]], axis=-1)
 
@@ -318,7 +329,7 @@ class CapsuleProblem:
         x = self.stokes.solve_rhs(rhs, system="step")
         forcing.destroy()
         rhs.destroy()
-        if getattr(self, "last_flow", None) is not None:
+        if self.last_flow is not None:
             self.last_flow.destroy()
         self.last_flow = x
         return self._shift * d - self._trace(x)
@@ -382,7 +393,7 @@ class CapsuleProblem:
         return 1
 
     def solve_flow(self) -> np.ndarray:
-        """The Stokes flow with the membrane load on the current geometry (local).
+        """Return the Stokes flow with the membrane load on the current geometry (local).
 
         Collective; a quasi-static solve of the membrane problem (e.g. a capsule at rest):
         :meth:`residual` at the current positions with an infinitely small step.
@@ -413,8 +424,8 @@ class CapsuleProblem:
 
     # -- checkpoints ------------------------------------------------------------------
     def checkpoint(self) -> dict:
-        """The time-dependent state (collective): membrane, time, counters."""
-        out = self.state.state()
+        """Return the time-dependent state (collective): membrane, time, counters."""
+        out: dict = dict(self.state.state())
         out.update(elements=self.state.elements(out["positions"]),
                    a_ref=self.membrane.a_ref, time=self.time, steps=self.steps,
                    remeshes=self.remeshes)

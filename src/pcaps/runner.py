@@ -135,7 +135,7 @@ def _quasi_static(scene, outdir: Path, pcomm) -> dict:
     with CapsuleProblem(scene, pcomm, mesh=mesh) as pb:
         ac = pb.acoustics
         t0 = time.perf_counter()
-        if pb.stokes is None:
+        if "streaming" not in pb.physics:
             pb.solve_acoustics()
             res = None
         else:
@@ -285,7 +285,7 @@ def _streaming_plots(scene, outdir: Path, comm, k: int, nodes, fields, centre,
 
 # -- time-dependent scenes -------------------------------------------------------------
 def _resumable(scene, saved_scene: dict) -> list[str]:
-    """The keys in which ``scene`` differs from a checkpoint's, except :data:`RESUMABLE`."""
+    """Return the keys in which ``scene`` differs from a checkpoint's, except :data:`RESUMABLE`."""
     now = {k: scene[k] for k in scene}
     return [f"{k}: checkpoint {saved_scene.get(k)!r}, scene {v!r}" for k, v in now.items()
             if k not in RESUMABLE and saved_scene.get(k) != v]
@@ -398,7 +398,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
 
 
 def _run_group(scene, pb: CapsuleProblem, stepper: Stepper, rows: list, steps) -> dict:
-    """The ``shear`` group: the membrane problem's parameters and its time stepping."""
+    """Return the ``shear`` group: the membrane problem's parameters and its time stepping."""
     k = pb.shear_rate
     sc = pb.scales
     return {"capillary_number": sc.viscosity_Pa_s * k * sc.length_m / sc.modulus_N_m,
@@ -421,7 +421,7 @@ def _run_group(scene, pb: CapsuleProblem, stepper: Stepper, rows: list, steps) -
 
 
 def _rows_from(values: np.ndarray, columns: list[str], ints: list[str]) -> list[dict]:
-    """The time-series rows of a checkpoint (floats exact; integer columns as int)."""
+    """Return the time-series rows of a checkpoint (floats exact; integer columns as int)."""
     return [{c: (int(v) if c in ints else float(v)) for c, v in zip(columns, row, strict=True)}
             for row in np.asarray(values, float)]
 

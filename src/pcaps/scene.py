@@ -28,15 +28,11 @@ import difflib
 import math
 import os
 import re
+import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10: the same parser, as a package
-    import tomli as tomllib
 
 __all__ = [
     "KEYS",
@@ -831,7 +827,8 @@ class Scene(Mapping[str, Any]):
         SceneError
             If an override is malformed or the result is invalid.
         """
-        given, origin, errors = dict(self._given), dict(self._origin), []
+        given, origin = dict(self._given), dict(self._origin)
+        errors: list[str] = []
         _apply_overrides(overrides, given, origin, errors)
         where = str(self.source) if self.source is not None else f"scene {self._stem!r}"
         return _resolve(given, origin, errors, where=where, stem=self._stem,

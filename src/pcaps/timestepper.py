@@ -362,7 +362,7 @@ class Stepper:
 
     # -- checkpoints --------------------------------------------------------------------------
     def checkpoint(self) -> dict:
-        """The stepper's state: history, next step, counters (not collective)."""
+        """Return the stepper's state: history, next step, counters (not collective)."""
         return {"stepper_times": np.array([h[0] for h in self.history]),
                 "stepper_positions": np.array([h[1] for h in self.history]),
                 "stepper_next_dt": self.next_dt if self.next_dt is not None else -1.0,

@@ -35,16 +35,11 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
     dict
         ``{"study": name, "machine": {...}, "cases": [...]}``.
     """
-    if name == "assembly":
-        from pcaps.benchmarks import assembly as mod
-    elif name == "solvers":
-        from pcaps.benchmarks import solvers as mod
-    elif name == "acoustics":
-        from pcaps.benchmarks import acoustics as mod
-    elif name == "shear":
-        from pcaps.benchmarks import shear as mod
-    else:
+    import importlib
+
+    if name not in STUDIES:
         raise ValueError(f"unknown benchmark {name!r}; choose from {', '.join(STUDIES)}")
+    mod = importlib.import_module(f"pcaps.benchmarks.{name}")
     if quick:
         options.setdefault("sizes", mod.QUICK_SIZES)
         if name == "assembly":

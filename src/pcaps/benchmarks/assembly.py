@@ -102,6 +102,7 @@ class OperatorAssembly:
 
     def insert(self, vals: list) -> PETSc.Mat:
         """``MatSetValuesCOO`` + assembly of precomputed element matrices (collective)."""
+        assert self.coo is not None, "prealloc() first"
         return self.coo.assemble(vals)
 
     def assemble(self) -> PETSc.Mat:
@@ -131,6 +132,7 @@ def bench_operator(mesh: Mesh, specs, forms, repeat: int = 5) -> dict:
     frac = (time.process_time() - c0) / max(time.perf_counter() - w0, 1e-12)
     cpu_fraction = comm.allreduce(frac, op=MPI.MIN)
     ncells = mesh.global_num_cells()
+    assert op.coo is not None
     nnz = int(comm.allreduce(op.coo.mat.getInfo(PETSc.Mat.InfoType.LOCAL)["nz_used"]))
     dofs = op.layout.global_size
     geom_nodes = (mesh.order + 1) * (mesh.order + 2) // 2
@@ -222,7 +224,8 @@ def profile(name: str, h: float, mesh_dir: str | Path, geometry: int = 3, calls:
     prof.disable()
     stats = pstats.Stats(prof)
     rows = []
-    for (fname, line, func), (_cc, nc, tt, ct, _callers) in stats.stats.items():
+    table = stats.stats  # type: ignore[attr-defined]  # pstats keeps its table here
+    for (fname, line, func), (_cc, nc, tt, ct, _callers) in table.items():
         rows.append({"function": f"{Path(fname).name}:{line}({func})", "ncalls": nc // calls,
                      "tottime_s": tt / calls, "cumtime_s": ct / calls})
     rows.sort(key=lambda r: -r["tottime_s"])

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 #: Coefficient inside the disk and outside (piecewise-constant, per cell region).
 COEF_IN = 10.0
 COEF_OUT = 1.0

@@ -67,12 +67,12 @@ MUMPS_INFOG = {16: "est_max_MB", 17: "est_sum_MB", 21: "eff_max_MB", 22: "eff_su
 
 
 def body_force(x: np.ndarray) -> np.ndarray:
-    """The smooth body force ``(sin 2 pi y, cos 2 pi x)`` of the benchmark."""
+    """Return the smooth body force ``(sin 2 pi y, cos 2 pi x)`` of the benchmark."""
     return np.stack([np.sin(2 * np.pi * x[..., 1]), np.cos(2 * np.pi * x[..., 0])], -1)
 
 
 def stokes_system(mesh: Mesh, ku: int, preset: str, prefix: str) -> StokesProblem:
-    """The benchmark's production Stokes problem (collective)."""
+    """Return the benchmark's production Stokes problem (collective)."""
     return StokesProblem(mesh, 1.0, COEF_OUT, COEF_IN, interface="free", degree=ku,
                          discontinuous_pressure=False, solver=preset, prefix=prefix)
 

@@ -60,7 +60,7 @@ class CellIntegrator:
         geom = LagrangeTriangle(self.mesh.order)
         self.phig = geom.tabulate(self.points)
         self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
-        self._tab = {}
+        self._tab: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def tabulation(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Values (nq, nn) and reference gradients (nq, nn, 2) of the degree-k basis."""

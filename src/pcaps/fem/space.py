@@ -72,6 +72,13 @@ class Field:
         Local indices of the DOFs this rank owns.
     """
 
+    cell_local: np.ndarray
+    cell_global: np.ndarray
+    edge_local: np.ndarray
+    edge_global: np.ndarray
+    owned_local: np.ndarray
+    all_local: np.ndarray
+
     def __init__(self, layout: Layout, index: int, spec: FieldSpec):
         self.layout = layout
         self.index = index

@@ -35,7 +35,7 @@ from pcaps.mesh.plex import Mesh
 
 
 def petsc_comm(comm) -> PETSc.Comm:
-    """The PETSc communicator of ``comm`` (PETSc or mpi4py; None: ``COMM_WORLD``)."""
+    """Return the PETSc communicator of ``comm`` (PETSc or mpi4py; None: ``COMM_WORLD``)."""
     if comm is None:
         return PETSc.COMM_WORLD
     if isinstance(comm, PETSc.Comm):
@@ -44,7 +44,7 @@ def petsc_comm(comm) -> PETSc.Comm:
 
 
 def scene_curve(scene, scale: float = 1.0) -> EllipseCurve | None:
-    """The scene's rest-shape interface as an :class:`EllipseCurve` in units of ``scale``."""
+    """Return the scene's rest-shape interface as an :class:`EllipseCurve` in units of ``scale``."""
     if scene["capsule.kind"] == "none":
         return None
     cx, cy = scene["capsule.center_m"]
@@ -54,7 +54,7 @@ def scene_curve(scene, scale: float = 1.0) -> EllipseCurve | None:
 
 
 def scene_length_scale(scene) -> float:
-    """The mesh unit of a scene's problems: ``a0``, or 1 um without a capsule (m)."""
+    """Return the mesh unit of a scene's problems: ``a0``, or 1 um without a capsule (m)."""
     return float(scene["capsule.radius_m"]) if scene["capsule.kind"] != "none" else 1e-6
 
 
@@ -101,7 +101,7 @@ def build_mesh(spec: MeshSpec, comm=None, *, order: int = 3,
 
 
 def scene_mesh(scene, comm=None, path: str | Path | None = None) -> tuple[Mesh, MeshStats]:
-    """The mesh of a scene in units of ``a0`` (collective; see :func:`build_mesh`)."""
+    """Return the mesh of a scene in units of ``a0`` (collective; see :func:`build_mesh`)."""
     return build_mesh(MeshSpec.from_scene(scene), comm, order=int(scene["mesh.order"]),
                       curve=scene_curve(scene), scale=scene_length_scale(scene), path=path)
 
@@ -116,8 +116,9 @@ def membrane_spec(spec: MeshSpec, elements: np.ndarray, center, scale: float = 1
     new spec and the :class:`NodalCurve` of the elements (units of ``spec``).
     """
     elements = np.asarray(elements, float) * scale
-    poly = PolygonSpec(center=tuple(np.asarray(center, float) * scale),
-                       points=elements[:, 0])
+    c = np.asarray(center, float) * scale
+    poly = PolygonSpec(center=(float(c[0]), float(c[1])),
+                       points=tuple((float(x), float(y)) for x, y in elements[:, 0]))
     return replace(spec, interface=poly), NodalCurve(elements)
 
 
@@ -148,7 +149,7 @@ class MeshFiles:
 
     def mesh(self, spec: MeshSpec, comm=None, *, order: int = 3,
              curve: EllipseCurve | None = None, scale: float = 1.0) -> Mesh:
-        """The mesh of ``spec``; gmsh runs only for a spec not seen before (collective)."""
+        """Return the mesh of ``spec``; gmsh runs only for a spec not seen before (collective)."""
         pcomm = petsc_comm(comm)
         mcomm = pcomm.tompi4py()
         key = (spec, mcomm.size)

@@ -19,7 +19,7 @@ from petsc4py import PETSc
 from pcaps._kernels import plex as _plex
 from pcaps.fem.element import LagrangeLine, LagrangeTriangle
 from pcaps.mesh import labels
-from pcaps.mesh.curve import EllipseCurve
+from pcaps.mesh.curve import EllipseCurve, NodalCurve
 
 if _plex.petsc_int_size() != 4:  # pragma: no cover - depends on the PETSc build
     raise ImportError("pcaps kernels need a PETSc with 32-bit PetscInt")
@@ -61,7 +61,8 @@ class Mesh:
         Exact interface curve, in the mesh's (scaled) units.
     """
 
-    def __init__(self, dm: PETSc.DMPlex, order: int = 3, curve: EllipseCurve | None = None):
+    def __init__(self, dm: PETSc.DMPlex, order: int = 3,
+                 curve: EllipseCurve | NodalCurve | None = None):
         self.dm = dm
         self.comm = dm.getComm()
         self.order = order
@@ -87,12 +88,13 @@ class Mesh:
         self.geometry_layout = Layout(self, [FieldSpec("x", order, 2)])
         self.geometry = self.geometry_layout.fields["x"]
         self.coordinates_local = np.zeros(self.geometry_layout.local_size)
+        self._affine: np.ndarray | None = None
         self.set_geometry(self._build_geometry())
 
     # -- construction ---------------------------------------------------------------
     @classmethod
     def from_file(cls, path: str | Path, comm=None, order: int = 3,
-                  curve: EllipseCurve | None = None, scale: float = 1.0,
+                  curve: EllipseCurve | NodalCurve | None = None, scale: float = 1.0,
                   partitioner: str = "ptscotch") -> Mesh:
         """Read a gmsh file on rank 0, distribute it and build the geometry.
 
@@ -215,6 +217,7 @@ class Mesh:
                 size = np.abs(x[:, 1:3] - x[:, :1]).max(axis=(1, 2))
                 dev = np.abs(x - lin).max(axis=(1, 2))
                 self._affine = (dev <= 1e-12 * size).astype(np.uint8)
+        assert self._affine is not None
         return self._affine
 
     def destroy(self) -> None:

@@ -200,7 +200,7 @@ class AcousticProblem:
         self.operator = self._coo.mat          # unconstrained (for the boundary lift)
         self.matrix: PETSc.Mat | None = None   # constrained (factorized)
         self.ksp: PETSc.KSP | None = None
-        self._factorized_state = None
+        self._factorized_state: int | None = None
         self._matrix_state = 0
         self._setup_constraints()
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}

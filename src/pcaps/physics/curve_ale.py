@@ -290,7 +290,7 @@ def equidistribute(arclength: np.ndarray, length: float, traversal: np.ndarray,
 def equal_arclength_remap(state, transport: CurveTransport, fields: dict[str, np.ndarray],
                           displacement: np.ndarray, lifted: str = "labels"
                           ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """The remap of a Lagrange-remap ALE step: the nodes back to equal arc length.
+    """Return the remap of a Lagrange-remap ALE step: the nodes back to equal arc length.
 
     After a Lagrangian step the nodes of ``state`` (a
     :class:`~pcaps.physics.membrane_state.MembraneState`, at their new positions) are slid

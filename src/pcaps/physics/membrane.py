@@ -29,7 +29,7 @@ from pcaps.fem import assemble as fa
 from pcaps.fem.element import LagrangeLine
 
 
-def tension(law: str, stretch: np.ndarray, shear_modulus: float) -> np.ndarray:
+def tension(law: str, stretch: np.ndarray | float, shear_modulus: float) -> np.ndarray:
     """In-plane tension for a stretch ratio ``J_c``: (2.14) or Hooke's law.
 
     Parameters
@@ -49,7 +49,7 @@ def tension(law: str, stretch: np.ndarray, shear_modulus: float) -> np.ndarray:
     raise ValueError(f"membrane.law must be 'neo-hookean' or 'hooke', got {law!r}")
 
 
-def strain_energy(law: str, stretch: np.ndarray, shear_modulus: float) -> np.ndarray:
+def strain_energy(law: str, stretch: np.ndarray | float, shear_modulus: float) -> np.ndarray:
     """Strain energy per unit reference length ``W(J_c)`` of a tension law.
 
     ``tau = dW/dJ`` and ``W(1) = 0``: Hooke ``W = Es (J - 1)^2 / 2``; neo-Hookean (2.14)
@@ -442,9 +442,14 @@ class MembraneModel:
         if self.bending is not None:
             state.nodal["h0"] = state.node_average(self.bending.curvature_nodes())
 
+    def _curve(self) -> fa.CurveIntegrator:
+        if self.integrator is None:
+            raise RuntimeError("MembraneModel: attach() it to a mesh first")
+        return self.integrator
+
     def stretch(self, state) -> np.ndarray:
         """``J_c`` at the curve quadrature points of the current geometry (ne_own, nq)."""
-        cu = self.integrator
+        cu = self._curve()
         dx = np.einsum("qn,end->eqd", cu.dphig, cu.coords)
         dtheta = np.einsum("qn,en->eq", cu.dphig,
                            state.element_labels(state.nodal["labels"], state.own_nodes))
@@ -452,7 +457,7 @@ class MembraneModel:
 
     def tension_tangent(self, state) -> np.ndarray:
         """Tangent tensor of the tension at the curve points (no load computed)."""
-        _, _, tangent = self.integrator.geometry()
+        _, _, tangent = self._curve().geometry()
         return tension_tangent_tensor(self.law, self.stretch(state), self.es, tangent)
 
     def load(self, state, field: str = "v") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -462,7 +467,7 @@ class MembraneModel:
         tensor of the tension at the curve points (:func:`tension_tangent_tensor`) and
         ``J_c`` there.
         """
-        cu = self.integrator
+        cu = self._curve()
         jc = self.stretch(state)
         _, _, tangent = cu.geometry()
         tau = tension(self.law, jc, self.es)
@@ -478,7 +483,7 @@ class MembraneModel:
         The tension part is exact; with ``bending`` the element-wise bending stiffness of
         :meth:`BendingLoad.tangent` is added (a preconditioner, not the exact tangent).
         """
-        kmat = curve_tensor_stiffness(self.integrator, field, mtens)
+        kmat = curve_tensor_stiffness(self._curve(), field, mtens)
         m = int(np.sqrt(kmat.shape[1]))
         kmat = kmat.reshape(-1, m, m)
         if bending and self.bending is not None:

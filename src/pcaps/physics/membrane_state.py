@@ -157,7 +157,7 @@ class MembraneState:
 
     # -- geometry -------------------------------------------------------------------
     def positions(self) -> np.ndarray:
-        """Current positions of the nodes (nn, 2), from the mesh (collective)."""
+        """Return the current positions of the nodes (nn, 2), from the mesh (collective)."""
         g = self.mesh.geometry
         return self.nodes_of(self.gather_elements(g.edge_values(self.mesh.coordinates_local)))
 
@@ -176,7 +176,7 @@ class MembraneState:
         return values[self.edge_nodes[self.order]]
 
     def frame(self, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Unit tangents and outward normals at the nodes, (nn, 2) each.
+        """Return the unit tangents and outward normals at the nodes, (nn, 2) each.
 
         At the vertices the tangents of the two elements are averaged.
         """

@@ -121,6 +121,10 @@ class StokesSolution:
 class StokesProblem:
     """Stokes (3.4)-(3.6) on a mesh (collective on the mesh's communicator).
 
+    Attributes ``operator`` (the unconstrained flow operator), ``matrix`` (constrained)
+    and ``schur_pre`` (the Schur preconditioner's matrix) hold the current geometry's
+    assembly (:meth:`update_geometry`).
+
     Parameters
     ----------
     mesh : pcaps.mesh.plex.Mesh
@@ -156,6 +160,10 @@ class StokesProblem:
         LU preset: iterative refinement of the solution (rank-independent to round-off,
         :func:`pcaps.solvers.direct_solver`).
     """
+
+    operator: PETSc.Mat
+    matrix: PETSc.Mat
+    schur_pre: PETSc.Mat
 
     def __init__(self, mesh, length_scale_m: float, viscosity_outer: float,
                  viscosity_inner: float | None = None, *, interface: str = "fixed",
@@ -198,6 +206,7 @@ class StokesProblem:
         if self.rigid:
             active &= ~self.inner_cells
         self.active = active
+        self.include_wall_strip = bool(include_wall_strip)
         mcomm = self.comm.tompi4py()
         self.has_capsule = bool(mcomm.allreduce(int(self.inner_cells.sum())) > 0)
         self.center = self._center(center_m)
@@ -207,10 +216,8 @@ class StokesProblem:
         self._constraints()
         self._pattern()
         self._element: list[np.ndarray] = []
-        self.operator: PETSc.Mat | None = None       # unconstrained flow operator
-        self.matrix: PETSc.Mat | None = None         # constrained flow matrix
         self.ksp: PETSc.KSP | None = None
-        self._systems: dict[str, tuple[PETSc.Mat, PETSc.KSP | None]] = {}
+        self._systems: dict[str, tuple[PETSc.Mat, PETSc.KSP]] = {}
         self._inner = {"solves": 0, "iterations": 0}
         self._aux: list = []
         self.update_geometry()
@@ -266,7 +273,9 @@ class StokesProblem:
         used = self._used_dofs()
         self._idle_local = np.flatnonzero(owned & ~used)
         # no-slip (or given velocity) on the boundary of B' (3.10), the fixed interface
-        tags = list(labels.WALLS) + [labels.BPRIME_BOUNDARY]
+        tags = list(labels.WALLS)
+        if not self.include_wall_strip:
+            tags.append(labels.BPRIME_BOUNDARY)
         vdofs = [lay.boundary_dofs("v", tags)]
         if self.interface == "fixed" and self.has_capsule:
             vdofs.append(lay.boundary_dofs("v", [labels.INTERFACE]))
@@ -296,7 +305,7 @@ class StokesProblem:
         self._rows = lay.local_to_global[self._bc_local[owned[self._bc_local]]].astype(np.int32)
 
     def _pattern(self) -> None:
-        """The COO patterns of the operator and of the Schur preconditioner."""
+        """Return the COO patterns of the operator and of the Schur preconditioner."""
         lay = self.layout
         v, p = lay.fields["v"], lay.fields["p"]
         act = self.active
@@ -333,8 +342,10 @@ class StokesProblem:
         inv_mu = np.divide(1.0, mu, out=np.zeros_like(mu), where=mu > 0)
         schur = self._schur_coo.assemble([ci.matrix(fa.MASS, "p", "p", -inv_mu)[act],
                                           self._diag_v])
-        self.schur_pre = schur.copy() if getattr(self, "schur_pre", None) is None else \
+        if hasattr(self, "schur_pre"):
             schur.copy(self.schur_pre, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        else:
+            self.schur_pre = schur.copy()
         self.schur_pre.zeroRowsColumns(self._rows, 1.0)
         if self.ksp is not None and self.solver != "lu":
             # the Schur sub-matrix and the AMG hierarchy belong to the old geometry
@@ -354,7 +365,7 @@ class StokesProblem:
     def _assemble_flow(self) -> None:
         t0 = time.perf_counter()
         mat = self._fill(None)
-        if self.operator is None:
+        if not hasattr(self, "operator"):
             self.operator = mat.duplicate(copy=True)
             self.matrix = mat.duplicate(copy=True)
         else:
@@ -423,7 +434,7 @@ class StokesProblem:
         return out
 
     def flow_solver(self) -> PETSc.KSP:
-        """The KSP of the flow system, built (and for Krylov presets set up) on first use."""
+        """Return the KSP of the flow system, built (and for Krylov presets set up) on first use."""
         if self.ksp is not None:
             return self.ksp
         if self.solver == "lu":
@@ -464,7 +475,7 @@ class StokesProblem:
     # -- right-hand side ------------------------------------------------------------
     def forcing(self, stress_Pa=None, body_force=None, interface_traction=None,
                 curve_load: np.ndarray | None = None) -> PETSc.Vec:
-        """The right-hand side of the momentum equation before constraints (collective).
+        """Return the right-hand side of the momentum equation before constraints (collective).
 
         ``stress_Pa`` (nc, nq, 2, 2) the acoustic stress at this problem's quadrature
         points; ``body_force(x_m)`` (N/m^3); ``interface_traction(x_m, n)`` (Pa);
@@ -517,7 +528,7 @@ class StokesProblem:
 
     def constrain(self, forcing: PETSc.Vec, values_local: np.ndarray | None = None
                   ) -> PETSc.Vec:
-        """``forcing - A x_bc`` with the constrained rows set to ``x_bc`` (collective).
+        """Return ``forcing - A x_bc`` with the constrained rows set to ``x_bc`` (collective).
 
         ``values_local`` from :meth:`boundary_values` (None: homogeneous constraints,
         which only zero the constrained rows).  Returns a new vector.
@@ -727,10 +738,10 @@ class StokesProblem:
         for mat, ksp in self._systems.values():
             solvers.destroy(ksp, mat)
         self._systems = {}
-        solvers.destroy(self.ksp, self.matrix, self.operator, getattr(self, "schur_pre", None),
-                        *self._aux)
+        solvers.destroy(self.ksp, *(self.__dict__.pop(n, None)
+                                    for n in ("matrix", "operator", "schur_pre")), *self._aux)
         self._aux = []
-        self.ksp = self.matrix = self.operator = self.schur_pre = None
+        self.ksp = None
         self._coo.destroy()
         self._schur_coo.destroy()
         self.layout.destroy()

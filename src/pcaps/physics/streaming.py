@@ -30,7 +30,7 @@ from pcaps.physics.stress import acoustic_stress_of
 
 def fixed_capsule_stokes(acoustics, center_m, solver: str = "schur",
                          prefix: str = "streaming_") -> StokesProblem:
-    """The fixed-interface :class:`StokesProblem` on the mesh of ``acoustics`` (collective).
+    """Return the fixed-interface :class:`StokesProblem` on the mesh of ``acoustics`` (collective).
 
     ``acoustics`` (an :class:`~pcaps.physics.acoustics.AcousticProblem`) gives the mesh,
     its length unit, the fluids and whether the capsule is rigid; ``center_m`` is the

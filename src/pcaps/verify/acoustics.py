@@ -32,6 +32,7 @@ acoustic block alone, in units of 1 um.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from petsc4py import PETSc
@@ -70,7 +71,7 @@ def spec_mesh(spec: MeshSpec, comm, curve: EllipseCurve | None = None, order: in
 
 
 def scene_mesh(sc, comm) -> Mesh:
-    """The mesh of a scene as the runner builds it (collective; gmsh once per spec)."""
+    """Return the mesh of a scene as the runner builds it (collective; gmsh once per spec)."""
     return _FILES.mesh(MeshSpec.from_scene(sc), comm, order=int(sc["mesh.order"]),
                        curve=build.scene_curve(sc), scale=build.scene_length_scale(sc))
 
@@ -128,7 +129,7 @@ def one_d_cases(comm=None, sizes=(4, 8, 16, 32)) -> list[dict]:
 # --------------------------------------------------------------------------- cavity
 def cavity_problem(comm, capsule: str = "none", wall_cells: int = 4, bulk_size_m=4e-6,
                    overrides=()) -> AcousticProblem:
-    """The acoustics of the default cavity scene (Table 1, L = 100 um, f = c/(2L)).
+    """Return the acoustics of the default cavity scene (Table 1, L = 100 um, f = c/(2L)).
 
     Collective: the first-order problem of the :class:`~pcaps.problem.CapsuleProblem`
     that ``pcaps run`` builds for the scene; ``wall_cells`` cells across the wall layer
@@ -152,7 +153,7 @@ def resonance_cases(comm=None, wall_cells=(2, 4, 8), bulk_size_m=4e-6,
     comm = _comm(comm)
     cases, finest = [], {}
     for capsule in capsules:
-        amps = {0.0: [], np.pi / 2: []}
+        amps: dict[float, list[float]] = {0.0: [], np.pi / 2: []}
         dofs, first_cell = [], []
         for n in wall_cells:
             pb = cavity_problem(comm, capsule, n, bulk_size_m)
@@ -230,7 +231,7 @@ def sweep_cases(pb: AcousticProblem, offsets=(-3, -2, -1.5, -1, -0.5, 0, 0.5, 1,
     peak = 1.0 / np.sqrt(c0 - c1**2 / (4 * c2))
     shift = (f_res - f0) / f0
     peak_est = 4 * q_est / np.pi * fl.density * fl.sound_speed * w0 * pb.amplitude
-    common = {"frequencies_Hz": freqs, "p1_wall_mid_left_Pa": amps, "f0_Hz": f0,
+    common: dict[str, Any] = {"frequencies_Hz": freqs, "p1_wall_mid_left_Pa": amps, "f0_Hz": f0,
               "f_resonance_Hz": float(f_res), "Q_fit": float(q_fit), "Q_estimate": q_est,
               "half_width_Hz": float(g), "sweep_time_s": elapsed}
     return [

@@ -14,7 +14,6 @@ jumps by ``JUMP`` across it, on curved (isoparametric) meshes, fitted over >= 3 
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +45,7 @@ def _comm(comm):
 
 
 def disk_spec(h: float, curve: EllipseCurve | None = None) -> MeshSpec:
-    """The unit square with an elliptic (default circular) interface, cell size ``h``."""
+    """Return the unit square with an elliptic (default circular) interface, cell size ``h``."""
     curve = curve or EllipseCurve(CENTER, RADIUS, RADIUS)
     return MeshSpec(Lx=1.0, Ly=1.0,
                     interface=EllipseSpec(center=curve.center, a1=curve.a1, a2=curve.a2,
@@ -57,7 +56,7 @@ def disk_spec(h: float, curve: EllipseCurve | None = None) -> MeshSpec:
 
 
 def disk_mesh(h: float, order: int, comm=None, curve: EllipseCurve | None = None) -> Mesh:
-    """The mesh of :func:`disk_spec` (collective; gmsh runs once per spec per process)."""
+    """Return the mesh of :func:`disk_spec` (collective; gmsh runs once per spec per process)."""
     curve = curve or EllipseCurve(CENTER, RADIUS, RADIUS)
     return _FILES.mesh(disk_spec(h, curve), _comm(comm), order=order, curve=curve)
 
@@ -148,19 +147,21 @@ def solve_stokes(mesh: Mesh, ku: int, kp: int, sol: mms.Manufactured, mu_in: flo
     discontinuous across the interface); the exact velocity on the walls, the pressure
     fixed at the corner (0, 0) (the point constraint of (3.11)); a pressure jump
     ``p_jump`` (inside minus outside) enters as the interface load
-    ``-p_jump int_C n . v dl``.  LU with iterative refinement (rank-independent).
+    ``-p_jump int_C n . v dl``.  On the whole box (a wall strip is part of the
+    domain); LU with iterative refinement (rank-independent).
     """
     if kp != ku - 1:
         raise ValueError("solve_stokes: the pressure degree is ku - 1")
     st = StokesProblem(mesh, 1.0, mu_out, mu_in, interface="free", degree=ku,
-                       discontinuous_pressure=discontinuous, solver="lu", prefix=prefix,
-                       refine=True)
-    lay, ci = st.layout, st.integrator
+                       discontinuous_pressure=discontinuous, include_wall_strip=True,
+                       solver="lu", prefix=prefix, refine=True)
+    ci = st.integrator
     inside_cell = mesh.cell_region == labels.INNER
+    pressure = sol.pressure
     res = st.solve(body_force=sol.source,
                    interface_traction=(lambda x, n: -p_jump * n) if p_jump else None,
                    boundary_velocity=lambda x: sol.solution(x, mu_out),
-                   pressure_value=lambda x, inside: sol.pressure(x, inside > 0.5))
+                   pressure_value=lambda x, inside: pressure(x, inside > 0.5))
     loc = res.local
     xq, _, _ = ci.geometry()
     mu = np.where(inside_cell, mu_in, mu_out)
@@ -171,7 +172,7 @@ def solve_stokes(mesh: Mesh, ku: int, kp: int, sol: mms.Manufactured, mu_in: flo
     # (3.11) only selects the constant, and measuring without it keeps the norm
     # independent of which node is pinned and of the round-off in that nearly singular
     # mode (it differed between rank counts by 1e-10 of the pressure norm)
-    perr = (ph - sol.pressure(xq, inside_cell[:, None]))[..., 0]
+    perr = (ph - pressure(xq, inside_cell[:, None]))[..., 0]
     volume = ci.integrate(np.ones_like(perr))
     perr = perr - ci.integrate(perr) / volume
     ep = np.sqrt(ci.integrate(perr**2))

@@ -18,7 +18,7 @@ The right-hand sides are derived symbolically (sympy) and evaluated with numpy.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import sympy as sp
@@ -47,6 +47,10 @@ def _vector(exprs) -> Callable[[Array], Array]:
     return g
 
 
+def _no_pressure(x, inside):
+    raise ValueError("this manufactured solution has no pressure")
+
+
 @dataclass
 class Manufactured:
     """Callables of one manufactured solution (``x`` has shape (..., 2)).
@@ -60,7 +64,7 @@ class Manufactured:
     solution: Callable
     gradient: Callable
     source: Callable
-    pressure: Callable | None = None
+    pressure: Callable = field(default=_no_pressure)
 
 
 def level_set(center=(0.5, 0.5), a1=0.25, a2=None, theta=0.0):

@@ -223,8 +223,8 @@ def curvature_errors(curve: EllipseCurve, sizes=SIZES, comm=None) -> dict:
     comm = _comm(comm)
     exact_weak = _exact_weak(curve)
     kmax = max(curve.a1, curve.a2) / min(curve.a1, curve.a2) ** 2
-    out = {k: [] for k in ("h", "elements", "L2", "nodes", "means", "weak", "load",
-                           "recovered")}
+    out: dict[str, list[float]] = {k: [] for k in ("h", "elements", "L2", "nodes", "means",
+                                                   "weak", "load", "recovered")}
     mcomm = comm.tompi4py()
     for size in sizes:
         mesh = disk_mesh(size, order=3, comm=comm, curve=curve)
@@ -363,7 +363,7 @@ def _pressure_jump(pb, loc) -> float:
 
 
 def _at_rest(cells: int, box: float, **options):
-    """The CapsuleProblem of a membrane scene at rest (serial; units a0, mu, Es)."""
+    """Return the CapsuleProblem of a membrane scene at rest (serial; units a0, mu, Es)."""
     from pcaps.problem import CapsuleProblem
     from pcaps.verify.shear import shear_scene
 
@@ -409,7 +409,7 @@ def laplace_cases(cells=LAPLACE_CELLS) -> list[dict]:
 
 def ellipse_problem(cells: int, reference_radius: float | None = None, law="hooke",
                     box: float = 8.0, stress_free: bool = False):
-    """The capsule ellipse (a1 = 1.2, a2 = 1/1.2) at rest, Ca = 1 (serial).
+    """Return the capsule ellipse (a1 = 1.2, a2 = 1/1.2) at rest, Ca = 1 (serial).
 
     ``stress_free``: the reference circle has the ellipse's perimeter and the labels are
     arc lengths (the elliptical rest shape of the scene), so that ``J_c = 1`` up to the

@@ -520,6 +520,7 @@ def fields_at(run: ChannelRun, points_m) -> dict[str, np.ndarray]:
     """FE ``xi``, ``grad xi``, ``u_L``, ``u_SD`` at points (m), SI units (collective)."""
     pb, st = run.acoustics, run.streaming
     ev = PointLocator(run.mesh, np.asarray(points_m, float) / MICRON)
+    assert pb.solution_local is not None
     f = pb.layout.fields
     xr, gr = ev.evaluate(f["xi_re"], pb.solution_local, gradient=True)
     xi_, gi = ev.evaluate(f["xi_im"], pb.solution_local, gradient=True)
@@ -605,18 +606,18 @@ def slip_along_x(run: ChannelRun, n_x: int = 25, n_y: int = 21) -> dict:
         fe_flux.append(coef[1])
         th_slip.append(th.slip)
         th_flux.append(th.flux)
-    fe_slip, th_slip = np.array(fe_slip), np.array(th_slip)
-    fe_flux, th_flux = np.array(fe_flux), np.array(th_flux)
-    s = np.max(np.abs(th_slip))
+    fe_s, th_s = np.array(fe_slip), np.array(th_slip)
+    fe_f, th_f = np.array(fe_flux), np.array(th_flux)
+    s = np.max(np.abs(th_s))
     # the classical amplitude (3/8) |V|^2 / c0 with |V| the centre velocity amplitude
     xi_c = fields_at(run, [[0.5 * c.length_m, 0.5 * h]])["xi"][0, 0]
     v_a = c.omega * abs(xi_c)
-    return {"x_m": xs.tolist(), "slip_fe_m_s": fe_slip.tolist(),
-            "slip_theory_m_s": th_slip.tolist(), "flux_fe_m2_s": fe_flux.tolist(),
-            "flux_theory_m2_s": th_flux.tolist(),
-            "slip_error": float(np.max(np.abs(fe_slip - th_slip)) / s),
-            "flux_error": float(np.max(np.abs(fe_flux - th_flux)) / np.max(np.abs(th_flux))),
-            "slip_amplitude_fe_m_s": float(np.max(np.abs(fe_slip))),
+    return {"x_m": xs.tolist(), "slip_fe_m_s": fe_s.tolist(),
+            "slip_theory_m_s": th_s.tolist(), "flux_fe_m2_s": fe_f.tolist(),
+            "flux_theory_m2_s": th_f.tolist(),
+            "slip_error": float(np.max(np.abs(fe_s - th_s)) / s),
+            "flux_error": float(np.max(np.abs(fe_f - th_f)) / np.max(np.abs(th_f))),
+            "slip_amplitude_fe_m_s": float(np.max(np.abs(fe_s))),
             "slip_amplitude_theory_m_s": float(s),
             "slip_amplitude_classical_m_s": float(0.375 * v_a**2 / WATER.sound_speed),
             "v_a_m_s": float(v_a)}

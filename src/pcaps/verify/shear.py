@@ -58,7 +58,7 @@ A0, MU, ES = 3.1e-6, 0.89e-3, 6e-6
 
 
 def time_unit(capillary: float) -> float:
-    """The study's time unit (s): ``1 / k = mu a0 / (Ca Es)`` for ``Ca = mu k a0 / Es``."""
+    """Return the study's time unit (s): ``1 / k = mu a0 / (Ca Es)`` for ``Ca = mu k a0 / Es``."""
     return MU * A0 / (capillary * ES)
 
 
@@ -70,7 +70,7 @@ def shear_scene(capillary: float = 0.05, box: float = 8.0, *, shear: bool = True
                 t_end: float = 8.0, scheme: str = "bdf2", prestretch: float = 1.0,
                 adaptive: bool = False, tolerance: float = 1e-4, plots: bool = False,
                 name: str = "shear-verify"):
-    """The scene of a capsule in shear from the study's scaled parameters.
+    """Return the scene of a capsule in shear from the study's scaled parameters.
 
     Lengths (``box``, ``layer``, ``bulk_size``) in ``a0``; ``dt``, ``t_end`` in ``1/k``;
     ``bending`` is ``Eb / (mu k a0^3)``.  The membrane has ``interface_cells`` elements;

@@ -40,9 +40,9 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps.fem import assemble as fa
+from pcaps.materials import Fluid
 from pcaps.mesh.generate import MeshSpec
 from pcaps.physics.membrane import outward_normal
-from pcaps.materials import Fluid
 from pcaps.physics.stokes import StokesProblem
 from pcaps.physics.stress import acoustic_stress
 from pcaps.solvers import STOKES_PRESETS
