@@ -21,7 +21,9 @@ from matplotlib.figure import Figure
 from matplotlib.tri import Triangulation
 from numpy.typing import ArrayLike, NDArray
 
-from pcaps.io import _as_comm, _on_root, _validate_collective, gather_cells, subtriangulation
+from pcaps.io.fields import _validate_collective
+from pcaps.io.lattice import subtriangulation
+from pcaps.io.parallel import _as_comm, _on_root, gather_cells
 
 __all__ = ["plot_field", "plot_mesh", "plot_streamlines", "plot_traction_jump",
            "plot_time_series"]

@@ -265,6 +265,49 @@ def stokes_solver(matrix: PETSc.Mat, preset: str, prefix: str, comm,
     return ksp
 
 
+def rigid_body_modes(layout, field: str, node_coords, center, is_v: PETSc.IS
+                     ) -> PETSc.NullSpace:
+    """Rigid-body modes ``(1, 0), (0, 1), (-y, x)`` of a 2-D vector field on ``is_v``.
+
+    Collective.  ``node_coords`` (nc, nn, 2) are the field's node positions per cell,
+    ``center`` the rotation pole; the orthonormalized modes are restricted to the index
+    set ``is_v`` (to be composed on it as ``"nearnullspace"`` for smoothed-aggregation
+    AMG of the velocity block).
+    """
+    import numpy as np
+
+    fld = layout.fields[field]
+    xn = np.asarray(node_coords)
+    nn = xn.shape[1]
+    coords = np.zeros((layout.local_size, 2))
+    comp = np.zeros(layout.local_size, dtype=int)
+    dofs = fld.cell_local.reshape(-1, nn, 2)
+    for c in range(2):
+        coords[dofs[..., c].ravel()] = xn.reshape(-1, 2)
+        comp[dofs[..., c].ravel()] = c
+    x = coords - np.asarray(center)
+    modes = [(comp == 0).astype(float), (comp == 1).astype(float),
+             np.where(comp == 0, -x[:, 1], x[:, 0])]
+    vecs = []
+    for m in modes:
+        full = layout.create_vec()
+        full.zeroEntries()
+        layout.local_to_global_insert(m, full)
+        sub = full.getSubVector(is_v)
+        vec = sub.copy()
+        full.restoreSubVector(is_v, sub)
+        full.destroy()
+        vecs.append(vec)
+    # orthonormalize (MatNullSpaceCreate wants orthonormal vectors)
+    for i, v in enumerate(vecs):
+        for w in vecs[:i]:
+            v.axpy(-v.dot(w), w)
+        v.normalize()
+    out = PETSc.NullSpace().create(vectors=vecs, comm=layout.mesh.comm)
+    destroy(*vecs)
+    return out
+
+
 def destroy(*objects: Any) -> None:
     """Destroy PETSc objects (skipping None) (collective on each object's communicator)."""
     for obj in objects:

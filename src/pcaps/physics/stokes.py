@@ -33,17 +33,13 @@ Krylov presets use the null space of the pressure levels instead (a point pin is
 weak, local constraint that leaves the level ill-conditioned) and shift the levels to
 the pinned values after the solve.
 
-Fixed membrane and the traction jump it carries
------------------------------------------------
+Fixed membrane and the reaction
+-------------------------------
 With the interface velocity prescribed, the residual of the unconstrained momentum
-equation at the interface DOFs is the reaction: integrating by parts region by region,
-``R(w) = int <P2> : grad w = -int_C Delta f . w dl`` with
-``Delta f = (<P2_out> - <P2_in>) . n`` (``n`` outward; the paper's section 4.3).  Its L2
-projection onto the P3 curve space is ``Delta f^a`` (``Delta f^s = 0`` for a membrane at
-rest), and the acoustic moment about the capsule centre ``x_c`` is read exactly as
-``M^a = e_z . int_C (x - x_c) x Delta f^a dl = -R(e_z x (x - x_c))``.  A uniform inner
-pressure changes ``Delta f`` by a uniform normal load and nothing else: reported normal
-loads have their curve mean removed.
+equation at the interface DOFs is the reaction ``R(w) = -int_C Delta f . w dl`` with
+``Delta f = (<P2_out> - <P2_in>) . n``; :class:`StokesSolution` carries it, the moment
+``M^a = -R(e_z x (x - x_c))`` and the net force read exactly from it, and
+:func:`pcaps.physics.streaming.traction_jump` projects it onto the curve.
 
 Scaled units (DESIGN.md 1.5)
 ----------------------------
@@ -398,41 +394,6 @@ class StokesProblem:
         return m
 
     # -- solver -----------------------------------------------------------------------
-    def _velocity_near_nullspace(self, is_v: PETSc.IS) -> PETSc.NullSpace:
-        """Rigid-body modes ``(1, 0), (0, 1), (-y, x)`` on the velocity DOFs (collective)."""
-        lay = self.layout
-        fld = lay.fields["v"]
-        xn = self.integrator.node_coordinates("v")              # (nc, nn, 2)
-        nn = xn.shape[1]
-        coords = np.zeros((lay.local_size, 2))
-        comp = np.zeros(lay.local_size, dtype=int)
-        dofs = fld.cell_local.reshape(-1, nn, 2)
-        for c in range(2):
-            coords[dofs[..., c].ravel()] = xn.reshape(-1, 2)
-            comp[dofs[..., c].ravel()] = c
-        x = coords - self.center
-        modes = [(comp == 0).astype(float), (comp == 1).astype(float),
-                 np.where(comp == 0, -x[:, 1], x[:, 0])]
-        vecs = []
-        for m in modes:
-            full = lay.create_vec()
-            full.zeroEntries()
-            lay.local_to_global_insert(m, full)
-            sub = full.getSubVector(is_v)
-            vec = sub.copy()
-            full.restoreSubVector(is_v, sub)
-            full.destroy()
-            vecs.append(vec)
-        # orthonormalize (MatNullSpaceCreate wants orthonormal vectors)
-        for i, v in enumerate(vecs):
-            for w in vecs[:i]:
-                v.axpy(-v.dot(w), w)
-            v.normalize()
-        out = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
-        for v in vecs:
-            v.destroy()
-        return out
-
     def flow_solver(self) -> PETSc.KSP:
         """Return the KSP of the flow system, built (and for Krylov presets set up) on first use."""
         if self.ksp is not None:
@@ -454,7 +415,9 @@ class StokesProblem:
         is_v = self.layout.field_is("v")
         is_v.setBlockSize(2)
         is_p = self.layout.field_is("p")
-        near = self._velocity_near_nullspace(is_v) if self.solver == "schur-krylov" else None
+        near = (solvers.rigid_body_modes(self.layout, "v", self.integrator.node_coordinates("v"),
+                                         self.center, is_v)
+                if self.solver == "schur-krylov" else None)
         schur_sub = self.schur_pre.createSubMatrix(is_p, is_p)
         self._aux = [nullspace, is_v, is_p, near, schur_sub]
         self._inner = {"solves": 0, "iterations": 0}
@@ -683,55 +646,6 @@ class StokesProblem:
         s = self.stress_scale
         ell = self.length_scale
         return tot[0] * s * ell**2, tot[1:] * s * ell
-
-    def traction_jump(self, solution: StokesSolution) -> dict[str, np.ndarray]:
-        """``Delta f^a`` on the membrane: L2 projection of the reaction (collective).
-
-        Returns, at the curve quadrature points of the owned interface elements (local),
-        ``points_m``, ``angle_rad`` (position angle about the centre), ``normal_Pa``
-        (curve mean removed), ``normal_raw_Pa``, ``tangential_Pa``, ``weights_m`` and
-        ``vector_Pa``.
-        """
-        lay = self.layout
-        flay = Layout(self.mesh, [FieldSpec("f", self.degree, 2, support="interface")])
-        cu = fa.CurveIntegrator(flay, self.integrator.degree)
-        dmap = cu.dofmap("f")
-        coo = fa.CooMatrix(flay, [(dmap, dmap)])
-        mat = coo.assemble([cu.matrix(fa.CURVE_MASS, "f")])
-        rloc = lay.global_to_local(solution.reaction)
-        floc = np.zeros(flay.local_size)
-        floc[flay.fields["f"].edge_local] = -rloc[lay.fields["v"].edge_local]
-        rhs = flay.create_vec()
-        rhs.zeroEntries()
-        flay.local_to_global_insert(floc, rhs)
-        x = flay.create_vec()
-        ksp = solvers.direct_solver(mat, self.prefix + "traction_", self.comm)
-        solvers.solve(ksp, rhs, x, detail="traction projection")
-        val = cu.evaluate("f", flay.global_to_local(x)) * self.stress_scale
-        xq, wl, tangent = cu.geometry()
-        n = outward_normal(tangent)
-        fn = np.sum(val * n, axis=-1)
-        ft = np.sum(val * tangent, axis=-1)
-        perim = cu.integrate(np.ones_like(fn))
-        mean_n = cu.integrate(fn) / perim if perim > 0 else 0.0
-        d = xq - self.center
-        solvers.destroy(ksp, mat, rhs, x)
-        flay.destroy()
-        return {"points_m": xq * self.length_scale, "angle_rad": np.arctan2(d[..., 1], d[..., 0]),
-                "normal_Pa": fn - mean_n, "normal_raw_Pa": fn, "tangential_Pa": ft,
-                "weights_m": wl * self.length_scale, "vector_Pa": val}
-
-    def pressure_at_cells(self, local: np.ndarray) -> np.ndarray:
-        """Mean pressure ``<p2>`` (Pa) at the quadrature points (local)."""
-        return self.integrator.evaluate("p", local)[..., 0] * self.stress_scale
-
-    def velocity_at_cells(self, local: np.ndarray, gradient: bool = False):
-        """``<v2>`` (m/s) at the quadrature points (and its gradient, 1/s) (local)."""
-        U, ell = self.velocity_scale, self.length_scale
-        if not gradient:
-            return self.integrator.evaluate("v", local) * U
-        val, grad = self.integrator.evaluate("v", local, gradient=True)
-        return val * U, grad * U / ell
 
     def destroy(self) -> None:
         """Free the solvers, matrices and index sets (collective)."""

@@ -23,7 +23,11 @@ import numpy as np
 from mpi4py import MPI
 from scipy.special import j0
 
+from pcaps import solvers
+from pcaps.fem import assemble as fa
 from pcaps.fem.element import LagrangeTriangle
+from pcaps.fem.space import FieldSpec, Layout
+from pcaps.physics.membrane import outward_normal
 from pcaps.physics.stokes import StokesProblem, StokesSolution
 from pcaps.physics.stress import acoustic_stress_of
 
@@ -132,12 +136,50 @@ def background_velocity(acoustics, center_m, radius_m: float, n: int = 64) -> np
     return 1j * acoustics.omega * xi.mean(axis=0) / j0(k * radius_m)
 
 
+def traction_jump(stokes: StokesProblem, solution: StokesSolution) -> dict[str, np.ndarray]:
+    """``Delta f^a`` on the membrane: L2 projection of the reaction (collective).
+
+    Returns, at the curve quadrature points of the owned interface elements (local),
+    ``points_m``, ``angle_rad`` (position angle about the centre), ``normal_Pa``
+    (curve mean removed), ``normal_raw_Pa``, ``tangential_Pa``, ``weights_m`` and
+    ``vector_Pa``.
+    """
+    lay = stokes.layout
+    flay = Layout(stokes.mesh, [FieldSpec("f", stokes.degree, 2, support="interface")])
+    cu = fa.CurveIntegrator(flay, stokes.integrator.degree)
+    dmap = cu.dofmap("f")
+    coo = fa.CooMatrix(flay, [(dmap, dmap)])
+    mat = coo.assemble([cu.matrix(fa.CURVE_MASS, "f")])
+    rloc = lay.global_to_local(solution.reaction)
+    floc = np.zeros(flay.local_size)
+    floc[flay.fields["f"].edge_local] = -rloc[lay.fields["v"].edge_local]
+    rhs = flay.create_vec()
+    rhs.zeroEntries()
+    flay.local_to_global_insert(floc, rhs)
+    x = flay.create_vec()
+    ksp = solvers.direct_solver(mat, stokes.prefix + "traction_", stokes.comm)
+    solvers.solve(ksp, rhs, x, detail="traction projection")
+    val = cu.evaluate("f", flay.global_to_local(x)) * stokes.stress_scale
+    xq, wl, tangent = cu.geometry()
+    n = outward_normal(tangent)
+    fn = np.sum(val * n, axis=-1)
+    ft = np.sum(val * tangent, axis=-1)
+    perim = cu.integrate(np.ones_like(fn))
+    mean_n = cu.integrate(fn) / perim if perim > 0 else 0.0
+    d = xq - stokes.center
+    solvers.destroy(ksp, mat, rhs, x)
+    flay.destroy()
+    return {"points_m": xq * stokes.length_scale, "angle_rad": np.arctan2(d[..., 1], d[..., 0]),
+            "normal_Pa": fn - mean_n, "normal_raw_Pa": fn, "tangential_Pa": ft,
+            "weights_m": wl * stokes.length_scale, "vector_Pa": val}
+
+
 def traction_curve(stokes: StokesProblem, sol: StokesSolution) -> dict:
     """``Delta f^a`` normal/tangential against the position angle, sorted (all ranks).
 
     Collective; ranks that hold no interface element contribute empty arrays.
     """
-    tj = stokes.traction_jump(sol)
+    tj = traction_jump(stokes, sol)
     comm = stokes.comm.tompi4py()
     names = ("angle_rad", "normal_Pa", "tangential_Pa", "normal_raw_Pa", "weights_m")
     gathered = {n: np.concatenate(comm.allgather(tj[n].ravel())) for n in names}

@@ -441,11 +441,14 @@ def stress_free_ellipse_row(cells: int, dt: float = 0.1, steps: int = 3) -> dict
         d0 = pb.observables()["D"]
         jerr = float(np.abs(pb.membrane.stretch(pb.state) - 1).max())
         recs = shear_records(pb, dt, steps * dt, capillary=1.0)
-        vmax = max(r["max_velocity"] for r in recs[1:])
+        # the velocity at the ends of the steps dt, 2 dt, ... (the start's smaller steps,
+        # dt/16 .. dt/2, see the transient of the slightly unbalanced discrete shape)
+        on_grid = [r for r in recs[1:] if r["t"] >= dt * (1 - 1e-9)]
+        vmax = max(r["max_velocity"] for r in on_grid)
         return {"interface_cells": cells, "h": pb.observables()["perimeter"] / cells,
                 "max_abs_J_minus_1": jerr, "max_velocity_over_Es": vmax / pb.membrane.es,
                 "max_displacement": float(np.abs(pb.positions() - x0).max()),
-                "D_change": pb.observables()["D"] - d0, "steps": len(recs) - 1, "dt": dt}
+                "D_change": pb.observables()["D"] - d0, "steps": len(on_grid), "dt": dt}
 
 
 def stress_free_ellipse_cases(cells=(32, 64, 128), dt: float = 0.1, steps: int = 3):

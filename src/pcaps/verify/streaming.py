@@ -44,6 +44,7 @@ from pcaps.materials import Fluid
 from pcaps.mesh.generate import MeshSpec
 from pcaps.physics.membrane import outward_normal
 from pcaps.physics.stokes import StokesProblem
+from pcaps.physics.streaming import traction_jump
 from pcaps.physics.stress import acoustic_stress
 from pcaps.solvers import STOKES_PRESETS
 from pcaps.verify import comparison_case, convergence_case
@@ -189,7 +190,7 @@ def mms_errors(mesh, forcing: ManufacturedForcing, solver: str = "lu",
     ep = np.sqrt(ci.integrate(np.sum((ph - pex) ** 2, axis=-1)))
     pn = np.sqrt(ci.integrate(np.sum(ph**2, axis=-1)))
     # traction jump from the reaction against (<P2_out> - <P2_in>) . n
-    tj = pb.traction_jump(res)
+    tj = traction_jump(pb, res)
     cu = fa.CurveIntegrator(pb.layout, ci.degree)
     xc, _, tangent = cu.geometry()
     n = outward_normal(tangent)

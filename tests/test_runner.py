@@ -1,0 +1,58 @@
+"""The one runner as a Python call: any physics order, any communicator.
+
+``pcaps.run(scene, outdir, comm)`` is what ``pcaps run`` calls.  Under ``mpirun -n 2`` the
+sub-communicator test splits ``COMM_WORLD`` into one communicator per rank, and each rank
+runs the same scene alone; serially the split is ``COMM_WORLD`` itself.
+"""
+
+import json
+
+import pytest
+from mpi4py import MPI
+
+import pcaps
+
+SMALL_SHEAR = ["time.end_s=1e-3", "time.dt_s=5e-4", "mesh.interface_size_m=0.5e-6",
+               "mesh.bulk_size_m=4e-6", "mesh.interface_layer_cells=1",
+               "mesh.wall_layer_thickness_m=4e-6", "output.plots=false"]
+
+
+def _outdir(tmp_path, name):
+    comm = MPI.COMM_WORLD
+    path = str(tmp_path / name) if comm.rank == 0 else None
+    return comm.bcast(path, root=0)
+
+
+@pytest.mark.mpi
+def test_run_on_a_sub_communicator(tmp_path):
+    world = MPI.COMM_WORLD
+    sub = world.Split(color=world.rank, key=0)
+    scene = pcaps.Scene.load("scenes/shear.toml").with_overrides(SMALL_SHEAR)
+    folder = _outdir(tmp_path, "sub") + f"-{world.rank}"
+    summary = pcaps.run(scene, folder, comm=sub)
+    assert summary["ranks"] == 1
+    assert json.load(open(f"{folder}/summary.json"))["ranks"] == 1
+    d = world.allgather(summary["observables"]["D"])
+    assert d[0] == pytest.approx(d[-1], rel=1e-12)          # the same run on every rank
+    assert 0.05 < d[0] < 0.2
+    sub.Free()
+
+
+def test_physics_in_another_order(tmp_path):
+    """A scene listing its physics in another order runs the same problem."""
+    scene = pcaps.Scene.load("scenes/streaming.toml").with_overrides(
+        ["scene.physics=streaming,acoustics", "mesh.bulk_size_m=10e-6",
+         "mesh.wall_layer_cells=2", "output.plots=false", "output.fields=false"])
+    assert scene.physics == ("streaming", "acoustics")
+    summary = pcaps.run(scene, _outdir(tmp_path, "order"))
+    assert summary["streaming"]["moment_acoustic_N"] < 0          # phi = pi/4: clockwise
+    assert 1e5 < summary["acoustics"]["p1_wall_mid_left_Pa"] < 1e6
+
+
+def test_runner_refuses_unsupported_physics(tmp_path):
+    from pcaps.scene import SceneError
+
+    scene = pcaps.Scene.load("scenes/capsule.toml")
+    with pytest.raises(SceneError, match="scene.physics"):
+        pcaps.run(scene, tmp_path / "never")
+    assert not (tmp_path / "never").exists()
