@@ -383,7 +383,7 @@ def assert_same_h5(a, b):
 def test_parallel_write_equals_serial(split, writer, shared_tmp, monkeypatch):
     comm = MPI.COMM_WORLD
     if writer == "gather":  # the fallback for an h5py without MPI
-        monkeypatch.setattr(io, "_h5py_has_mpi", lambda: False)
+        monkeypatch.setattr(io.fields, "_h5py_has_mpi", lambda: False)
     k = 3
     x, fields, region = setup_fields(k)
     if split == "even":
