@@ -2,21 +2,43 @@
 
 PETSc objects are destroyed collectively; collecting garbage on every rank after each
 test (and a barrier) keeps one rank from waiting in a destructor the others never run.
+PETSc 3.18 frees the objects Python dropped only in ``PetscGarbageCleanup``
+(:func:`pcaps.solvers.collect_garbage`): without it the suite's processes grew to 4.6 GB.
+With ``PCAPS_RSS_LOG=path`` each process appends its resident memory after every test
+to ``path.<pid>``.
 """
 
 import gc
+import os
+import resource
 
 import pytest
 
 
+def _log_memory(nodeid: str) -> None:
+    """Append the resident memory after a test to ``$PCAPS_RSS_LOG`` (MB: current, peak)."""
+    path = os.environ.get("PCAPS_RSS_LOG")
+    if not path:
+        return
+    with open("/proc/self/statm") as f:
+        current = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    with open(f"{path}.{os.getpid()}", "a") as f:
+        f.write(f"{nodeid} {current:.0f} {peak:.0f}\n")
+
+
 @pytest.fixture(autouse=True)
-def _collective_cleanup():
+def _collective_cleanup(request):
     yield
     gc.collect()
     try:
         from mpi4py import MPI
 
+        from pcaps.solvers import collect_garbage
+
+        collect_garbage()
         MPI.COMM_WORLD.Barrier()
+        _log_memory(request.node.nodeid)
     except ImportError:  # pragma: no cover
         pass
 

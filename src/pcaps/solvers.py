@@ -177,6 +177,120 @@ def direct_solver(mat: PETSc.Mat, prefix: str, comm, refine: bool = False) -> PE
     return ksp
 
 
+class LaggedLU:
+    """A MUMPS LU whose factorization may lag behind a matrix that changes in place.
+
+    The owner refills the matrix (same pattern: a moving mesh, a new frequency) and
+    calls :meth:`changed`.  :meth:`solve` with ``reuse=True`` then keeps the old
+    factorization as the preconditioner of GMRES (``rtol``, at most ``max_it``
+    iterations, the previous solution as the initial guess) and refactorizes only when
+    that fails; without ``reuse`` a changed matrix is refactorized.  Collective on the
+    matrix's communicator.
+
+    Parameters
+    ----------
+    mat : PETSc.Mat
+        The (constrained) matrix; refilled in place by the owner.
+    prefix : str
+        Options prefix of the KSP (:func:`direct_solver`).
+    comm : PETSc.Comm
+        Communicator.
+    refine : bool
+        Iterative refinement of fresh factorizations (:func:`direct_solver`).
+    rtol : float
+        Relative tolerance of a lagged solve (preconditioned residual).
+    max_it : int
+        Iteration budget of a lagged solve.
+
+    Attributes
+    ----------
+    iterations : int
+        GMRES iterations of the last solve (0 after a fresh factorization).
+    refactorizations, lagged_solves : int
+        Counts over the object's life.
+    timings : dict
+        ``factorization_s`` and ``solve_s``.
+    """
+
+    def __init__(self, mat: PETSc.Mat, prefix: str, comm, refine: bool = False,
+                 rtol: float = 1e-12, max_it: int = 30):
+        self.mat = mat
+        self.ksp = direct_solver(mat, prefix, comm, refine=refine)
+        self._base_type = self.ksp.getType()
+        self.rtol, self.max_it = float(rtol), int(max_it)
+        self._state = 0
+        self._factored: int | None = None
+        self.iterations = 0
+        self.refactorizations = 0
+        self.lagged_solves = 0
+        self.timings = {"factorization_s": 0.0, "solve_s": 0.0}
+
+    def changed(self) -> None:
+        """Record that the matrix values changed (not collective)."""
+        self._state += 1
+
+    @property
+    def current(self) -> bool:
+        """Whether the factorization belongs to the current matrix."""
+        return self._factored == self._state
+
+    def solve(self, rhs: PETSc.Vec, x: PETSc.Vec, reuse: bool = False,
+              detail: str = "") -> int:
+        """Solve ``mat x = rhs``; return the GMRES iterations of a lagged solve (collective).
+
+        With ``reuse`` and an outdated factorization, ``x`` is the initial guess.
+        Raises :class:`ConvergenceError` when the final (direct) solve fails.
+        """
+        import time
+
+        ksp = self.ksp
+        t0 = time.perf_counter()
+        if reuse and not self.current and self._factored is not None:
+            pc = ksp.getPC()
+            ksp.setType("gmres")
+            if self._base_type == "richardson":      # its norm and test are refinement's
+                ksp.setNormType(PETSc.KSP.NormType.PRECONDITIONED)
+                ksp.setConvergenceTest(None)
+            pc.setReusePreconditioner(True)
+            ksp.setInitialGuessNonzero(True)
+            ksp.setTolerances(rtol=self.rtol, atol=1e-300, max_it=self.max_it)
+            ksp.solve(rhs, x)
+            ok = ksp.getConvergedReason() > 0
+            self.iterations = ksp.getIterationNumber()
+            pc.setReusePreconditioner(False)
+            ksp.setInitialGuessNonzero(False)
+            self._restore_type()
+            if ok:
+                self.lagged_solves += 1
+                self.timings["solve_s"] += time.perf_counter() - t0
+                return self.iterations
+        self.iterations = 0
+        if not self.current:
+            ksp.setOperators(self.mat)
+            ksp.setUp()
+            self._factored = self._state
+            self.refactorizations += 1
+            t1 = time.perf_counter()
+            self.timings["factorization_s"] += t1 - t0
+            t0 = t1
+        solve(ksp, rhs, x, detail=detail)
+        self.timings["solve_s"] += time.perf_counter() - t0
+        return 0
+
+    def _restore_type(self) -> None:
+        ksp = self.ksp
+        ksp.setType(self._base_type)
+        if self._base_type == "richardson":
+            ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+            ksp.setTolerances(rtol=1e-14, atol=0.0, max_it=4)
+            ksp.setConvergenceTest(_refinement_test, kargs={"state": {}})
+
+    def destroy(self) -> None:
+        """Free the KSP and its factorization (collective; not the matrix)."""
+        destroy(self.ksp)
+        self.ksp = None
+
+
 def _refinement_test(ksp, its, rnorm, state):
     """Stop refinement at rtol * ||r0|| or after max_it steps; both count as converged."""
     rtol, _, _, max_it = ksp.getTolerances()
@@ -313,3 +427,19 @@ def destroy(*objects: Any) -> None:
     for obj in objects:
         if obj is not None:
             obj.destroy()
+
+
+def collect_garbage(comm: Any = None) -> None:
+    """Free the PETSc objects that Python dropped without ``destroy()`` (collective on ``comm``).
+
+    PETSc 3.18 does not destroy an object whose petsc4py wrapper the garbage collector
+    frees: it stashes it (``PetscObjectDelayedDestroy``), serial objects included, until
+    ``PetscGarbageCleanup`` runs on its communicator.  Without this call every such
+    object (a temporary vector, a sub-matrix, a KSP inside a helper) lives until the
+    process ends.  Cleans ``comm`` (default ``COMM_WORLD``) and ``COMM_SELF``.
+    """
+    import gc
+
+    gc.collect()
+    PETSc.garbage_cleanup(PETSc.COMM_SELF)
+    PETSc.garbage_cleanup(comm if comm is not None else PETSc.COMM_WORLD)

@@ -199,9 +199,8 @@ class AcousticProblem:
         self._coo = fa.CooMatrix(self.layout, self._blocks, prefix=prefix)
         self.operator = self._coo.mat          # unconstrained (for the boundary lift)
         self.matrix: PETSc.Mat | None = None   # constrained (factorized)
-        self.ksp: PETSc.KSP | None = None
-        self._factorized_state: int | None = None
-        self._matrix_state = 0
+        self.lu: solvers.LaggedLU | None = None
+        self.relative_residual = float("nan")
         self._setup_constraints()
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
         self.ksp_iterations = 0
@@ -293,7 +292,8 @@ class AcousticProblem:
         else:
             self.operator.copy(self.matrix, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         self.matrix.zeroRowsColumns(self._rows, 1.0)
-        self._matrix_state += 1
+        if self.lu is not None:
+            self.lu.changed()
         self.timings["assembly_s"] += time.perf_counter() - t0
 
     # -- boundary conditions ----------------------------------------------------------
@@ -376,10 +376,10 @@ class AcousticProblem:
         return b
 
     # -- solve ------------------------------------------------------------------------
-    def _ensure_ksp(self) -> PETSc.KSP:
-        if self.ksp is None:
-            self.ksp = solvers.direct_solver(self.matrix, self.prefix, self.comm)
-        return self.ksp
+    @property
+    def ksp(self) -> PETSc.KSP | None:
+        """The KSP of the direct solver (None before the first solve)."""
+        return self.lu.ksp if self.lu is not None else None
 
     def solve(self, reuse_factorization: bool = False, max_lagged_iterations: int = 30
               ) -> np.ndarray:
@@ -391,7 +391,7 @@ class AcousticProblem:
             When the matrix changed since the last factorization, keep the old
             factorization as the preconditioner of GMRES (rtol 1e-12) instead of
             refactorizing; refactorize only when GMRES fails or needs more than
-            ``max_lagged_iterations`` iterations.
+            ``max_lagged_iterations`` iterations (:class:`pcaps.solvers.LaggedLU`).
         max_lagged_iterations : int
             Iteration budget of a lagged solve.
 
@@ -400,37 +400,23 @@ class AcousticProblem:
         ndarray
             The local solution array (also kept as :attr:`solution_local`).
         """
-        ksp = self._ensure_ksp()
+        if self.lu is None:
+            self.lu = solvers.LaggedLU(self.matrix, self.prefix, self.comm)
+        lu = self.lu
+        lu.max_it = int(max_lagged_iterations)
         b = self.rhs()
         x = self.layout.create_vec() if self.solution is None else self.solution
-        changed = self._factorized_state != self._matrix_state
-        lagged = reuse_factorization and changed and self._factorized_state is not None
-        t0 = time.perf_counter()
-        if lagged:
-            ksp.setType("gmres")
-            ksp.getPC().setReusePreconditioner(True)
-            ksp.setInitialGuessNonzero(True)
-            ksp.setTolerances(rtol=1e-12, atol=1e-300, max_it=max_lagged_iterations)
-            ksp.setOperators(self.matrix)
-            ksp.solve(b, x)
-            self.ksp_iterations = ksp.getIterationNumber()
-            ok = ksp.getConvergedReason() > 0
-            ksp.getPC().setReusePreconditioner(False)
-            ksp.setInitialGuessNonzero(False)
-            ksp.setType("preonly")
-            if ok:
-                self.timings["solve_s"] += time.perf_counter() - t0
-                return self._finish(x, b)
-        if changed:
-            ksp.setOperators(self.matrix)
-            ksp.setUp()
-            self._factorized_state = self._matrix_state
-            t1 = time.perf_counter()
-            self.timings["factorization_s"] += t1 - t0
-            t0 = t1
-        solvers.solve(ksp, b, x, detail="acoustics")
-        self.ksp_iterations = ksp.getIterationNumber()
-        self.timings["solve_s"] += time.perf_counter() - t0
+        before = dict(lu.timings)
+        self.ksp_iterations = lu.solve(b, x, reuse=reuse_factorization, detail="acoustics")
+        for k in ("factorization_s", "solve_s"):
+            self.timings[k] += lu.timings[k] - before[k]
+        r = b.duplicate()
+        assert self.matrix is not None
+        self.matrix.mult(x, r)
+        r.axpy(-1.0, b)
+        #: || A x - b || / || b || of the last solve
+        self.relative_residual = float(r.norm() / b.norm())
+        r.destroy()
         return self._finish(x, b)
 
     def _finish(self, x: PETSc.Vec, b: PETSc.Vec) -> np.ndarray:
@@ -560,10 +546,10 @@ class AcousticProblem:
 
     def destroy(self) -> None:
         """Free the factorization, the matrices and the layout (collective)."""
-        solvers.destroy(self.ksp, self.matrix, self.solution)
+        solvers.destroy(self.lu, self.matrix, self.solution)
         self._coo.destroy()
         self.layout.destroy()
-        self.ksp = self.matrix = self.solution = None
+        self.lu = self.matrix = self.solution = None
 
 
 def problem_from_scene(scene, mesh, length_scale_m: float, prefix: str = "acoustics_"
