@@ -5,12 +5,12 @@ Serial (COMM_SELF).  Measured on the 2-core dev VM:
 * a circle at rest whose reference curvature is ``h0 (1 + 0.2 cos 2 phi)`` relaxes towards
   it: the radial velocity is outward where ``h0`` is larger, and the total energy
   (bending + elastic) decreases at every step;
-* the stepper's Newton-Krylov steps (``-snes_mf_operator``; the step's operator holds
-  the tension tangent and the element-wise bending stiffness) are stable at dt = 2e-3
-  and 2e-2 with the energy still decreasing, far past the explicit bending limit
-  ~ mu h^3 / Eb (a step with the bending load explicit folds the mesh at dt = 2e-3);
-* with the paper's Eb in the shear scene, steps of 1e-3 s and 1e-4 s are both stable
-  (GMRES restart 300, the element-wise bending stiffness added to the preconditioner).
+* the stepper's Newton steps (chord iterations on the factored step operator: Stokes +
+  dt x the membrane's nodal tangent, exact for the tension, a banded finite-difference
+  Jacobian for bending) are stable at dt = 2e-3 and 2e-2 with the energy still
+  decreasing, far past the explicit bending limit ~ mu h^3 / Eb (a step with the bending
+  load explicit folds the mesh at dt = 2e-3);
+* with the paper's Eb in the shear scene, steps of 1e-3 s and 1e-4 s are both stable.
 """
 
 import numpy as np
@@ -64,8 +64,8 @@ def test_newton_krylov_steps_past_the_explicit_limit(dt):
 def test_paper_bending_modulus_at_one_millisecond_steps():
     """Shear scene (Ca = 0.05) with the paper's Eb: k dt = 0.109 (dt = 1e-3 s) is stable.
 
-    Measured: no retried step, 2-3 Newton and ~150 GMRES iterations per step; D(k t =
-    1.09) = 0.3428 against 0.3429 with dt = 1e-4 s (150 s for those 104 steps).
+    Measured: no retried step, 2-4 Newton iterations per step (one factored solve each);
+    D(k t = 1.09) = 0.3428 against 0.3429 with dt = 1e-4 s.
     """
     k, mu, a0 = 108.73504893077205, 0.89e-3, 3.1e-6
     eb = 6e-19 / (mu * k * a0**3)                       # 0.208 in units mu k a0^3

@@ -19,8 +19,8 @@ membrane load is evaluated on ``X`` itself.  The residual's Jacobian is ``shift 
 initial guess (the extrapolation of the history), so Newton's first iteration is the
 linearly implicit BDF2 step and the next ones converge fast (a shell ``shift I``,
 ``-capsule_ksp_type preonly``): a step costs one factorization and a few
-back-substitutions.  With bending the tangent in ``M`` is approximate: Newton-Krylov
-with finite-difference Jacobian products (``-capsule_snes_mf_operator``, GMRES).
+back-substitutions.  (Jacobian-free Newton-Krylov remains available from the command
+line: ``-capsule_snes_mf_operator -capsule_ksp_type gmres``.)
 
 Why pcaps' own BDF2 (a TS of type ``python``) rather than TSBDF: the history must be
 pcaps'.  An ALE remap moves the nodes along the curve and transports the positions of
@@ -140,6 +140,7 @@ class Stepper:
         self.records: list[dict] = []
         self.rejected = 0
         self.solve_failures = 0
+        self.stopped = False
         self._info: dict | None = None
         comm = PETSc.COMM_SELF          # the membrane state is replicated on every rank
         self.n = pb.state_size
@@ -151,7 +152,7 @@ class Stepper:
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         snes = ts.getSNES()
         snes.setType("newtonls")
-        snes.setTolerances(rtol=1e-10, atol=1e-12, max_it=12)
+        snes.setTolerances(rtol=getattr(pb, "newton_rtol", 1e-10), atol=1e-12, max_it=12)
         self._f = PETSc.Vec().createSeq(self.n, comm=comm)
         snes.setFunction(self._residual, self._f)
         jac = PETSc.Mat().createPython([self.n, self.n], context=_Shift(self), comm=comm)
@@ -163,16 +164,7 @@ class Stepper:
         pc.setType("python")
         pc.setPythonContext(_Shift(self, inverse=True))
         defaults: dict = {"snes_linesearch_type": "basic"}   # Newton: full steps
-        if pb.exact_jacobian:
-            ksp.setType("preonly")
-        else:
-            # with bending the tangent in the step's operator is approximate: Newton-Krylov
-            # with finite-difference products of the residual (GMRES on
-            # shift I - B M^{-1} (K0 - K(X)), scaled by 1 / shift)
-            defaults["snes_mf_operator"] = True
-            ksp.setType("gmres")
-            ksp.setGMRESRestart(100)
-            ksp.setTolerances(rtol=1e-8, max_it=100)
+        ksp.setType("preonly")
         with OptionsManager(self.prefix, defaults).inserted():
             ts.setFromOptions()
             snes.setFromOptions()
@@ -291,6 +283,8 @@ class Stepper:
         snes = self.snes
         info = {"newton_iterations": snes.getIterationNumber(),
                 "linear_iterations": snes.getLinearSolveIterations(),
+                "residual_norm": snes.getFunctionNorm(),
+                "residuals": dict(getattr(self.problem, "residuals", {})),
                 "dt": dt, "rejections": notes, "failures": failures}
         previous = [h[1] for h in self.history]
         x_new, previous, accepted = self.problem.accept(x_new, dt, previous)
@@ -328,6 +322,12 @@ class Stepper:
         self.records.append(self._info)
         if self.callback is not None:
             self.callback(self.problem, self._info)
+        if self.stopped:
+            ts.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
+
+    def stop(self) -> None:
+        """End the integration after the current step (e.g. from the callback: a steady state)."""
+        self.stopped = True
 
     # -- SNES callbacks --------------------------------------------------------------------
     def _residual(self, snes, x: PETSc.Vec, f: PETSc.Vec) -> None:
@@ -343,6 +343,7 @@ class Stepper:
         Collective (every rank takes the same steps: the membrane is replicated).
         """
         pb = self.problem
+        self.stopped = False
         if not self.history:
             self.history = [(pb.time, pb.positions())]
         if self.next_dt is None:

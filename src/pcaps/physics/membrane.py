@@ -344,7 +344,8 @@ class BendingLoad:
         fld = ci.layout.fields[field]
         _, dph = ci.tabulation(fld.degree)
         vec = -np.einsum("q,eq,qa,eqi->eai", ci.weights, dm / speed, dph, normal)
-        return np.ascontiguousarray(vec.reshape(vec.shape[0], -1))
+        # (ne, 2n), also on a rank without interface elements (ne = 0)
+        return np.ascontiguousarray(vec.reshape(vec.shape[0], 2 * dph.shape[1]))
 
     def tangent(self, field: str, bending_modulus: float) -> np.ndarray:
         """Approximate bending stiffness ``int_C Eb (n . d_ss u)(n . d_ss v) dl`` (ne, n, n).
@@ -488,6 +489,70 @@ class MembraneModel:
         kmat = kmat.reshape(-1, m, m)
         if bending and self.bending is not None:
             kmat = kmat + self.bending.tangent(field, self.eb)
+        return kmat
+
+    def nodal_tangent(self, state, positions: np.ndarray, curve_at, band: int = 24,
+                      spacing: int = 50, eps: float = 1e-7) -> np.ndarray:
+        """``K = -dL/dX`` on the membrane nodes at ``positions``, (2 nn, 2 nn) (collective).
+
+        The operator of the implicit step (the same on every rank).  The tension part
+        is exact (the element matrices of :meth:`tangent`); the bending part is the
+        finite-difference Jacobian of the bending load, by colouring: the nodes ``P``
+        apart along the curve (``P >= spacing``) are perturbed together, and the change
+        of the load at a node is credited to the nearest perturbed node within ``band``
+        nodes.  The moment (2.16) reaches other nodes through the curvature and moment
+        projections, whose influence decays by about 2 per node: ``band = 24`` keeps it to
+        1e-7 of the diagonal, the colouring pollution (distance ``>= P - band``) below
+        that, for ``2 P`` load evaluations.  The band matters: the soft modes of the
+        membrane (translation, inflation, low wavenumbers) are resisted by the fluid
+        only, so an error of 2e-4 of the stiff entries (``band = 12``) left a Newton
+        contraction of ~0.6 per iteration at the paper's Eb and 1 ms steps; ``band = 24``
+        gives ~0.03 (measured on the bending test scene: 2-4 iterations a step).
+        ``curve_at(x)`` is a context manager that places the membrane curve at ``x``
+        (nn, 2).
+        """
+        nn = state.nn
+        comm = state.comm
+        kmat = np.zeros((2 * nn, 2 * nn))
+        with curve_at(positions):
+            kt = self.tangent(self.tension_tangent(state), bending=False)
+        nodes = state.own_nodes
+        if comm.size > 1:
+            kt = np.concatenate(comm.allgather(kt))
+            nodes = np.concatenate(comm.allgather(nodes))
+        dofs = (2 * nodes[:, :, None] + np.arange(2)).reshape(len(nodes), -1)
+        np.add.at(kmat, (dofs[:, :, None], dofs[:, None, :]), kt)
+        if self.bending is None:
+            return kmat
+        h0 = state.nodal["h0"][state.own_nodes]
+        bending = self.bending
+        assert bending is not None
+
+        def bending_load(x: np.ndarray) -> np.ndarray:
+            with curve_at(x):
+                el = bending.load("v", h0, self.eb)
+            out = np.zeros((nn, 2))
+            np.add.at(out, state.own_nodes.ravel(), el.reshape(-1, 2))
+            return comm.allreduce(out) if comm.size > 1 else out
+
+        base = bending_load(positions)
+        where = state.traversal.astype(np.int64)
+        groups = max(1, nn // spacing)
+        period = -(-nn // groups)
+        colour = where % period
+        for c in range(period):
+            hit = np.flatnonzero(colour == c)
+            gap = np.abs(where[:, None] - where[hit][None, :])
+            gap = np.minimum(gap, nn - gap)
+            nearest = np.argmin(gap, axis=1)
+            close = np.flatnonzero(gap[np.arange(nn), nearest] <= band)
+            source = hit[nearest[close]]
+            for comp in range(2):
+                x = np.array(positions, float)
+                x[hit, comp] += eps
+                change = (bending_load(x) - base) / eps
+                kmat[2 * close, 2 * source + comp] -= change[close, 0]
+                kmat[2 * close + 1, 2 * source + comp] -= change[close, 1]
         return kmat
 
     def bending_energy(self, state) -> float:

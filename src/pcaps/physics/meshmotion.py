@@ -5,7 +5,8 @@ mesh's degree (P3 for the capsule runs).  :class:`MeshMotion` moves it: given th
 positions of the interface geometry nodes, the *total* displacement ``d`` of the
 vertices from the reference (initial) configuration solves
 
-    -div(c grad d) = 0 in the box,   d = 0 on the walls,   d = d_C on C,
+    -div(c grad d) = 0 in the box,   d = 0 on the walls and on the boundary of B',
+    d = d_C on C,
 
 on the reference geometry (P1, component-wise LAPLACE kernel, Jasak-Tukovic-type
 stiffening ``c = (mean |cell| / |cell|)^stiffening``, default 2, so small cells near the
@@ -107,7 +108,10 @@ class MeshMotion:
         self._coo = coo = fa.CooMatrix(lay, [(fld.cell_global, fld.cell_global)])
         a0 = coo.assemble([ci.matrix(fa.LAPLACE, "d", "d", (mean / area) ** stiffening)])
         self._a0 = a0.copy()          # unconstrained operator, for the lifting
-        self.fixed = np.unique(np.concatenate([lay.boundary_dofs("d", labels.WALLS),
+        # the walls and the boundary of B' stay put: the wall strip (the resolved Stokes
+        # layers of the walls, where the streaming is not solved) never moves
+        fixed_tags = list(labels.WALLS) + [labels.BPRIME_BOUNDARY]
+        self.fixed = np.unique(np.concatenate([lay.boundary_dofs("d", fixed_tags),
                                                fld.edge_local.ravel()]))
         owned = np.zeros(lay.local_size, bool)
         owned[lay.owned_local] = True

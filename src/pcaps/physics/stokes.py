@@ -17,9 +17,10 @@ identity rows; a rigid particle leaves out the INNER cells too) such that for al
 ``S^a : grad w`` is integrated region by region, so the jump of the acoustic stress
 (2.11) across the membrane acts on it; ``f`` is a given interface traction or the
 membrane load of (3.6) (element vectors from :mod:`pcaps.physics.membrane`); the optional
-``[tangent]`` is the curve block ``int_C d_l w . M d_l v dl`` of a linearized membrane
-load (:func:`pcaps.physics.membrane.curve_tensor_stiffness`), the operator of the
-implicit membrane step.
+``[tangent]`` is ``w_C . K v_C``, a linearized membrane load ``K`` (a matrix on the
+membrane nodes, coupling nodes up to a band apart along the curve: the tension is local,
+the bending moment couples neighbouring elements) acting on the traces of ``v`` and
+``w`` at the membrane nodes, the operator of the implicit membrane step.
 
 Constraints
 -----------
@@ -143,8 +144,12 @@ class StokesProblem:
         Rule exactness (default ``2 degree + 4``).
     discontinuous_pressure : bool
         Pressure discontinuous across the interface (the membrane's Laplace jump).
-    membrane : bool
-        Reserve the curve block of the membrane tangent in the matrix pattern.
+    membrane_nodes : ndarray (ne_owned, degree + 1) or None
+        The membrane node numbers of the owned interface elements (in the curve
+        integrator's order, :attr:`pcaps.physics.membrane_state.MembraneState.own_nodes`):
+        reserve the membrane tangent's block, on the node pairs ``membrane_pairs``.
+    membrane_pairs : ndarray (npairs, 2) or None
+        Node pairs ``(i, j)`` of the membrane tangent's pattern (every rank the same).
     solver : str
         Preset of :data:`pcaps.solvers.STOKES_PRESETS`.
     prefix : str
@@ -155,6 +160,10 @@ class StokesProblem:
     refine : bool
         LU preset: iterative refinement of the solution (rank-independent to round-off,
         :func:`pcaps.solvers.direct_solver`).
+    reuse_factorization : bool
+        LU preset: after a geometry update keep the old factorization as the
+        preconditioner of GMRES while it converges in a few iterations
+        (:class:`pcaps.solvers.LaggedLU`), for slowly moving meshes.
     """
 
     operator: PETSc.Mat
@@ -166,8 +175,10 @@ class StokesProblem:
                  rigid: bool = False, include_wall_strip: bool = False,
                  stress_scale_Pa: float = 1.0, degree: int = 3,
                  quadrature_degree: int | None = None, discontinuous_pressure: bool = True,
-                 membrane: bool = False, solver: str = "lu", prefix: str = "stokes_",
-                 center_m=None, refine: bool = False):
+                 membrane_nodes: np.ndarray | None = None,
+                 membrane_pairs: np.ndarray | None = None, solver: str = "lu",
+                 prefix: str = "stokes_",
+                 center_m=None, refine: bool = False, reuse_factorization: bool = False):
         if interface not in ("fixed", "free"):
             raise ValueError(f"StokesProblem: interface must be 'fixed' or 'free', "
                              f"got {interface!r}")
@@ -189,6 +200,9 @@ class StokesProblem:
         self.prefix = prefix
         self.solver = solver
         self.refine = bool(refine)
+        self.reuse_factorization = bool(reuse_factorization) and solver == "lu"
+        self.lu: solvers.LaggedLU | None = None
+        self._last_x: PETSc.Vec | None = None
         self.layout = Layout(mesh, [FieldSpec("v", degree, 2),
                                     FieldSpec("p", degree - 1, 1,
                                               discontinuous=discontinuous_pressure)])
@@ -207,7 +221,9 @@ class StokesProblem:
         self.has_capsule = bool(mcomm.allreduce(int(self.inner_cells.sum())) > 0)
         self.center = self._center(center_m)
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
-        self.membrane = bool(membrane)
+        self.membrane = membrane_nodes is not None
+        self._membrane_nodes = membrane_nodes
+        self._membrane_pairs = membrane_pairs
         self._owned = self._owned_mask()
         self._constraints()
         self._pattern()
@@ -309,15 +325,50 @@ class StokesProblem:
         idle_g = lay.local_to_global[self._idle_local].astype(np.int32)[:, None]
         blocks = [(vg, vg), (vg, pg), (pg, vg), (pg, pg), (idle_g, idle_g)]
         if self.membrane:
-            udof = self.curve.dofmap("v")
-            blocks.append((udof, udof))
-            self._curve_zero = np.zeros((len(udof), udof.shape[1] ** 2))
+            blocks.append(self._membrane_pattern())
         self._coo = fa.CooMatrix(lay, blocks)
         diag_l = lay.owned_local
         diag_g = lay.local_to_global[diag_l].astype(np.int32)[:, None]
         self._diag_v = np.zeros((len(diag_l), 1))
         self._diag_v[np.isin(diag_l, self._idle_local), 0] = 1.0
         self._schur_coo = fa.CooMatrix(lay, [(pg, pg), (diag_g, diag_g)])
+
+    def _membrane_pattern(self) -> tuple[np.ndarray, np.ndarray]:
+        """Node-pair blocks of the membrane tangent; the node DOFs (collective).
+
+        Sets :attr:`node_dofs` (nn, 2): the global velocity DOFs of every membrane node
+        (replicated), and the pairs this rank inserts: those whose first node is held
+        by it (the lowest rank with an owned element at the node).
+        """
+        mcomm = self.comm.tompi4py()
+        nodes = np.asarray(self._membrane_nodes, np.int64)
+        nodes = nodes.reshape(len(nodes), self.degree + 1)
+        udof = self.curve.dofmap("v").reshape(len(nodes), self.degree + 1, 2)
+        nn = mcomm.allreduce(int(nodes.max()) + 1 if nodes.size else 0, op=MPI.MAX)
+        node_dofs = np.full((nn, 2), -1, np.int64)
+        node_dofs[nodes.ravel()] = udof.reshape(-1, 2)
+        self.node_dofs = np.empty_like(node_dofs)
+        mcomm.Allreduce(node_dofs, self.node_dofs, op=MPI.MAX)
+        holder = np.full(nn, mcomm.size, np.int64)
+        holder[nodes.ravel()] = mcomm.rank
+        first = np.empty_like(holder)
+        mcomm.Allreduce(holder, first, op=MPI.MIN)
+        self._held_nodes = np.flatnonzero(first == mcomm.rank)
+        pairs = np.asarray(self._membrane_pairs, np.int64)
+        pairs = pairs[first[pairs[:, 0]] == mcomm.rank]
+        self._pairs = pairs
+        self._pair_rows = 2 * pairs[:, :1] + np.array([0, 0, 1, 1])
+        self._pair_cols = 2 * pairs[:, 1:] + np.array([0, 1, 0, 1])
+        self._curve_zero = np.zeros((len(pairs), 4))
+        return (self.node_dofs[pairs[:, 0]].astype(np.int32),
+                self.node_dofs[pairs[:, 1]].astype(np.int32))
+
+    def add_nodal(self, vec: PETSc.Vec, values: np.ndarray) -> None:
+        """Add per-membrane-node vectors (nn, 2) (replicated) to a global vector (collective)."""
+        held = self._held_nodes
+        vec.setValues(self.node_dofs[held].ravel().astype(np.int32),
+                      np.asarray(values, float)[held].ravel(), addv=PETSc.InsertMode.ADD_VALUES)
+        vec.assemble()
 
     def update_geometry(self) -> None:
         """Recompute the element matrices on the mesh's current geometry and reassemble.
@@ -353,7 +404,8 @@ class StokesProblem:
     def _fill(self, tangent: np.ndarray | None) -> PETSc.Mat:
         values = list(self._element)
         if self.membrane:
-            values.append(self._curve_zero if tangent is None else tangent)
+            values.append(self._curve_zero if tangent is None
+                          else np.asarray(tangent)[self._pair_rows, self._pair_cols])
         elif tangent is not None:
             raise ValueError("StokesProblem: a membrane tangent needs membrane=True")
         return self._coo.assemble(values)
@@ -369,16 +421,19 @@ class StokesProblem:
             mat.copy(self.operator, structure=same)
             mat.copy(self.matrix, structure=same)
         self.matrix.zeroRowsColumns(self._rows, 1.0)
-        if self.ksp is not None:
+        if self.lu is not None:
+            self.lu.changed()
+        elif self.ksp is not None:
             self.ksp.setOperators(self.matrix)
         self.timings["assembly_s"] += time.perf_counter() - t0
 
     def assemble_system(self, name: str, tangent: np.ndarray, prefix: str) -> PETSc.Mat:
         """Assemble and factor the flow operator plus a membrane tangent (collective).
 
-        ``tangent``: element matrices of the curve block ((ne_owned, (2n)^2), e.g.
-        ``K / shift`` of the Newton preconditioner); the system ``name`` gets a MUMPS LU
-        solver with options prefix ``prefix`` (built once, refactored on each call).
+        ``tangent``: the membrane tangent on the membrane nodes, (2 nn, 2 nn) (the same
+        on every rank; entries off ``membrane_pairs`` are ignored), e.g. ``K / shift`` of
+        the time step; the system ``name`` gets a MUMPS LU solver with options prefix
+        ``prefix`` (built once, refactored on each call).
         """
         mat = self._fill(tangent)
         old = self._systems.get(name)
@@ -390,6 +445,7 @@ class StokesProblem:
         m.zeroRowsColumns(self._rows, 1.0)
         ksp = old[1] if old is not None else solvers.direct_solver(m, prefix, self.comm)
         ksp.setOperators(m)
+        ksp.setUp()                       # factor now (the solves are back-substitutions)
         self._systems[name] = (m, ksp)
         return m
 
@@ -399,8 +455,8 @@ class StokesProblem:
         if self.ksp is not None:
             return self.ksp
         if self.solver == "lu":
-            self.ksp = solvers.direct_solver(self.matrix, self.prefix, self.comm,
-                                             refine=self.refine)
+            self.lu = solvers.LaggedLU(self.matrix, self.prefix, self.comm, refine=self.refine)
+            self.ksp = self.lu.ksp
             return self.ksp
         vecs = []
         for ind in self._levels:
@@ -536,11 +592,22 @@ class StokesProblem:
         x = self.layout.create_vec()
         if system is not None:
             solvers.solve(self._systems[system][1], rhs, x, detail=f"Stokes system {system}")
+        elif self.solver == "lu":
+            self.flow_solver()
+            assert self.lu is not None
+            if self.reuse_factorization and self._last_x is not None:    # initial guess
+                self._last_x.copy(x)
+            factor0 = self.lu.timings["factorization_s"]
+            self.lu.solve(rhs, x, reuse=self.reuse_factorization, detail="Stokes flow")
+            self.timings["factorization_s"] += self.lu.timings["factorization_s"] - factor0
+            if self.reuse_factorization:
+                if self._last_x is None:
+                    self._last_x = x.duplicate()
+                x.copy(self._last_x)
         else:
             solvers.solve(self.flow_solver(), rhs, x, detail="Stokes flow")
-            if self.solver != "lu":
-                self._shift_levels(x, np.zeros(self.layout.local_size)
-                                   if values_local is None else values_local)
+            self._shift_levels(x, np.zeros(self.layout.local_size)
+                               if values_local is None else values_local)
         self.timings["solve_s"] += time.perf_counter() - t0
         return x
 
@@ -590,7 +657,8 @@ class StokesProblem:
         res = StokesSolution(local=local, v_max_m_s=self.velocity_max(local),
                              moment_N=0.0, force_N_m=np.zeros(2),
                              iterations=ksp.getIterationNumber() if self.solver != "lu"
-                             else 0, solve_s=elapsed, reaction=reaction,
+                             else (self.lu.iterations if self.lu is not None else 0),
+                     solve_s=elapsed, reaction=reaction,
                              inner_iterations=self._inner["iterations"]
                              - inner0["iterations"],
                              inner_solves=self._inner["solves"] - inner0["solves"])
@@ -598,6 +666,28 @@ class StokesProblem:
             res.moment_N, res.force_N_m = self._moment_and_force(reaction)
         solvers.destroy(forcing, rhs, x)
         return res
+
+    def relative_residual(self, system: str | None, rhs: PETSc.Vec, x: PETSc.Vec) -> float:
+        """``|| K x - rhs || / || rhs ||`` of the flow system or of ``system`` (collective)."""
+        mat = self.matrix if system is None else self._systems[system][0]
+        r = rhs.duplicate()
+        mat.mult(x, r)
+        r.axpy(-1.0, rhs)
+        bnorm = rhs.norm()
+        out = r.norm() / bnorm if bnorm > 0 else r.norm()
+        r.destroy()
+        return float(out)
+
+    def dissipation(self, local: np.ndarray) -> float:
+        """Viscous dissipation ``int 2 mu eps(v) : eps(v) dA`` over B' (scaled; collective).
+
+        In units of ``S0 U l`` (W per unit length: times ``stress_scale * velocity_scale
+        * length_scale``) for a local solution array in the problem's units.
+        """
+        _, grad = self.integrator.evaluate("v", local, gradient=True)
+        eps = 0.5 * (grad + np.swapaxes(grad, -1, -2))
+        mu = self._viscosity()[:, None]
+        return self.integrator.integrate(2.0 * mu * np.einsum("cqab,cqab->cq", eps, eps))
 
     def _shift_levels(self, x: PETSc.Vec, targets_local: np.ndarray) -> None:
         """Shift each pressure level so that its pin takes its prescribed value."""
@@ -652,7 +742,10 @@ class StokesProblem:
         for mat, ksp in self._systems.values():
             solvers.destroy(ksp, mat)
         self._systems = {}
-        solvers.destroy(self.ksp, *(self.__dict__.pop(n, None)
+        solvers.destroy(self.lu, self._last_x)
+        self.lu = self._last_x = None
+        solvers.destroy(None if self.solver == "lu" else self.ksp,
+                        *(self.__dict__.pop(n, None)
                                     for n in ("matrix", "operator", "schur_pre")), *self._aux)
         self._aux = []
         self.ksp = None
