@@ -47,8 +47,9 @@ setup: system
 
 kernels: setup
 
+# the main job on a coarse mesh (scenes/demo.toml, about 1-3 minutes); plots in runs/demo/plots
 demo: setup
-	$(VENV)/bin/pcaps demo scenes/capsule.toml -o runs/demo --force
+	$(VENV)/bin/pcaps run scenes/demo.toml -o runs/demo --force
 
 lint: setup
 	$(VENV)/bin/ruff check src tests bench

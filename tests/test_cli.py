@@ -100,7 +100,8 @@ def test_petsc_options_pass_through():
 
 def test_run_refuses_physics_not_implemented(tmp_path):
     out = tmp_path / "cap"
-    res = pcaps("run", "scenes/capsule.toml", "-o", str(out))
+    res = pcaps("run", "scenes/capsule.toml", "-o", str(out),
+                "--set", 'scene.physics=["acoustics", "membrane", "mesh_motion"]')
     assert res.returncode == 2
     assert "scene.physics" in res.stderr and "acoustics" in res.stderr
     assert not out.exists()

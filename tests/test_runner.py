@@ -52,7 +52,8 @@ def test_physics_in_another_order(tmp_path):
 def test_runner_refuses_unsupported_physics(tmp_path):
     from pcaps.scene import SceneError
 
-    scene = pcaps.Scene.load("scenes/capsule.toml")
+    scene = pcaps.Scene.load("scenes/capsule.toml").with_overrides(
+        ["scene.physics=[\"acoustics\", \"membrane\", \"mesh_motion\"]"])
     with pytest.raises(SceneError, match="scene.physics"):
         pcaps.run(scene, tmp_path / "never")
     assert not (tmp_path / "never").exists()

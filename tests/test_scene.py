@@ -461,15 +461,17 @@ def test_shipped_scene_loads(path):
 
 
 def test_capsule_scene_is_the_paper_setup():
-    """capsule.toml: all physics, Table 1 values, phi = pi/4, resonance drive."""
+    """capsule.toml: all physics, Table 1 values, phi = 15 pi/64, resonance drive."""
     s = load_scene(SCENE_DIR.joinpath("capsule.toml"))
     defaults = scene_from_dict({})
     assert s.physics == PHYSICS
-    assert s["drive.phase_rad"] == pytest.approx(math.pi / 4, rel=1e-15)
+    assert s["drive.phase_rad"] == pytest.approx(15 * math.pi / 64, rel=1e-15)
     for name in KEYS:
-        if name.startswith(("fluid.", "membrane.", "capsule.", "domain.", "drive.f",
-                            "drive.a", "mesh.", "time.")):
+        if name == "time.dt_s" or name.startswith(("fluid.", "membrane.", "capsule.",
+                                                    "domain.", "drive.f", "drive.a", "mesh.")):
             assert s[name] == pytest.approx(defaults[name], rel=1e-15), name
+    # to steady tank-treading (about 0.2 s, section 4.2), at most 0.3 s
+    assert s["time.until_steady"] and s["time.end_s"] == 0.3
 
 
 def test_shear_scene_is_section_4_1():

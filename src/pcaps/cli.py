@@ -50,7 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--force", action="store_true", help="reuse an existing output directory")
 
     r = sub.add_parser("run", help="run a scene (physics: acoustics; acoustics + streaming "
-                       "around a fixed or rigid capsule; membrane + mesh_motion)")
+                       "around a fixed or rigid capsule; membrane + mesh_motion; all four: "
+                       "the capsule in the sound field)")
     r.add_argument("scene", type=Path, help="scene TOML file")
     r.add_argument("-o", "--outdir", type=Path, help="output directory "
                    "(default runs/<scene>-<timestamp>)")
@@ -74,8 +75,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     b.add_argument("--quick", action="store_true", help="small sizes (a smoke check)")
 
-    d = sub.add_parser("demo", help="mesh a scene and solve a verified Stokes problem on it "
-                       "(jumping viscosity), writing fields, summary and plots")
+    d = sub.add_parser("demo", help="mesh a scene and solve a manufactured Stokes problem on "
+                       "it (jumping viscosity), a check of the mesh and solver (make demo runs "
+                       "scenes/demo.toml with pcaps run)")
     d.add_argument("scene", type=Path, nargs="?", default=None,
                    help="scene TOML file (default scenes/capsule.toml)")
     d.add_argument("-o", "--outdir", type=Path, help="output directory "

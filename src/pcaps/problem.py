@@ -11,6 +11,10 @@ physics                                       what :class:`CapsuleProblem` solve
                                               particle), once (quasi-static)
 ``membrane, mesh_motion``                     the capsule in a Stokes flow (an imposed
                                               shear on the walls), time dependent
+``acoustics, streaming, membrane,             the capsule moved and deformed by the
+mesh_motion``                                 sound: the acoustic load of
+                                              :class:`pcaps.physics.coupling.AcousticLoad`
+                                              on the membrane's flow, time dependent
 ============================================  =========================================
 
 Scaled units: :class:`pcaps.materials.Scales` (length ``a0``, time ``mu a0 / Es``,
@@ -28,10 +32,11 @@ trace of the velocity at the membrane nodes.  The time stepper
 
 * :meth:`CapsuleProblem.freeze` -- move the mesh to the geometry of a step (the
   stepper's second-order extrapolation to the end of the step), assemble ``A`` there
-  and factor ``M = A + K0 B / shift`` with the membrane tangent ``K0 = -dL/dX``
-  (:func:`pcaps.physics.membrane.tension_tangent_tensor`; with bending plus the
-  element-wise bending stiffness) at the stepper's initial guess -- the one
-  factorization of a step;
+  and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
+  the membrane nodes at the stepper's initial guess
+  (:meth:`pcaps.physics.membrane.MembraneModel.nodal_tangent`: the tension part exact,
+  the bending part a coloured finite-difference Jacobian in a band of
+  :data:`TANGENT_BAND` nodes) -- the one factorization of a step;
 * :meth:`CapsuleProblem.residual` -- the BDF residual ``shift (X - X*) - V(X)`` in its
   preconditioned form ``G(X) = shift (X - X*) - B M^{-1} (L(X) + lift + K0 (X - X*))``
   (the same roots; the membrane load is evaluated on the curve ``X`` itself, only the
@@ -42,6 +47,26 @@ trace of the velocity at the membrane nodes.  The time stepper
   with ALE nodes (``mesh_motion.interface_nodes = "ale"``) slide the nodes back to equal
   arc length and transport the material fields and the stepper's history
   (:func:`pcaps.physics.curve_ale.equal_arclength_remap`).
+
+The coupled capsule
+------------------
+With acoustics, the flow is also forced by the acoustic stress (2.11) of the first-order
+field, ``A v = F^a(X) + L(X) + lift``, and ``F^a`` depends on the membrane through the
+mesh: the inner fluid's density and sound speed move with the capsule.  Two couplings
+(scene key ``time.coupling``):
+
+* ``"implicit"``: every residual evaluation moves the whole mesh to the iterate ``X``,
+  solves the first-order field there (its factorization reused as the preconditioner of
+  GMRES) and assembles ``F^a(X)`` -- one Newton iteration converges positions, mesh,
+  acoustics, stress and flow together, to the SNES tolerance.  The Jacobian ``shift I``
+  leaves out ``dF^a/dX`` (small: ``Delta f^a`` is ~1e-2 of the membrane stress
+  ``Es / a0``), so Newton converges linearly, fast;
+* ``"partitioned"``: ``F^a`` of the start-of-step geometry (the accepted mesh), one
+  acoustic solve per step; first order in the coupling.
+
+In both the Stokes operator is frozen on the extrapolated geometry of the step (as
+without sound).  After each step :meth:`CapsuleProblem.accept` measures the power of
+the acoustic stress, the viscous dissipation and the acoustic moment ``M^a``.
 
 Remeshing (:meth:`CapsuleProblem.remesh`, when the mesh quality drops below
 ``remesh_below``) builds a mesh of the scene's spec around the membrane elements
@@ -59,28 +84,42 @@ operators and factorizations before it builds the new ones.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
 from petsc4py import PETSc
 
-from pcaps import observables
+from pcaps import observables, solvers
 from pcaps.fem import assemble as fa
 from pcaps.materials import Fluids, Scales
 from pcaps.mesh import build
 from pcaps.mesh.generate import MeshSpec
 from pcaps.physics import membrane as mb
 from pcaps.physics.acoustics import AcousticProblem, problem_from_scene
+from pcaps.physics.coupling import AcousticLoad, peak_frequency
 from pcaps.physics.curve_ale import CurveTransport, equal_arclength_remap
 from pcaps.physics.membrane_state import MembraneState
 from pcaps.physics.meshmotion import MeshMotion, MeshQualityError
 from pcaps.physics.stokes import StokesProblem
 from pcaps.physics.streaming import StreamingResult, fixed_capsule_stokes, solve_streaming
 
+#: half-width (in membrane nodes) of the band of the membrane tangent (nodal_tangent)
+TANGENT_BAND = 24
+#: least distance (nodes) between nodes perturbed together in the tangent's colouring
+TANGENT_SPACING = 50
+
+#: D above which the orientation theta is followed continuously in time
+ORIENTED = 1e-3
+
+#: material labels (reference angle Theta) of the two markers of figure 12c-e
+MARKER_LABELS = (0.0, 0.5 * np.pi)
+
 #: the physics sets a CapsuleProblem composes (module docstring)
 SUPPORTED = (frozenset({"acoustics"}), frozenset({"acoustics", "streaming"}),
-             frozenset({"membrane", "mesh_motion"}))
+             frozenset({"membrane", "mesh_motion"}),
+             frozenset({"acoustics", "streaming", "membrane", "mesh_motion"}))
 
 
 class CapsuleProblem:
@@ -91,7 +130,9 @@ class CapsuleProblem:
     with "acoustics"; ``stokes`` (:class:`~pcaps.physics.stokes.StokesProblem`) with
     "streaming" or "membrane"; ``state``, ``membrane`` (the membrane's nodes and
     mechanics) with "membrane"; ``motion`` (:class:`MeshMotion`) with "mesh_motion";
-    ``transport`` with ALE membrane nodes.
+    ``transport`` with ALE membrane nodes; ``held`` (the flow with the membrane held in
+    place) and ``load`` (:class:`~pcaps.physics.coupling.AcousticLoad`) with acoustics
+    and a membrane.
 
     Parameters
     ----------
@@ -117,10 +158,12 @@ class CapsuleProblem:
     state: MembraneState
     membrane: mb.MembraneModel
     transport: CurveTransport
+    held: StokesProblem
+    load: AcousticLoad
 
     def __init__(self, scene, comm=None, *, prefix: str = "capsule_", mesh=None,
                  positions: np.ndarray | None = None, min_scaled_jacobian: float = 0.1,
-                 remesh_below: float = 0.3):
+                 remesh_below: float = 0.3, frequency_Hz: float | None = None):
         physics = frozenset(scene.physics)
         if physics not in SUPPORTED:
             raise ValueError(f"CapsuleProblem: scene.physics = {sorted(physics)} is not one "
@@ -144,7 +187,19 @@ class CapsuleProblem:
         self.allow_remesh = bool(scene["mesh_motion.remesh"])
         self.ale = scene["mesh_motion.interface_nodes"] == "ale"
         self.time_dependent = "membrane" in physics
+        self.coupled = {"acoustics", "membrane"} <= physics
+        self.implicit = scene["time.coupling"] == "implicit"
         self.last_flow: PETSc.Vec | None = None
+        #: drive frequency (Hz) when it differs from the scene's (a peak search)
+        self.frequency_Hz: float | None = frequency_Hz
+        self.frequency_search: dict | None = None
+        #: flow measures of the last accepted step (scaled units)
+        self.flow_measures: dict[str, float] = {}
+        self._theta: float | None = None
+        #: wall time (s) of the parts of the time steps, and residual evaluations
+        self.timings: dict[str, float] = {}
+        self.residual_evaluations = 0
+        self.residuals: dict[str, float] = {}
         if self.time_dependent:
             self.membrane = mb.MembraneModel(scene["membrane.law"], 1.0,
                                              scene["membrane.bending_modulus_J"]
@@ -156,6 +211,9 @@ class CapsuleProblem:
         self._attach(mesh, positions)
         if self.time_dependent and positions is None:
             self.membrane.rest_shape(self.state, self.curve, scene["membrane.prestretch"])
+        if "acoustics" in physics and self.frequency_Hz is None \
+                and scene.requested("drive.frequency_Hz") == "peak":
+            self.tune_to_peak()
 
     # -- mesh and its operators ---------------------------------------------------------
     @staticmethod
@@ -171,35 +229,56 @@ class CapsuleProblem:
         if "acoustics" in self.physics:
             self.acoustics = problem_from_scene(scene, mesh, self.length,
                                                 prefix=pre + "acoustics_")
-        if "streaming" in self.physics:
+            if self.frequency_Hz is not None:
+                self.acoustics.set_frequency(2 * np.pi * self.frequency_Hz)
+        if "streaming" in self.physics and not self.time_dependent:
             self.stokes = fixed_capsule_stokes(self.acoustics, scene["capsule.center_m"],
                                                solver=scene["solver.stokes"],
                                                prefix=pre + "stokes_")
         if self.time_dependent:
             fl = self.fluids
-            self.stokes = StokesProblem(mesh, self.length, fl.outer.viscosity,
-                                        fl.inner.viscosity, interface="free",
-                                        stress_scale_Pa=self.scales.stress_Pa, membrane=True,
-                                        solver=scene["solver.stokes"], prefix=pre + "stokes_",
-                                        center_m=scene["capsule.center_m"])
             if not hasattr(self, "state"):
                 self.state = MembraneState(mesh, positions)
             else:
                 self.state.attach(mesh, positions)
+            self.stokes = StokesProblem(mesh, self.length, fl.outer.viscosity,
+                                        fl.inner.viscosity, interface="free",
+                                        stress_scale_Pa=self.scales.stress_Pa,
+                                        membrane_nodes=self.state.own_nodes,
+                                        membrane_pairs=self._tangent_pairs(),
+                                        solver=scene["solver.stokes"], prefix=pre + "stokes_",
+                                        center_m=scene["capsule.center_m"])
             self.membrane.attach(mesh, self.stokes.curve, pre + "membrane_")
             if self.ale:
                 self.transport = CurveTransport(self.state.edge_nodes)
+        if self.coupled:
+            fl = self.fluids
+            self.held = StokesProblem(mesh, self.length, fl.outer.viscosity,
+                                      fl.inner.viscosity, interface="fixed",
+                                      stress_scale_Pa=self.scales.stress_Pa, solver="lu",
+                                      reuse_factorization=True, prefix=pre + "stokes_held_",
+                                      center_m=scene["capsule.center_m"])
+            self.load = AcousticLoad(self.acoustics, self.stokes, self.held, self.timings)
         if "mesh_motion" in self.physics:
             self.motion = MeshMotion(mesh, self.min_scaled_jacobian, prefix=pre + "mesh_")
         self._geometry = fa.CellIntegrator(mesh.geometry_layout, 8)
         self._geometry_curve = fa.CurveIntegrator(mesh.geometry_layout, 10)
+
+    @contextmanager
+    def _timed(self, name: str) -> Iterator[None]:
+        """Add the wall time of a block to :attr:`timings` [name]."""
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
 
     def _detach(self) -> None:
         """Free the mesh and everything built on it (collective)."""
         if self.last_flow is not None:
             self.last_flow.destroy()
             self.last_flow = None
-        for name in ("stokes", "acoustics", "motion"):
+        for name in ("load", "held", "stokes", "acoustics", "motion"):
             part = self.__dict__.pop(name, None)
             if part is not None:
                 part.destroy()
@@ -212,6 +291,7 @@ class CapsuleProblem:
         if self.mesh is not None:
             self._detach()
             self.mesh = None
+            solvers.collect_garbage(self.comm)
 
     def __enter__(self) -> CapsuleProblem:
         return self
@@ -230,6 +310,7 @@ class CapsuleProblem:
         positions = self.state.positions()
         mesh = self._mesh_around(self.scene, self.state.elements(positions), self.comm)
         self._detach()
+        solvers.collect_garbage(self.comm)
         self._attach(mesh, positions)
         self.remeshes += 1
         return self.motion.last_quality
@@ -238,6 +319,25 @@ class CapsuleProblem:
     def set_phase(self, phase_rad: float) -> None:
         """Change the drive phase phi (3.3): only the acoustic right-hand side changes."""
         self.acoustics.set_phase(phase_rad)
+
+    def tune_to_peak(self) -> dict:
+        """Set the drive to the cavity's peak frequency on the current geometry (collective).
+
+        The frequency of maximum acoustic energy, capsule included
+        (:func:`pcaps.physics.coupling.peak_frequency`, starting from the scene's
+        frequency, bracket the estimated half-width of the empty cavity, ``f / (2 Q)``
+        with ``1/Q`` the bulk damping plus the Stokes layers ``delta / L``); kept across
+        remeshes and checkpoints.  Returns the search.
+        """
+        ac = self.acoustics
+        fl = ac.outer
+        f0 = ac.omega / (2 * np.pi)
+        lx = self.scene.derived["Lx_m"]
+        inv_q = ac.omega * (fl.bulk_viscosity + 4.0 / 3.0 * fl.viscosity) / fl.bulk_modulus \
+            + fl.stokes_layer(ac.omega) / lx
+        self.frequency_search = peak_frequency(ac, 0.5 * f0 * inv_q)
+        self.frequency_Hz = self.frequency_search["frequency_Hz"]
+        return self.frequency_search
 
     def solve_acoustics(self) -> np.ndarray:
         """Solve the first-order field on the current geometry (collective)."""
@@ -263,9 +363,15 @@ class CapsuleProblem:
         return self.state.positions()
 
     @property
-    def exact_jacobian(self) -> bool:
-        """Whether the residual's Jacobian is ``shift I`` at the initial guess (no bending)."""
-        return self.membrane.bending is None
+    def newton_rtol(self) -> float:
+        """Relative tolerance of Newton: 1e-10, 1e-8 with sound.
+
+        With sound the residual carries the round-off of the lagged acoustic solves
+        (GMRES to 1e-12 on a field ~1e4 times its boundary data), about 1e-9 of its
+        initial value; 1e-8 is the level it reaches reliably (node positions to ~1e-10 a0
+        per step).
+        """
+        return 1e-8 if self.coupled else 1e-10
 
     def wall_velocity(self, x_m: np.ndarray) -> np.ndarray:
         """Return the imposed simple shear ``(k (y - y_c), 0)`` (m/s) at points (m)."""
@@ -284,6 +390,14 @@ class CapsuleProblem:
         finally:
             loc[g.edge_local] = saved
 
+    def _tangent_pairs(self) -> np.ndarray:
+        """Node pairs within :data:`TANGENT_BAND` along the membrane (the tangent's pattern)."""
+        where = self.state.traversal.astype(np.int64)
+        nn = self.state.nn
+        gap = np.abs(where[:, None] - where[None, :])
+        i, j = np.nonzero(np.minimum(gap, nn - gap) <= TANGENT_BAND)
+        return np.stack([i, j], axis=1)
+
     def _trace(self, x) -> np.ndarray:
         """Velocity at the membrane nodes (nn, 2) of a global Stokes vector (collective)."""
         lay = self.stokes.layout
@@ -298,15 +412,23 @@ class CapsuleProblem:
         there, and ``M = A + K0 B / shift`` with the membrane tangent ``K0`` on the
         curve ``guess`` is factored: the one factorization of a step.
         """
-        self.motion.move(self.state.local_slots(geometry), check=False)
-        self.stokes.update_geometry()
-        self._values = self.stokes.boundary_values(
-            self.wall_velocity if self.shear_rate else None)
+        if self.coupled and not self.implicit and self.load.vector is None:
+            self.load.update()            # the start-of-step field (first step, remesh)
+        with self._timed("mesh_s"):
+            self.motion.move(self.state.local_slots(geometry), check=False)
+        with self._timed("stokes_assembly_s"):
+            self.stokes.update_geometry()
+            self._values = self.stokes.boundary_values(
+                self.wall_velocity if self.shear_rate else None)
+        if self.coupled:
+            self.load.geometry_changed()
         self._shift, self._x_star = float(shift), np.asarray(x_star)
-        with self._curve_at(guess):
-            self._kmat = self.membrane.tangent(self.membrane.tension_tangent(self.state))
-        curve = self._kmat.reshape(len(self._kmat), -1) / self._shift
-        self.stokes.assemble_system("step", curve, self.prefix + "stokes_step_")
+        with self._timed("membrane_tangent_s"):
+            self._kmat = self.membrane.nodal_tangent(self.state, guess, self._curve_at,
+                                                     band=TANGENT_BAND, spacing=TANGENT_SPACING)
+        with self._timed("stokes_factorization_s"):
+            self.stokes.assemble_system("step", self._kmat / self._shift,
+                                        self.prefix + "stokes_step_")
 
     def residual(self, positions: np.ndarray) -> np.ndarray:
         """``G(X) = shift (X - X*) - B M^{-1} (L(X) + lift + K0 (X - X*))`` (collective).
@@ -314,19 +436,31 @@ class CapsuleProblem:
         After :meth:`freeze`.  ``G`` has the roots of the BDF residual
         ``shift (X - X*) - V(X)``, ``V = B A^{-1} (L + lift)``: with ``B v = shift (X - X*)``,
         ``M v = L + lift + K0 (X - X*)`` is ``A v = L + lift``.  Its Jacobian
-        ``shift I - B M^{-1} (K0 - K(X))`` is ``shift I`` at the initial guess (no
-        bending), so Newton's first iteration is the linearly implicit step and the
-        next ones converge fast, with one back-substitution each.  The flow of the last
-        evaluation is kept (:attr:`last_flow`; its trace is the node velocity).
+        ``shift I - B M^{-1} (K0 - K(X))`` is ``shift I`` at the initial guess (to the
+        finite-difference and band error of the bending part of ``K0``), so Newton's
+        first iteration is the linearly implicit step and the next ones converge fast,
+        with one back-substitution each.  The flow of the last evaluation is kept
+        (:attr:`last_flow`; its trace is the node velocity).
         """
-        own = self.state.own_nodes
         d = positions - self._x_star
-        with self._curve_at(positions):
+        if self.coupled and self.implicit:
+            # the whole mesh follows the iterate; the first-order field is solved on it
+            with self._timed("mesh_s"):
+                self.motion.move(self.state.local_slots(positions), check=False)
+            self.load.update()
+        with self._timed("membrane_s"), self._curve_at(positions):
             load, _, _ = self.membrane.load(self.state)
-        load = load + np.einsum("eab,eb->ea", self._kmat, d[own].reshape(len(own), -1))
-        forcing = self.stokes.forcing(curve_load=load)
-        rhs = self.stokes.constrain(forcing, self._values)
-        x = self.stokes.solve_rhs(rhs, system="step")
+        with self._timed("stokes_solve_s"):
+            forcing = self.stokes.forcing(curve_load=load)
+            self.stokes.add_nodal(forcing, (self._kmat @ d.ravel()).reshape(-1, 2))
+            if self.coupled:
+                forcing.axpy(1.0, self.load.vector)          # -int S^a : grad w (3.5)
+            rhs = self.stokes.constrain(forcing, self._values)
+            x = self.stokes.solve_rhs(rhs, system="step")
+            self.residuals = {"stokes": self.stokes.relative_residual("step", rhs, x)}
+        self.residual_evaluations += 1
+        if self.coupled:
+            self.residuals["acoustics"] = self.acoustics.relative_residual
         forcing.destroy()
         rhs.destroy()
         if self.last_flow is not None:
@@ -348,8 +482,20 @@ class CapsuleProblem:
         """
         state = self.state
         state.nodal["velocity"] = self._trace(self.last_flow)
+        if self.coupled:
+            # the step's flow on the step's operator: power in, dissipation out
+            self.flow_measures = {
+                "power_acoustic": self.load.power(self.last_flow),
+                "dissipation": self.stokes.dissipation(
+                    self.stokes.layout.global_to_local(self.last_flow))}
         start = history[0] if history else positions
-        remeshed = self._move(positions, start)
+        with self._timed("mesh_s"):
+            remeshed = self._move(positions, start)
+        if self.coupled:
+            self.load.geometry_changed()
+            if self.implicit and not remeshed:
+                # F^a of the converged iterate is that of this geometry
+                self.flow_measures["moment_acoustic"] = self.load.moment()
         if self.ale:
             fields = {"labels": state.nodal["labels"], "velocity": state.nodal["velocity"]}
             if "h0" in state.nodal:
@@ -364,8 +510,13 @@ class CapsuleProblem:
             remeshed += self._move(positions, start)
         quality = self.motion.last_quality
         if self.allow_remesh and quality["min_scaled_jacobian"] < self.remesh_below:
-            quality = self.remesh()
+            with self._timed("remesh_s"):
+                quality = self.remesh()
             remeshed += 1
+        if self.coupled and (not self.implicit or "moment_acoustic" not in self.flow_measures):
+            # partitioned: the start-of-step field of the next step, on the final mesh
+            self.load.update()
+            self.flow_measures["moment_acoustic"] = self.load.moment()
         self.time += dt
         self.steps += 1
         jc = self.membrane.stretch(state)
@@ -420,7 +571,36 @@ class CapsuleProblem:
             self.state, self.state.nodal.get("velocity"), out["centroid"],
             self.transport if self.ale else None)
         out["t"] = self.time
+        out["theta"] = self._unwrapped_theta(out["theta"], out["D"])
+        out["markers"] = observables.material_points(self.state, self.state.positions(),
+                                                     MARKER_LABELS)
+        if self.coupled:
+            fm = self.flow_measures
+            nan = float("nan")
+            out["moment_acoustic"] = fm.get("moment_acoustic", nan)
+            out["power_acoustic"] = fm.get("power_acoustic", nan)
+            out["dissipation"] = fm.get("dissipation", nan)
+            out["p1_max"] = self.acoustics.pressure_max(exclude_wall_strip=True) \
+                if self.acoustics.solution is not None else nan
         return out
+
+    def _unwrapped_theta(self, theta: float, deformation: float) -> float:
+        """``theta`` continuous in time while the shape has an orientation (collective-free).
+
+        While ``D`` < :data:`ORIENTED` (a circle: ``theta`` is ill-defined) it is taken in
+        ``(theta0 - pi/2, theta0 + pi/2]``, ``theta0`` the scene's
+        ``capsule.orientation_rad``; afterwards the branch nearest to the previous value.
+        """
+        if self._theta is None or deformation < ORIENTED:
+            ref = self.scene["capsule.orientation_rad"]
+            theta = theta + np.pi * np.ceil((ref - np.pi / 2 - theta) / np.pi)
+            if theta <= ref - np.pi / 2:
+                theta += np.pi
+        else:
+            theta = theta + np.pi * np.round((self._theta - theta) / np.pi)
+        if deformation >= ORIENTED:
+            self._theta = float(theta)
+        return float(theta)
 
     # -- checkpoints ------------------------------------------------------------------
     def checkpoint(self) -> dict:
@@ -428,7 +608,10 @@ class CapsuleProblem:
         out: dict = dict(self.state.state())
         out.update(elements=self.state.elements(out["positions"]),
                    a_ref=self.membrane.a_ref, time=self.time, steps=self.steps,
-                   remeshes=self.remeshes)
+                   remeshes=self.remeshes,
+                   theta=self._theta if self._theta is not None else np.nan,
+                   frequency_Hz=self.frequency_Hz if self.frequency_Hz is not None
+                   else np.nan)
         return out
 
     @classmethod
@@ -440,8 +623,11 @@ class CapsuleProblem:
         """
         comm = build.petsc_comm(comm)
         mesh = cls._mesh_around(scene, np.asarray(saved["elements"], float), comm)
+        frequency = float(saved.get("frequency_Hz", np.nan))
         pb = cls(scene, comm, mesh=mesh, positions=np.asarray(saved["positions"], float),
-                 **options)
+                 frequency_Hz=frequency if np.isfinite(frequency) else None, **options)
+        theta = float(saved.get("theta", np.nan))
+        pb._theta = theta if np.isfinite(theta) else None
         pb.state.restore_fields(saved)
         pb.membrane.a_ref = float(saved["a_ref"])
         pb.time, pb.steps = float(saved["time"]), int(saved["steps"])

@@ -49,14 +49,15 @@ from pcaps import RunStopped, io, plot
 from pcaps.mesh import build
 from pcaps.physics.meshmotion import MeshQualityError
 from pcaps.physics.streaming import background_velocity, nodal_flow, traction_curve
-from pcaps.problem import SUPPORTED, CapsuleProblem
+from pcaps.problem import ORIENTED, SUPPORTED, CapsuleProblem
 from pcaps.provenance import write_resolved_scene
 from pcaps.solvers import ConvergenceError
 from pcaps.timestepper import Stepper
 
 #: scene keys a resumed run may change (they do not change the state it continues)
 RESUMABLE = ("time.end_s", "mesh_motion.remesh", "output.fields", "output.plots",
-             "scene.name", "scene.description")
+             "output.every", "time.until_steady", "time.steady_tolerance",
+             "time.steady_window_s", "scene.name", "scene.description")
 
 
 def check_scene(scene) -> None:
@@ -66,9 +67,8 @@ def check_scene(scene) -> None:
     physics = frozenset(scene.physics)
     if physics not in SUPPORTED:
         known = ", ".join("[" + ", ".join(sorted(k)) + "]" for k in SUPPORTED)
-        raise SceneError([f"scene.physics = {list(scene.physics)} cannot be run yet: pcaps "
-                          f"run implements {known} (in any order); the coupled capsule "
-                          f"[acoustics, streaming, membrane, mesh_motion] is in progress"])
+        raise SceneError([f"scene.physics = {list(scene.physics)} is not a problem pcaps "
+                          f"solves: it runs {known} (in any order)"])
     errors = []
     if "acoustics" not in physics and scene["drive.amplitude_m"] != 0.0:
         errors.append(f"drive.amplitude_m must be 0: the physics {list(scene.physics)} has "
@@ -300,7 +300,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     from pcaps.scene import SceneError
 
     mcomm = pcomm.tompi4py()
-    scales = None
+    start_meta: dict = {}
     if resume:
         try:
             saved, meta = io.read_checkpoint(outdir)
@@ -313,6 +313,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
                               f"change): " + "; ".join(diff)])
         pb = CapsuleProblem.restore(scene, saved, pcomm)
         rows = _rows_from(saved["rows"], meta["row_columns"], meta["row_int_columns"])
+        start_meta = meta.get("start", {})
     else:
         pb = CapsuleProblem(scene, pcomm)
         rows = []
@@ -324,10 +325,16 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     if resume:
         stepper.restore(saved)
     else:
+        if pb.coupled:
+            start_meta = _coupled_start(scene, outdir, pb)
         rows.append(_row(pb, {}, 0.0))
     t_end = scene["time.end_s"] / ts_
     t_first, wall0 = pb.time, time.perf_counter()
     marks = {"save": pb.time + 0.1 * t_end, "show": 0.0}
+    steady_at: list[float] = [start_meta.get("t_steady_s", float("nan"))]
+    write_fields = bool(scene["output.fields"])
+    if write_fields and not resume:
+        _fields_step(outdir, pb)
 
     def checkpoint() -> None:
         columns = list(rows[0])
@@ -336,6 +343,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
         io.write_checkpoint(outdir, mcomm, arrays, {
             "scene": _scene_values(scene), "row_columns": columns,
             "row_int_columns": [c for c in columns if isinstance(rows[0][c], int)],
+            "start": {**start_meta, "t_steady_s": steady_at[0]},
             "pcaps_version": pcaps.__version__})
 
     def log(text: str) -> None:
@@ -347,7 +355,16 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
         rows.append(_row(problem, info, info["step_s"]))
         for note in info["rejections"]:
             log(f"\n  step rejected at t = {(problem.time - info['dt']) * ts_:.6g} s: {note}\n")
-        if problem.time >= marks["save"] - 1e-12 * t_end:
+        if write_fields and problem.steps % scene["output.every"] == 0:
+            _fields_step(outdir, problem)
+        if _is_steady(scene, rows, scales):
+            if not np.isfinite(steady_at[0]):
+                steady_at[0] = rows[-1]["t_s"]
+            if scene["time.until_steady"]:
+                stepper.stop()
+        else:
+            steady_at[0] = float("nan")
+        if problem.time >= marks["save"] - 1e-12 * t_end or stepper.stopped:
             checkpoint()
             marks["save"] += 0.1 * t_end
         now = time.perf_counter()
@@ -378,23 +395,158 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     log("\n")
     checkpoint()
     io.write_timeseries(outdir, mcomm, rows)
+    if write_fields and pb.steps % scene["output.every"] != 0:
+        _fields_step(outdir, pb)
     if scene["output.plots"] and mcomm.rank == 0:
         t = np.array([r["t_s"] for r in rows])
         k = pb.shear_rate
         plot.plot_time_series(outdir / "plots" / "shape.png", t * k if k else t,
                               [("D", [r["D"] for r in rows]),
-                               ("theta / pi", [r["theta_rad"] / np.pi for r in rows])],
+                               # the orientation of a (nearly) circular shape means nothing
+                               ("theta / pi", [r["theta_rad"] / np.pi if r["D"] >= ORIENTED
+                                               else np.nan for r in rows])],
                               "k t" if k else "t (s)")
     final = rows[-1]
     steps = np.array([r["dt"] for r in records]) * ts_          # this run's accepted steps
+    keys = [c for c in OBSERVABLE_COLUMNS if c in final]
     summary = {"steps": pb.steps, "resumed": resume,
-               "observables": {key: final[key] for key in (
-                   "t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
-                   "energy_elastic_J", "energy_bending_J", "max_abs_J_minus_1")},
-               "shear": _run_group(scene, pb, stepper, rows, steps)}
+               "observables": {key: final[key] for key in keys}}
+    run_group = _run_group(scene, pb, stepper, rows, steps)
+    if pb.coupled:
+        capsule: dict = {
+            "steady": bool(np.isfinite(steady_at[0])),
+            "t_steady_s": steady_at[0] if np.isfinite(steady_at[0]) else None,
+            "steady_criterion": {"tolerance": scene["time.steady_tolerance"],
+                                 "window_s": scene["time.steady_window_s"]},
+            **start_meta, **_coupled_end(scene, outdir, pb, final),
+            **{k: v for k, v in run_group.items() if k not in SHEAR_ONLY}}
+        capsule.pop("t_steady_s_start", None)
+        summary["capsule"] = capsule
+    else:
+        summary["shear"] = run_group
     stepper.destroy()
     pb.destroy()
     return summary
+
+
+#: the ``observables`` group: the final values of these time-series columns
+OBSERVABLE_COLUMNS = ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
+                      "centroid_x_m", "centroid_y_m", "marker1_x_m", "marker1_y_m",
+                      "marker2_x_m", "marker2_y_m", "moment_acoustic_N", "energy_elastic_J",
+                      "energy_bending_J", "power_acoustic_W_m", "dissipation_W_m",
+                      "p1_max_Pa", "max_abs_J_minus_1")
+#: run-group keys that only describe an imposed shear
+SHEAR_ONLY = ("capillary_number",)
+
+
+def _is_steady(scene, rows: list, scales) -> bool:
+    """Apply the ``time.until_steady`` test (:func:`pcaps.observables.steady`) to the rows."""
+    from pcaps import observables
+
+    if len(rows) < 3:
+        return False
+    window = scene["time.steady_window_s"]
+    t_last = rows[-1]["t_s"]
+    recent = [r for r in rows if r["t_s"] >= t_last - 1.5 * window]
+    return observables.steady([r["t_s"] for r in recent], [r["D"] for r in recent],
+                              [r["theta_rad"] for r in recent],
+                              [r["omega_tt_rad_s"] for r in recent], window,
+                              scene["time.steady_tolerance"], 1e-5 / scales.time_s)
+
+
+def _fields_step(outdir: Path, pb: CapsuleProblem) -> None:
+    """Append the flow (and the acoustic RMS pressure) at the current time to the series."""
+    st = pb.stokes
+    comm = pb.comm.tompi4py()
+    nodes = st.integrator.node_coordinates("v") * pb.length
+    if pb.last_flow is not None:
+        v2, p2 = nodal_flow(st, st.layout.global_to_local(pb.last_flow))
+    else:                                   # before the first step: no flow solved yet
+        v2, p2 = np.zeros(nodes.shape), np.zeros(nodes.shape[:2])
+    fields = {"v2": v2, "p2": p2}
+    if pb.coupled and pb.acoustics.solution is not None:
+        _, ac_fields = pb.acoustics.nodal_fields()
+        fields["p1_rms"] = ac_fields["p1_rms"]
+    io.write_fields(outdir, comm, st.degree, nodes, fields, cell_region=pb.mesh.cell_region,
+                    time=pb.time * pb.scales.time_s)
+
+
+def _membrane_outline(pb: CapsuleProblem, samples: int = 8) -> np.ndarray:
+    """Return the membrane as a closed polyline (m), from its P3 elements (collective)."""
+    from pcaps.fem.element import LagrangeLine
+
+    elements = pb.state.elements()                        # (ne, 4, 2), in order
+    phi = LagrangeLine(3).tabulate(np.linspace(0.0, 1.0, samples, endpoint=False))
+    pts = np.einsum("sa,ead->esd", phi, elements).reshape(-1, 2)
+    return np.vstack([pts, pts[:1]]) * pb.length
+
+
+def _coupled_start(scene, outdir: Path, pb: CapsuleProblem) -> dict:
+    """Solve the acoustic field at t = 0: wall ``p1``, ``M^a``, figures 6a/7a (collective)."""
+    ac = pb.acoustics
+    pb.load.update()
+    pb.flow_measures = {"moment_acoustic": pb.load.moment()}
+    ly = scene.derived["Ly_m"]
+    _, p1 = ac.point_values([[0.0, ly / 2]])
+    if scene["output.plots"]:
+        nodes, fields = ac.nodal_fields()
+        _p1_plots(scene, outdir, pb.comm.tompi4py(), ac.degree, nodes, fields["p1_rms"],
+                  list(scene["capsule.center_m"]))
+    out = {"p1_wall_mid_left_Pa": float(abs(p1[0])),
+           "p1_max_start_Pa": ac.pressure_max(exclude_wall_strip=True),
+           "frequency_Hz": ac.omega / (2 * np.pi),
+           "frequency_mode": scene.requested("drive.frequency_Hz") or "resonance",
+           "moment_acoustic_start_N": pb.flow_measures["moment_acoustic"]}
+    if pb.frequency_search is not None:
+        out["frequency_search"] = pb.frequency_search
+    return out
+
+
+def _coupled_end(scene, outdir: Path, pb: CapsuleProblem, final: dict) -> dict:
+    """``Delta f^a`` on the final shape (figure 17), streamlines (6b/7b/8b) (collective)."""
+    comm = pb.comm.tompi4py()
+    tr = pb.load.traction()
+    theta = final["theta_rad"]
+    # the paper's convention: alpha from the long axis, tangent pointing clockwise
+    alpha = np.mod(tr["angle_rad"] - theta, 2 * np.pi)
+    order = np.argsort(alpha)
+    curve = {"alpha_rad": alpha[order], "normal_Pa": tr["normal_Pa"][order],
+             "tangential_clockwise_Pa": -tr["tangential_Pa"][order]}
+    if scene["output.plots"]:
+        st = pb.stokes
+        nodes = st.integrator.node_coordinates("v") * pb.length
+        v2, _ = nodal_flow(st, st.layout.global_to_local(pb.last_flow))
+        centre = [final["centroid_x_m"], final["centroid_y_m"]]
+        phi = scene["drive.phase_rad"]
+        plot.plot_streamlines(outdir / "plots" / "streaming_speed.png", comm, nodes, v2,
+                              centre, 3.0 * scene["capsule.radius_m"], _membrane_outline(pb),
+                              f"Mean flow <v2> and shape at t = {final['t_s']:.3g} s, "
+                              f"phi = {phi:.3g} rad")
+        if comm.rank == 0:
+            plot.plot_traction_jump(
+                outdir / "plots" / "traction_jump.png",
+                {"angle_rad": curve["alpha_rad"], "normal_Pa": curve["normal_Pa"],
+                 "tangential_Pa": curve["tangential_clockwise_Pa"],
+                 "tangential_label": "tangential (clockwise positive)",
+                 "angle_label": "position angle from the long axis alpha / pi"},
+                f"Acoustic stress jump on the shape at t = {final['t_s']:.3g} s, "
+                f"phi = {phi:.3g} rad")
+        comm.Barrier()
+    if comm.rank == 0:
+        io.write_timeseries(outdir, None, [
+            {"alpha_rad": float(a), "normal_Pa": float(n), "tangential_clockwise_Pa": float(t)}
+            for a, n, t in zip(curve["alpha_rad"], curve["normal_Pa"],
+                               curve["tangential_clockwise_Pa"], strict=True)],
+            name="traction_jump.csv")
+    comm.Barrier()
+    timings = {k: (float(v) if isinstance(v, float) else v) for k, v in pb.timings.items()}
+    return {"coupling": scene["time.coupling"],
+            "traction_jump_normal_max_Pa": float(np.max(np.abs(curve["normal_Pa"]))),
+            "traction_jump_tangential_max_Pa":
+                float(np.max(np.abs(curve["tangential_clockwise_Pa"]))),
+            "moment_acoustic_held_N": tr["moment_N"],
+            "residual_evaluations": pb.residual_evaluations,
+            "timings": timings}
 
 
 def _run_group(scene, pb: CapsuleProblem, stepper: Stepper, rows: list, steps) -> dict:
@@ -431,14 +583,30 @@ def _row(pb: CapsuleProblem, info: dict, step_s: float) -> dict:
     ob = pb.observables()
     sc = pb.scales
     a0, ts_ = sc.length_m, sc.time_s
-    return {"t_s": ob["t"] * ts_, "D": ob["D"], "theta_rad": ob["theta"],
-            "omega_tt_rad_s": ob["omega_tt"] / ts_, "area_m2": ob["area"] * a0**2,
-            "perimeter_m": ob["perimeter"] * a0,
-            "energy_elastic_J": ob["energy_elastic"] * sc.energy_J_m,
-            "energy_bending_J": ob["energy_bending"] * sc.energy_J_m,
-            "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
-            "newton_iterations": info.get("newton_iterations", 0),
-            "linear_iterations": info.get("linear_iterations", 0),
-            "remeshed": int(info.get("remeshed", 0)),
-            "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
-            "dt_s": info.get("dt", 0.0) * ts_, "step_s": step_s}
+    (m1x, m1y), (m2x, m2y) = ob["markers"] * a0
+    row = {"t_s": ob["t"] * ts_, "D": ob["D"], "theta_rad": ob["theta"],
+           "omega_tt_rad_s": ob["omega_tt"] / ts_, "area_m2": ob["area"] * a0**2,
+           "perimeter_m": ob["perimeter"] * a0,
+           "centroid_x_m": ob["centroid"][0] * a0, "centroid_y_m": ob["centroid"][1] * a0,
+           "marker1_x_m": m1x, "marker1_y_m": m1y, "marker2_x_m": m2x, "marker2_y_m": m2y}
+    if pb.coupled:
+        watts = sc.energy_J_m / ts_                 # W per unit length
+        row.update({"moment_acoustic_N": ob["moment_acoustic"],
+                    "power_acoustic_W_m": ob["power_acoustic"] * watts,
+                    "dissipation_W_m": ob["dissipation"] * watts,
+                    "p1_max_Pa": ob["p1_max"]})
+    row.update({
+        "energy_elastic_J": ob["energy_elastic"] * sc.energy_J_m,
+        "energy_bending_J": ob["energy_bending"] * sc.energy_J_m,
+        "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
+        "newton_iterations": info.get("newton_iterations", 0),
+        "linear_iterations": info.get("linear_iterations", 0),
+        "residual_membrane": info.get("residual_norm", 0.0)})
+    res = info.get("residuals", {})
+    row["residual_stokes"] = res.get("stokes", 0.0)
+    if pb.coupled:
+        row["residual_acoustics"] = res.get("acoustics", 0.0)
+    row.update({"remeshed": int(info.get("remeshed", 0)),
+                "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
+                "dt_s": info.get("dt", 0.0) * ts_, "step_s": step_s})
+    return row

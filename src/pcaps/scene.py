@@ -118,6 +118,10 @@ class Key:
         Allowed values (of each element, for lists).
     auto : str, optional
         A string that stands for the derived default (``"resonance"``).
+    search : str, optional
+        A string that stands for a value found at run time, starting from the derived
+        default (``"peak"``: the resonance peak of the cavity with the capsule); the
+        scene holds the default, :meth:`Scene.requested` says what was asked.
     default_doc : str, optional
         How a derived default is computed, for the documentation.
     """
@@ -133,6 +137,7 @@ class Key:
     le: float | None = None
     choices: tuple[Any, ...] | None = None
     auto: str | None = None
+    search: str | None = None
     default_doc: str = ""
 
     @property
@@ -168,6 +173,8 @@ class Key:
             text += f" [{self.unit}]"
         if self.auto is not None:
             text += f' or "{self.auto}"'
+        if self.search is not None:
+            text += f' or "{self.search}"'
         return text
 
     def check(self, value: Any) -> Any:
@@ -331,6 +338,11 @@ def _dt_max(r: Any) -> float:
     return max(r["time.dt_s"], cap)
 
 
+def _steady_window(r: Any) -> float:
+    """Return end / 10."""
+    return r["time.end_s"] / 10.0
+
+
 def _interface_size(r: Any) -> float:
     """Return 2 pi a0 / 64, 64 cells around a circle of radius a0."""
     return 2.0 * math.pi * r["capsule.radius_m"] / 64.0
@@ -391,8 +403,9 @@ SCHEMA: tuple[Key, ...] = (
     Key("membrane.prestretch", "float", 1.0, "",
         "stretch J_c of the membrane in its rest shape (1: stress-free)", gt=0),
     Key("drive.frequency_Hz", "float", _resonance, "Hz",
-        "drive frequency f; \"resonance\" = c_out / (2 Lx)", gt=0, auto="resonance",
-        default_doc='"resonance"'),
+        "drive frequency f; \"resonance\" = c_out / (2 Lx); \"peak\" = the frequency of "
+        "maximum acoustic energy with the capsule at t = 0 (searched from the resonance)",
+        gt=0, auto="resonance", search="peak", default_doc='"resonance"'),
     Key("drive.amplitude_m", "float", 1e-11, "m", "u0, wall displacement amplitude", ge=0),
     Key("drive.phase_rad", "float", 0.0, "rad",
         "phi, phase of the top/bottom walls relative to left/right"),
@@ -408,6 +421,18 @@ SCHEMA: tuple[Key, ...] = (
         choices=("bdf2", "euler")),
     Key("time.dt_max_s", "float", _dt_max, "s", "largest adaptive step", gt=0,
         default_doc="max(dt, 0.5 / k) in shear, else max(dt, end / 20)"),
+    Key("time.coupling", "str", "implicit", "",
+        "acoustics in the time step: re-solved on every Newton iterate's mesh (implicit) "
+        "or taken from the start of the step (partitioned)",
+        choices=("implicit", "partitioned")),
+    Key("time.until_steady", "bool", False, "",
+        "end the run once D, theta and omega_tt have settled (time.steady_tolerance over "
+        "time.steady_window_s), or at time.end_s"),
+    Key("time.steady_tolerance", "float", 1e-3, "",
+        "steady when D, theta and omega_tt vary by less than this (relative) over the "
+        "window", gt=0),
+    Key("time.steady_window_s", "float", _steady_window, "s",
+        "time window of the steady-state test", gt=0, default_doc="end / 10"),
     Key("mesh.order", "int", 3, "", "geometry and finite-element order of the mesh",
         choices=(1, 2, 3)),
     Key("mesh.interface_size_m", "float", _interface_size, "m",
@@ -435,6 +460,9 @@ SCHEMA: tuple[Key, ...] = (
     Key("mesh_motion.remesh", "bool", True, "",
         "remesh when the mesh quality drops; false: stop with a checkpoint instead"),
     Key("output.plots", "bool", True, "", "write plots/*.png"),
+    Key("output.every", "int", 10, "",
+        "time-dependent runs: write the fields (XDMF time series) every this many steps",
+        ge=1),
     Key("solver.stokes", "str", _stokes_preset, "",
         "linear solver of the Stokes / streaming flow (pcaps.solvers.STOKES_PRESETS)",
         choices=("lu", "schur", "schur-krylov"),
@@ -585,7 +613,8 @@ class _Partial:
             raise RuntimeError(f"the default of scene key {name!r} depends on itself")
         key = KEYS[name]
         value = self.given.get(name, key.default)
-        explicit = name in self.given and not (key.auto is not None and value == key.auto)
+        explicit = name in self.given and not (
+            isinstance(value, str) and value in (key.auto, key.search))
         if not explicit:
             value = key.default
         self._busy.add(name)
@@ -786,6 +815,14 @@ class Scene(Mapping[str, Any]):
         """The physics switched on (``scene.physics``)."""
         return tuple(self._values["scene.physics"])
 
+    def requested(self, name: str) -> Any:
+        """Return the value the file or ``--set`` gave for ``name`` (None when not given).
+
+        ``scene.requested("drive.frequency_Hz") == "peak"`` asks for a run-time search
+        (the scene itself holds the starting value).
+        """
+        return self._given.get(name)
+
     @property
     def explicit(self) -> frozenset[str]:
         """The keys set by the file or by ``--set``; the others hold defaults."""
@@ -866,7 +903,11 @@ class Scene(Mapping[str, Any]):
                 note = key.doc + (f" [{key.unit}]" if key.unit else "")
                 if key.name not in self._given:
                     note += "; default"
-                lines.append(f"{key.leaf} = {_toml_value(self._values[key.name])}  # {note}")
+                value = self._values[key.name]
+                if key.search is not None and self.requested(key.name) == key.search:
+                    value = key.search
+                    note += f"; searched from {self._values[key.name]!r} at run time"
+                lines.append(f"{key.leaf} = {_toml_value(value)}  # {note}")
         return "\n".join(lines) + "\n"
 
 

@@ -23,6 +23,7 @@ OWNED_FILE_PATTERNS: tuple[str, ...] = (
     "summary.json",
     "scene.resolved.toml",
     "timeseries.csv",
+    "traction_jump.csv",
     "mesh.msh",
 )
 #: Directories (relative to OUTDIR) that belong to pcaps as a whole and that
@@ -169,9 +170,10 @@ def _csv_cell(value: Any) -> str:
 
 
 def write_timeseries(
-    outdir: str | os.PathLike[str], comm: Any, rows: Iterable[Mapping[str, Any]]
+    outdir: str | os.PathLike[str], comm: Any, rows: Iterable[Mapping[str, Any]],
+    name: str = "timeseries.csv",
 ) -> Path:
-    """Write ``outdir/timeseries.csv``, one row per step (rank 0).
+    """Write ``outdir/<name>`` (default ``timeseries.csv``), one row per step (rank 0).
 
     Collective on ``comm``: an error on rank 0 is raised on every rank.
 
@@ -184,6 +186,7 @@ def write_timeseries(
     rows : iterable of mapping
         All rows so far (the file is rewritten atomically). Columns are the union
         of the keys in order of first appearance, ``t_s`` first when present;
+        ``name`` is the file name (any table of rows, e.g. ``traction_jump.csv``);
         missing values are empty, floats are written with ``repr`` (exact
         round trip), booleans as 1/0.
 
@@ -193,7 +196,7 @@ def write_timeseries(
         Path of the file.
     """
     comm = _as_comm(comm)
-    path = Path(outdir) / "timeseries.csv"
+    path = Path(outdir) / name
 
     def write() -> None:
         rows_l = [dict(r) for r in rows]

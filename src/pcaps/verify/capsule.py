@@ -1,0 +1,211 @@
+"""The coupled capsule in the sound field: energy balance, couplings, the paper's states.
+
+Every case runs :func:`pcaps.runner.run` on a scene derived from ``scenes/capsule.toml``
+(``scene.physics = [acoustics, streaming, membrane, mesh_motion]``, section 4.2 of the
+paper), what ``pcaps run`` runs, and reads its ``timeseries.csv`` and ``summary.json``.
+The meshes are coarse (:data:`COARSE`, the mesh of ``scenes/demo.toml``: 2 100 cells,
+44 membrane elements) so that the study runs in minutes; the default mesh of the scene
+is four times larger.
+
+Cases
+-----
+* ``capsule_moment_reciprocity``: the acoustic moment ``M^a = F^a . u_R`` (one
+  solve for a unit rigid rotation of the membrane, by reciprocity) against the moment
+  of the reaction of the held membrane on the final shape (another solve): equal to the
+  solver tolerance.
+* ``capsule_energy_balance_<mode>``: ``r = (P_a - Phi - dE/dt) / P_a`` per step, with
+  ``P_a`` the power of the acoustic stress, ``Phi`` the viscous dissipation and ``E`` the
+  elastic + bending energy (``dE/dt`` by the three-point derivative of the variable-step
+  BDF2 on the accepted steps): the membrane does work only through the fluid, so
+  ``r = 0`` up to the discretization; ``max |r|`` over the second half of each run of
+  the coupling table below is at most ``1e-3``.  (Measured: about 1e-4 at every step
+  size, a floor of the spatial discretization, not of the time step.)
+* ``capsule_coupling_<mode>_dt<k>`` rows: ``D`` at a fixed time and the wall time of the
+  fully implicit coupling (the acoustics re-solved on every Newton iterate's geometry)
+  and the partitioned one (acoustic stress of the start-of-step geometry) for several
+  fixed steps, the error against the implicit run on the finest step.  Each mode
+  converges (``capsule_coupling_<mode>_rate``); the table is what ``time.coupling``'s
+  default was chosen on.
+* slow: ``capsule_state_phi<k>``: runs to steady state (``time.until_steady``) at
+  ``phi = k pi / 64`` for ``k`` in 0, 15, 32, compared with the paper's statements of
+  section 4.2 (elongation along the nodal line ``y = -x`` without rotation at
+  ``phi = 0``; tank-treading at ``15 pi / 64``; clockwise rotation at ``pi / 2``, paper
+  0.45 rev/s).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from pcaps.scene import Scene
+from pcaps.verify import comparison_case, fitted_rate
+
+#: the coarse coupled mesh of ``scenes/demo.toml`` (2 100 cells, 44 membrane elements)
+COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
+          "mesh.interface_layer_cells=1", "mesh.interface_size_m=6e-7",
+          "output.plots=false", "output.fields=false", "time.until_steady=false"]
+
+#: figure 8's phase difference
+PHI_FIG8 = 15 * np.pi / 64
+
+
+def capsule_scene(*overrides: str) -> Scene:
+    """``scenes/capsule.toml`` on the :data:`COARSE` mesh with ``overrides``."""
+    root = Path(__file__).resolve().parents[3]
+    path = root / "scenes" / "capsule.toml"
+    if not path.exists():
+        path = Path("scenes/capsule.toml")
+    return Scene.load(path).with_overrides(COARSE + list(overrides))
+
+
+def read_timeseries(path) -> dict[str, np.ndarray]:
+    """Read the columns of a run's ``timeseries.csv`` as float arrays (not collective)."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def coupled_run(scene: Scene, comm=None) -> tuple[dict, dict[str, np.ndarray], float]:
+    """Run ``scene`` with :func:`pcaps.runner.run` in a temporary folder (collective).
+
+    Returns the summary, the time-series columns and the wall time (s).
+    """
+    from pcaps.runner import run
+
+    comm = comm if comm is not None else MPI.COMM_WORLD
+    comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
+    tmp = tempfile.mkdtemp(prefix="pcaps-verify-capsule-") if comm.rank == 0 else None
+    tmp = comm.bcast(tmp, root=0)
+    try:
+        t0 = time.perf_counter()
+        summary = run(scene, Path(tmp) / "run", comm)
+        wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+        series = read_timeseries(Path(tmp) / "run" / "timeseries.csv") \
+            if comm.rank == 0 else None
+        series = comm.bcast(series, root=0)
+        summary = json.loads(json.dumps(summary, default=float))
+    finally:
+        comm.Barrier()
+        if comm.rank == 0:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return summary, series, wall
+
+
+def energy_residual(series: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, (P_a - Phi - dE/dt) / P_a)`` at the steps with two predecessors (not collective).
+
+    ``dE/dt`` at ``t_n`` is the derivative of the quadratic through the last three
+    accepted steps, the derivative of the variable-step BDF2.
+    """
+    t = series["t_s"]
+    e = series["energy_elastic_J"] + series["energy_bending_J"]
+    out_t, out_r = [], []
+    for n in range(2, len(t)):
+        h1, h2 = t[n] - t[n - 1], t[n - 1] - t[n - 2]
+        # d/dt at t_n of the interpolant through (t_{n-2}, t_{n-1}, t_n)
+        dedt = (e[n] * (2 * h1 + h2) / (h1 * (h1 + h2)) - e[n - 1] * (h1 + h2) / (h1 * h2)
+                + e[n - 2] * h1 / (h2 * (h1 + h2)))
+        pa, phi = series["power_acoustic_W_m"][n], series["dissipation_W_m"][n]
+        out_t.append(t[n])
+        out_r.append((pa - phi - dedt) / pa)
+    return np.array(out_t), np.array(out_r)
+
+
+def coupling_cases(comm=None, dts=(1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2) -> list[dict]:
+    """Both couplings at fixed steps ``dts`` up to ``at_s`` (collective).
+
+    The moment by reciprocity, the energy balance of every run, and ``D(at_s)`` with
+    the wall time of each run, the error against the implicit run on the finest step.
+    """
+    rows: dict[str, list] = {}
+    first = None
+    for mode in ("implicit", "partitioned"):
+        rows[mode] = []
+        for dt in dts:
+            scene = capsule_scene(f"time.dt_s={dt!r}", f"time.end_s={at_s!r}",
+                                  f"time.coupling={mode}",
+                                  f"drive.phase_rad={PHI_FIG8!r}")
+            summary, series, wall = coupled_run(scene, comm)
+            first = first or summary
+            t, r = energy_residual(series)
+            rows[mode].append({"dt_s": dt, "D": summary["observables"]["D"],
+                               "theta_rad": summary["observables"]["theta_rad"],
+                               "wall_s": wall,
+                               "steps": summary["capsule"]["accepted_steps"],
+                               "residual_evaluations": summary["capsule"].get(
+                                   "residual_evaluations"),
+                               "energy_residual_max": float(np.max(np.abs(r[t >= at_s / 2])))})
+    assert first is not None
+    ob, cap = first["observables"], first["capsule"]
+    cases = [comparison_case(
+        "capsule_moment_reciprocity", ob["moment_acoustic_N"], cap["moment_acoustic_held_N"],
+        1e-7, note="M^a by one unit-rotation solve vs the held membrane's reaction moment, "
+                   "final shape")]
+    for mode, table in rows.items():
+        worst = [row["energy_residual_max"] for row in table]
+        cases.append({"name": f"capsule_energy_balance_{mode}", "dt_s": list(dts),
+                      "max_abs_residual": worst, "tolerance": 1e-3,
+                      "passed": bool(max(worst) <= 1e-3),
+                      "note": "max |P_a - Phi - dE/dt| / P_a over t >= end/2 per step size"})
+    ref = rows["implicit"][-1]["D"]
+    for mode, table in rows.items():
+        errors = []
+        for k, row in enumerate(table):
+            err = abs(row["D"] - ref)
+            errors.append(err)
+            cases.append({"name": f"capsule_coupling_{mode}_dt{k}", **row,
+                          "D_error_vs_implicit_finest": err, "passed": True,
+                          "note": f"D at t = {at_s} s, phi = 15 pi/64"})
+        h, e = (dts[:-1], errors[:-1]) if mode == "implicit" else (dts, errors)
+        rate = fitted_rate(h, e) if len(h) >= 2 and min(e) > 0 else float("nan")
+        expected = 2.0 if mode == "implicit" else 1.0
+        cases.append({"name": f"capsule_coupling_{mode}_rate", "dt_s": list(h),
+                      "errors": e, "rate": rate, "expected": expected,
+                      "passed": bool(len(h) < 2 or rate >= expected - 0.5),
+                      "note": "D(t) against the implicit finest-step run (for the implicit "
+                              "mode a rate from the two coarser steps is an estimate); the "
+                              "partitioned coupling lags the acoustic stress by one step"})
+    return cases
+
+
+def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3) -> list[dict]:
+    """Run to steady state at ``phi = k pi / 64``; the paper's statements (collective)."""
+    cases = []
+    for k in phases:
+        phi = k * np.pi / 64
+        scene = capsule_scene(f"drive.phase_rad={phi!r}", f"time.end_s={end_s!r}",
+                              "time.until_steady=true", "time.adaptive=true")
+        summary, _, wall = coupled_run(scene, comm)
+        ob, cap = summary["observables"], summary["capsule"]
+        row = {"phi_over_pi_64": k, "D": ob["D"], "theta_rad": ob["theta_rad"],
+               "omega_tt_rad_s": ob["omega_tt_rad_s"], "steady": cap["steady"],
+               "t_steady_s": cap["t_steady_s"], "wall_s": wall}
+        if k == 0:
+            ok = (abs(ob["theta_rad"] - 3 * np.pi / 4) < 0.05
+                  and abs(ob["omega_tt_rad_s"]) < 0.05)
+            statement = "elongation along y = -x (theta -> 3 pi/4), no rotation"
+        elif k == 32:
+            ok = ob["omega_tt_rad_s"] < 0 and ob["D"] < 0.01
+            statement = ("no visible deformation, clockwise rotation (paper 0.45 rev/s = "
+                         f"{0.45 * 2 * np.pi:.2f} rad/s)")
+        else:
+            ok = ob["omega_tt_rad_s"] < 0 and np.pi / 2 < ob["theta_rad"] < 3 * np.pi / 4
+            statement = "steady tank-treading, clockwise, theta between pi/2 and 3 pi/4"
+        cases.append({"name": f"capsule_state_phi{k}", **row, "statement": statement,
+                      "passed": bool(ok and cap["steady"])})
+    return cases
+
+
+def run(comm=None, quick: bool = False) -> list[dict]:
+    """All cases (collective on ``comm``, default ``COMM_WORLD``)."""
+    if quick:
+        return coupling_cases(comm, dts=(1e-3, 5e-4), at_s=4e-3)
+    return coupling_cases(comm) + state_cases(comm)

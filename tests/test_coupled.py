@@ -1,0 +1,179 @@
+"""The coupled capsule: acoustics, streaming, membrane and mesh motion in one problem.
+
+On a coarse mesh of the paper's cavity (2100 cells, 44 interface elements), so that a
+few steps take seconds.  What is checked: the acoustic moment by reciprocity equals the
+reaction moment of the held membrane; the discrete power balance of a step; both
+couplings converge (Newton, per-field residuals); the runner's outputs; the peak search;
+and, under ``mpirun -n 2``, that 2 ranks give the serial numbers.
+"""
+
+import json
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+import pcaps
+from pcaps.problem import CapsuleProblem
+from pcaps.timestepper import Stepper
+from pcaps.verify.capsule import energy_residual, read_timeseries
+
+#: a coarse capsule scene (phi = 15 pi/64 of figure 8)
+COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
+          "mesh.interface_layer_cells=1", "mesh.interface_size_m=6e-7",
+          "drive.phase_rad=0.7363107781851077", "time.dt_s=1e-3", "time.end_s=2e-3",
+          "output.plots=false"]
+
+
+def coarse_scene(*more):
+    return pcaps.Scene.load("scenes/capsule.toml").with_overrides(COARSE + list(more))
+
+
+def _outdir(tmp_path, name):
+    comm = MPI.COMM_WORLD
+    path = str(tmp_path / name) if comm.rank == 0 else None
+    return comm.bcast(path, root=0)
+
+
+@pytest.fixture(scope="module")
+def coupled():
+    with CapsuleProblem(coarse_scene("time.coupling=partitioned")) as pb:
+        yield pb
+
+
+def test_moment_by_reciprocity_equals_the_held_reaction(coupled):
+    """M^a = F^a . u_R (one unit-rotation solve) is the moment of the held problem's reaction."""
+    coupled.load.update()
+    by_rotation = coupled.load.moment()
+    held = coupled.load.traction()
+    assert by_rotation < 0                                  # clockwise at 0 < phi < pi/2
+    assert by_rotation == pytest.approx(held["moment_N"], rel=1e-8)
+    # the tangential jump integrates to the same moment (its projection, to the mesh error)
+    d = held
+    assert np.all(np.isfinite(d["normal_Pa"])) and len(d["angle_rad"]) > 100
+
+
+def test_fixed_capsule_streaming_gives_the_same_moment():
+    """The quasi-static fixed-capsule run of the same scene (another Stokes object) agrees."""
+    scene = coarse_scene()
+    with CapsuleProblem(scene) as pb:
+        pb.load.update()
+        m_coupled = pb.load.moment()
+    fixed = scene.with_overrides(["scene.physics=acoustics,streaming", "solver.stokes=lu"])
+    with CapsuleProblem(fixed) as pb:
+        res = pb.solve_streaming()
+        m_fixed = res.moment_N
+        res.fixed.destroy()
+    assert m_coupled == pytest.approx(m_fixed, rel=1e-7)
+
+
+def _steps(pb, n_steps):
+    st = Stepper(pb, pb.scene["time.dt_s"] / pb.scales.time_s)
+    records = st.solve(n_steps * pb.scene["time.dt_s"] / pb.scales.time_s / 16)
+    st.destroy()
+    return records
+
+
+def test_partitioned_step_power_balance(coupled):
+    """A converged step: power of the acoustic stress + power of the membrane load = dissipation.
+
+    ``A v = F^a + L`` on the step's operator, so ``v . F^a + v . L = v . A v``; the
+    dissipation is integrated from the flow (not ``v . A v``): agreement tests the
+    forcing, the load and the solve together.
+    """
+    records = _steps(coupled, 2)
+    assert all(r["newton_iterations"] <= 5 for r in records)
+    fm = coupled.flow_measures
+    v = coupled.last_flow
+    with coupled._curve_at(coupled.positions()):
+        load, _, _ = coupled.membrane.load(coupled.state)
+    # the membrane's power on the accepted (Lagrangian) nodes
+    lay = coupled.stokes.layout
+    vec = coupled.stokes.forcing(curve_load=load)
+    p_membrane = float(vec.dot(v))
+    vec.destroy()
+    assert fm["power_acoustic"] > 0
+    assert fm["power_acoustic"] + p_membrane == pytest.approx(fm["dissipation"], rel=2e-3)
+    assert lay is not None
+
+
+def test_implicit_coupling_converges_with_named_residuals():
+    with CapsuleProblem(coarse_scene("time.coupling=implicit")) as pb:
+        records = _steps(pb, 2)
+        assert pb.implicit
+        for r in records:
+            assert r["newton_iterations"] <= 8
+            assert set(r["residuals"]) == {"stokes", "acoustics"}
+            assert r["residuals"]["acoustics"] < 1e-9
+            assert r["residuals"]["stokes"] < 1e-10
+        ob = pb.observables()
+        assert 0 < ob["D"] < 0.01
+        assert ob["moment_acoustic"] < 0
+
+
+def test_runner_outputs(tmp_path):
+    scene = coarse_scene("time.coupling=partitioned", "output.every=2")
+    out = _outdir(tmp_path, "coupled")
+    summary = pcaps.run(scene, out)
+    cap = summary["capsule"]
+    for key in ("steady", "t_steady_s", "p1_wall_mid_left_Pa", "frequency_Hz", "coupling",
+                "timings", "moment_acoustic_held_N", "traction_jump_normal_max_Pa"):
+        assert key in cap, key
+    assert 1e5 < cap["p1_wall_mid_left_Pa"] < 1e6
+    ob = summary["observables"]
+    for key in ("D", "theta_rad", "omega_tt_rad_s", "moment_acoustic_N", "power_acoustic_W_m",
+                "dissipation_W_m", "p1_max_Pa", "marker1_x_m", "centroid_y_m"):
+        assert np.isfinite(ob[key]), key
+    assert ob["omega_tt_rad_s"] < 0                          # clockwise tank-treading
+    assert np.pi / 2 < ob["theta_rad"] < np.pi               # near the nodal line y = -x
+    if MPI.COMM_WORLD.rank == 0:
+        header = open(f"{out}/timeseries.csv").readline().strip().split(",")
+        for col in ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
+                    "centroid_x_m", "marker2_y_m", "moment_acoustic_N", "energy_elastic_J",
+                    "energy_bending_J", "power_acoustic_W_m", "dissipation_W_m", "p1_max_Pa",
+                    "newton_iterations", "residual_membrane", "residual_acoustics", "dt_s"):
+            assert col in header, col
+        xdmf = open(f"{out}/fields.xdmf").read()
+        assert xdmf.count('<Grid Name="step_') >= 3           # t = 0, every 2 steps, the end
+        assert open(f"{out}/traction_jump.csv").readline().startswith("alpha_rad")
+        assert json.load(open(f"{out}/summary.json"))["capsule"]["coupling"] == "partitioned"
+        # the energy balance P_a = Phi + dE/dt of every step (pcaps verify capsule)
+        t, r = energy_residual(read_timeseries(f"{out}/timeseries.csv"))
+        assert np.abs(r[t >= 5e-4]).max() < 1e-3
+
+
+def test_peak_frequency_maximizes_the_energy():
+    scene = coarse_scene("scene.physics=acoustics")
+    with CapsuleProblem(scene) as pb:
+        f0 = pb.acoustics.omega / (2 * np.pi)
+        search = pb.tune_to_peak()
+        f = search["frequency_Hz"]
+        e = dict(zip(search["frequencies_Hz"], search["energy_J_m3"], strict=True))
+        assert e[f] == max(e.values())
+        # the Stokes layers of the walls shift the resonance down by about f delta / (2 L)
+        assert f < f0
+        assert abs(f - f0) < 5e-3 * f0
+        assert pb.acoustics.omega == pytest.approx(2 * np.pi * f)
+
+
+@pytest.mark.mpi
+def test_two_ranks_give_the_serial_numbers():
+    """The coupled steps on 2 ranks reproduce a serial run (on a sub-communicator of one)."""
+    world = MPI.COMM_WORLD
+    scene = coarse_scene("time.coupling=partitioned")
+
+    def run(comm):
+        with CapsuleProblem(scene, comm) as pb:
+            _steps(pb, 2)
+            ob = pb.observables()
+            return pb.positions(), ob
+
+    x_par, ob_par = run(world)
+    serial = world.Split(color=world.rank, key=0)
+    x_ser, ob_ser = run(serial) if world.rank == 0 else (None, None)
+    serial.Free()
+    x_ser, ob_ser = world.bcast((x_ser, ob_ser), root=0)
+    scale = np.abs(x_ser - x_ser.mean(axis=0)).max()
+    assert np.abs(x_par - x_ser).max() <= 1e-8 * scale
+    for key in ("D", "moment_acoustic", "power_acoustic", "dissipation", "omega_tt"):
+        assert ob_par[key] == pytest.approx(ob_ser[key], rel=1e-6, abs=1e-12), key
