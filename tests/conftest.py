@@ -16,10 +16,17 @@ import pytest
 
 
 def _log_memory(nodeid: str) -> None:
-    """Append the resident memory after a test to ``$PCAPS_RSS_LOG`` (MB: current, peak)."""
+    """Append the resident memory after a test to ``$PCAPS_RSS_LOG`` (MB: current, peak).
+
+    Freed heap is first handed back to the system (glibc ``malloc_trim``), so that the
+    current value is the memory still in use.
+    """
     path = os.environ.get("PCAPS_RSS_LOG")
     if not path:
         return
+    import ctypes
+
+    ctypes.CDLL("libc.so.6").malloc_trim(0)
     with open("/proc/self/statm") as f:
         current = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

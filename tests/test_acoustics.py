@@ -14,10 +14,33 @@ from pcaps.verify import acoustics as va
 L = 100e-6
 
 
+# first in the module: its factors are freed before the module's cavity is factored
+# (the peak memory of the suite is that of one such problem, not two)
+def test_rigid_capsule_no_slip():
+    pb = va.cavity_problem(PETSc.COMM_SELF, "rigid", wall_cells=2, bulk_size_m=8e-6)
+    pb.set_phase(0.0)
+    pb.solve()
+    a0 = 3.1e-6
+    theta = np.linspace(0, 2 * np.pi, 9)[:-1]
+    ring = np.stack([L / 2 + a0 * np.cos(theta), L / 2 + a0 * np.sin(theta)], axis=1)
+    xi, p1 = pb.point_values(ring)
+    xi_far, p_far = pb.point_values([[L / 2, L / 2 + 4 * a0]])
+    # zero displacement on the body, finite pressure on its surface, zero inside
+    assert np.max(np.abs(xi)) < 1e-6 * np.max(np.abs(xi_far))
+    assert np.min(np.abs(p1)) > 0.0
+    _, p_in = pb.point_values([[L / 2 + 0.5 * a0, L / 2]])
+    assert abs(p_in[0]) < 1e-12 * abs(p_far[0]) + 1e-300
+    assert pb.mean_energy_density() > 0
+    pb.destroy()
+
+
+
 @pytest.fixture(scope="module")
 def cavity():
     """Return the empty default cavity, coarse bulk (one factorization)."""
-    return va.cavity_problem(PETSc.COMM_SELF, "none", wall_cells=4, bulk_size_m=8e-6)
+    pb = va.cavity_problem(PETSc.COMM_SELF, "none", wall_cells=4, bulk_size_m=8e-6)
+    yield pb
+    pb.destroy()
 
 
 def test_one_d_rates():
@@ -102,21 +125,3 @@ def test_sweep_quality_factor():
 def test_ranks_agree():
     case = va.ranks_case(PETSc.COMM_WORLD, capsule="elastic", wall_cells=2, bulk_size_m=8e-6)
     assert case["passed"], case
-
-
-def test_rigid_capsule_no_slip():
-    pb = va.cavity_problem(PETSc.COMM_SELF, "rigid", wall_cells=2, bulk_size_m=8e-6)
-    pb.set_phase(0.0)
-    pb.solve()
-    a0 = 3.1e-6
-    theta = np.linspace(0, 2 * np.pi, 9)[:-1]
-    ring = np.stack([L / 2 + a0 * np.cos(theta), L / 2 + a0 * np.sin(theta)], axis=1)
-    xi, p1 = pb.point_values(ring)
-    xi_far, p_far = pb.point_values([[L / 2, L / 2 + 4 * a0]])
-    # zero displacement on the body, finite pressure on its surface, zero inside
-    assert np.max(np.abs(xi)) < 1e-6 * np.max(np.abs(xi_far))
-    assert np.min(np.abs(p1)) > 0.0
-    _, p_in = pb.point_values([[L / 2 + 0.5 * a0, L / 2]])
-    assert abs(p_in[0]) < 1e-12 * abs(p_far[0]) + 1e-300
-    assert pb.mean_energy_density() > 0
-    pb.destroy()

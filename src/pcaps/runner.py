@@ -329,7 +329,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
             start_meta = _coupled_start(scene, outdir, pb)
         rows.append(_row(pb, {}, 0.0))
     t_end = scene["time.end_s"] / ts_
-    t_first, wall0 = pb.time, time.perf_counter()
+    wall0 = time.perf_counter()
     marks = {"save": pb.time + 0.1 * t_end, "show": 0.0}
     steady_at: list[float] = [start_meta.get("t_steady_s", float("nan"))]
     write_fields = bool(scene["output.fields"])
@@ -369,8 +369,9 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
             marks["save"] += 0.1 * t_end
         now = time.perf_counter()
         if now - marks["show"] > 0.5 or problem.time >= t_end - 1e-12 * t_end:
-            done = (problem.time - t_first) / max(t_end - t_first, 1e-300)
-            eta = (now - wall0) * (1 - done) / max(done, 1e-12)
+            # the steps left at the current step size, at the recent wall time per step
+            recent = [r["step_s"] for r in rows[-5:] if r["step_s"] > 0] or [now - wall0]
+            eta = max(t_end - problem.time, 0.0) / info["dt"] * float(np.mean(recent))
             log(f"\r  t = {problem.time * ts_:.4g} / {t_end * ts_:.4g} s  "
                 f"D = {rows[-1]['D']:.4f}  theta = {rows[-1]['theta_rad']:.4f}  "
                 f"dt = {info['dt'] * ts_:.3g} s  Newton {info['newton_iterations']}  "
