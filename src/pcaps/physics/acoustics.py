@@ -544,6 +544,16 @@ class AcousticProblem:
         """Global number of unknowns."""
         return self.layout.global_size
 
+    def release_factorization(self) -> None:
+        """Free the LU factors (collective); the solution stays, a later solve refactors.
+
+        For a caller that needs the field but no further solve: the factors of the
+        complex system are the largest object of a run.
+        """
+        if self.lu is not None:
+            self.lu.destroy()
+            self.lu = None
+
     def destroy(self) -> None:
         """Free the factorization, the matrices and the layout (collective)."""
         solvers.destroy(self.lu, self.matrix, self.solution)

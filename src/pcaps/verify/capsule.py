@@ -176,13 +176,20 @@ def coupling_cases(comm=None, dts=(1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2) -> l
     return cases
 
 
-def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3) -> list[dict]:
-    """Run to steady state at ``phi = k pi / 64``; the paper's statements (collective)."""
+def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
+                tolerance: float = 1e-3, dt_max_s: float = 5e-3) -> list[dict]:
+    """Run to steady state at ``phi = k pi / 64``; the paper's statements (collective).
+
+    Adaptive steps (local error ``tolerance`` on the node positions, in units of a0, and
+    steps up to ``dt_max_s``): the approach to the steady state is slow (0.2 s) and
+    smooth, the error of D at fixed steps is 1e-5 at dt = 1e-3 s.
+    """
     cases = []
     for k in phases:
         phi = k * np.pi / 64
         scene = capsule_scene(f"drive.phase_rad={phi!r}", f"time.end_s={end_s!r}",
-                              "time.until_steady=true", "time.adaptive=true")
+                              "time.until_steady=true", "time.adaptive=true",
+                              f"time.tolerance={tolerance!r}", f"time.dt_max_s={dt_max_s!r}")
         summary, _, wall = coupled_run(scene, comm)
         ob, cap = summary["observables"], summary["capsule"]
         row = {"phi_over_pi_64": k, "D": ob["D"], "theta_rad": ob["theta_rad"],

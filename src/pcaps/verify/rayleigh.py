@@ -504,6 +504,7 @@ def solve_channel(case: ChannelCase, comm=None) -> ChannelRun:
     fl = case.fluid
     pb = ChannelAcoustics(mesh, MICRON, fl, case.omega)
     pb.solve()
+    pb.release_factorization()          # the peak memory: not both factorizations at once
     t2 = time.perf_counter()
     st = StokesProblem(mesh, MICRON, fl.viscosity, include_wall_strip=True,
                        stress_scale_Pa=pb.mean_energy_density(),
