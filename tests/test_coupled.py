@@ -177,3 +177,19 @@ def test_two_ranks_give_the_serial_numbers():
     assert np.abs(x_par - x_ser).max() <= 1e-8 * scale
     for key in ("D", "moment_acoustic", "power_acoustic", "dissipation", "omega_tt"):
         assert ob_par[key] == pytest.approx(ob_ser[key], rel=1e-6, abs=1e-12), key
+
+
+def test_pure_rotation_at_half_pi_turns_at_the_papers_rate():
+    """At phi = pi/2 (figure 7): no deformation, clockwise rotation at 0.45 rev/s (paper).
+
+    Coarse mesh, f = c/(2L): measured -0.459 rev/s from the first step on (and over
+    20 ms), D = 4e-5 at 20 ms.
+    """
+    scene = coarse_scene("drive.phase_rad=1.5707963267948966", "time.coupling=implicit")
+    with CapsuleProblem(scene) as pb:
+        _steps(pb, 2)
+        ob = pb.observables()
+        rev_s = ob["omega_tt"] / pb.scales.time_s / (2 * np.pi)
+    print(f"phi = pi/2: omega_tt = {rev_s:.4f} rev/s (paper -0.45), D = {ob['D']:.2e}")
+    assert rev_s == pytest.approx(-0.45, rel=0.05)
+    assert ob["D"] < 1e-4
