@@ -50,6 +50,19 @@ def _collective_cleanup(request):
         pass
 
 
+@pytest.fixture
+def shared_outdir(tmp_path):
+    """Return ``name -> rank 0's tmp_path / name`` on every rank (tmp_path is per rank)."""
+    from mpi4py import MPI
+
+    def outdir(name: str) -> str:
+        comm = MPI.COMM_WORLD
+        path = str(tmp_path / name) if comm.rank == 0 else None
+        return comm.bcast(path, root=0)
+
+    return outdir
+
+
 @pytest.fixture(scope="session")
 def comm():
     """Return the PETSc world communicator."""

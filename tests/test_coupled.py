@@ -14,9 +14,10 @@ import pytest
 from mpi4py import MPI
 
 import pcaps
+from pcaps.io import read_timeseries
 from pcaps.problem import CapsuleProblem
 from pcaps.timestepper import Stepper
-from pcaps.verify.capsule import energy_residual, read_timeseries
+from pcaps.verify.capsule import energy_residual
 
 #: a coarse capsule scene (phi = 15 pi/64 of figure 8)
 COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
@@ -27,12 +28,6 @@ COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
 
 def coarse_scene(*more):
     return pcaps.Scene.load("scenes/capsule.toml").with_overrides(COARSE + list(more))
-
-
-def _outdir(tmp_path, name):
-    comm = MPI.COMM_WORLD
-    path = str(tmp_path / name) if comm.rank == 0 else None
-    return comm.bcast(path, root=0)
 
 
 @pytest.fixture(scope="module")
@@ -111,9 +106,9 @@ def test_implicit_coupling_converges_with_named_residuals():
         assert ob["moment_acoustic"] < 0
 
 
-def test_runner_outputs(tmp_path):
+def test_runner_outputs(shared_outdir):
     scene = coarse_scene("time.coupling=partitioned", "output.every=2")
-    out = _outdir(tmp_path, "coupled")
+    out = shared_outdir("coupled")
     summary = pcaps.run(scene, out)
     cap = summary["capsule"]
     for key in ("steady", "t_steady_s", "p1_wall_mid_left_Pa", "frequency_Hz", "coupling",

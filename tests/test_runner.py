@@ -17,18 +17,12 @@ SMALL_SHEAR = ["time.end_s=1e-3", "time.dt_s=5e-4", "mesh.interface_size_m=0.5e-
                "mesh.wall_layer_thickness_m=4e-6", "output.plots=false"]
 
 
-def _outdir(tmp_path, name):
-    comm = MPI.COMM_WORLD
-    path = str(tmp_path / name) if comm.rank == 0 else None
-    return comm.bcast(path, root=0)
-
-
 @pytest.mark.mpi
-def test_run_on_a_sub_communicator(tmp_path):
+def test_run_on_a_sub_communicator(shared_outdir):
     world = MPI.COMM_WORLD
     sub = world.Split(color=world.rank, key=0)
     scene = pcaps.Scene.load("scenes/shear.toml").with_overrides(SMALL_SHEAR)
-    folder = _outdir(tmp_path, "sub") + f"-{world.rank}"
+    folder = shared_outdir("sub") + f"-{world.rank}"
     summary = pcaps.run(scene, folder, comm=sub)
     assert summary["ranks"] == 1
     assert json.load(open(f"{folder}/summary.json"))["ranks"] == 1
@@ -38,13 +32,13 @@ def test_run_on_a_sub_communicator(tmp_path):
     sub.Free()
 
 
-def test_physics_in_another_order(tmp_path):
+def test_physics_in_another_order(shared_outdir):
     """A scene listing its physics in another order runs the same problem."""
     scene = pcaps.Scene.load("scenes/streaming.toml").with_overrides(
         ["scene.physics=streaming,acoustics", "mesh.bulk_size_m=10e-6",
          "mesh.wall_layer_cells=2", "output.plots=false", "output.fields=false"])
     assert scene.physics == ("streaming", "acoustics")
-    summary = pcaps.run(scene, _outdir(tmp_path, "order"))
+    summary = pcaps.run(scene, shared_outdir("order"))
     assert summary["streaming"]["moment_acoustic_N"] < 0          # phi = pi/4: clockwise
     assert 1e5 < summary["acoustics"]["p1_wall_mid_left_Pa"] < 1e6
 

@@ -50,6 +50,7 @@ from pcaps.io.run_files import (
     OWNED_FILE_PATTERNS,
     prepare_outdir,
     read_checkpoint,
+    read_timeseries,
     write_checkpoint,
     write_summary,
     write_timeseries,
@@ -76,6 +77,7 @@ __all__ = [
     "write_checkpoint",
     "write_fields",
     "write_summary",
+    "read_timeseries",
     "write_timeseries",
     "write_vtu",
 ]

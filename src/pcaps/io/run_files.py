@@ -228,6 +228,13 @@ CHECKPOINT = Path("checkpoint") / "state.npz"
 CHECKPOINT_VERSION = 2
 
 
+def read_timeseries(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read the columns of a ``timeseries.csv`` as float arrays (not collective)."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
 def write_checkpoint(outdir: str | os.PathLike[str], comm: Any, arrays: Mapping[str, Any],
                      meta: Mapping[str, Any]) -> Path:
     """Write ``outdir/checkpoint/state.npz`` atomically (rank 0).

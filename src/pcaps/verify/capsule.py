@@ -35,7 +35,6 @@ Cases
 
 from __future__ import annotations
 
-import csv
 import json
 import shutil
 import tempfile
@@ -45,6 +44,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from pcaps.io import read_timeseries
 from pcaps.scene import Scene
 from pcaps.verify import comparison_case, fitted_rate
 
@@ -64,13 +64,6 @@ def capsule_scene(*overrides: str) -> Scene:
     if not path.exists():
         path = Path("scenes/capsule.toml")
     return Scene.load(path).with_overrides(COARSE + list(overrides))
-
-
-def read_timeseries(path) -> dict[str, np.ndarray]:
-    """Read the columns of a run's ``timeseries.csv`` as float arrays (not collective)."""
-    with open(path) as f:
-        rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
 def coupled_run(scene: Scene, comm=None) -> tuple[dict, dict[str, np.ndarray], float]:
