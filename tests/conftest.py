@@ -10,7 +10,6 @@ to ``path.<pid>``.
 
 import gc
 import os
-import resource
 
 import pytest
 
@@ -24,12 +23,9 @@ def _log_memory(nodeid: str) -> None:
     path = os.environ.get("PCAPS_RSS_LOG")
     if not path:
         return
-    import ctypes
+    from pcaps.memory import resident_mb
 
-    ctypes.CDLL("libc.so.6").malloc_trim(0)
-    with open("/proc/self/statm") as f:
-        current = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    current, peak = resident_mb()
     with open(f"{path}.{os.getpid()}", "a") as f:
         f.write(f"{nodeid} {current:.0f} {peak:.0f}\n")
 

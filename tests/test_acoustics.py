@@ -34,6 +34,12 @@ def test_rigid_capsule_no_slip():
     pb.destroy()
 
 
+@pytest.mark.mpi
+def test_ranks_agree():
+    # before the module's cavity exists: every rank also holds the whole serial cavity
+    case = va.ranks_case(PETSc.COMM_WORLD, capsule="elastic", wall_cells=2, bulk_size_m=8e-6)
+    assert case["passed"], case
+
 
 @pytest.fixture(scope="module")
 def cavity():
@@ -120,8 +126,3 @@ def test_sweep_quality_factor():
     for c in va.sweep_cases(pb, offsets=(-2, -1, 0, 1, 2)):
         assert c["passed"], c
 
-
-@pytest.mark.mpi
-def test_ranks_agree():
-    case = va.ranks_case(PETSc.COMM_WORLD, capsule="elastic", wall_cells=2, bulk_size_m=8e-6)
-    assert case["passed"], case

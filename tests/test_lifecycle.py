@@ -8,22 +8,19 @@ elements), a few steps between 20 remeshes: the resident memory grows by 1 % fro
 2nd to the 20th remesh (before the redesign: +111 MB per remesh).
 """
 
-import ctypes
 import gc
-import resource
 
 from petsc4py import PETSc
 
+from pcaps.memory import resident_mb
 from pcaps.problem import CapsuleProblem
 from pcaps.timestepper import Stepper
 from pcaps.verify.shear import shear_scene
 
 
 def _rss_mb() -> float:
-    """Resident memory in use (MB): freed heap handed back first (glibc malloc_trim)."""
-    ctypes.CDLL("libc.so.6").malloc_trim(0)
-    with open("/proc/self/statm") as fh:
-        return int(fh.read().split()[1]) * resource.getpagesize() / 2**20
+    """Resident memory in use (MB): freed heap handed back first."""
+    return resident_mb()[0]
 
 
 def test_remeshing_does_not_grow_the_memory():

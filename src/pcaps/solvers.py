@@ -52,6 +52,8 @@ from typing import Any
 
 from petsc4py import PETSc
 
+from pcaps.memory import trim_heap
+
 #: the linear-solver presets of the Stokes / streaming saddle point (module docstring)
 STOKES_PRESETS = ("lu", "schur", "schur-krylov")
 
@@ -266,6 +268,7 @@ class LaggedLU:
                 return self.iterations
         self.iterations = 0
         if not self.current:
+            trim_heap()    # the free heap back to the system before the factors are allocated
             ksp.setOperators(self.mat)
             ksp.setUp()
             self._factored = self._state
@@ -289,6 +292,7 @@ class LaggedLU:
         """Free the KSP and its factorization (collective; not the matrix)."""
         destroy(self.ksp)
         self.ksp = None
+        trim_heap()        # the factors are the largest buffers of a run
 
 
 def _refinement_test(ksp, its, rnorm, state):
@@ -443,3 +447,4 @@ def collect_garbage(comm: Any = None) -> None:
     gc.collect()
     PETSc.garbage_cleanup(PETSc.COMM_SELF)
     PETSc.garbage_cleanup(comm if comm is not None else PETSc.COMM_WORLD)
+    trim_heap()

@@ -52,7 +52,7 @@ def bench_case(comm, bulk: float, solver: str) -> dict:
     rss = mcomm.allreduce(_rss_mb())
     row = {"name": f"acoustics_{solver}_bulk{bulk * 1e6:.2f}um", "solver": solver,
            "ranks": mcomm.size, "cells": mesh.global_num_cells(), "dofs": pb.dofs,
-           "nnz": int(pb.operator.getInfo()["nz_used"]),
+           "nnz": int(pb.matrix.getInfo()["nz_used"]),
            "mesh_load_s": t_mesh, "setup_s": t_setup,
            "assembly_s": pb.timings["assembly_s"],
            "factorization_s": pb.timings["factorization_s"],

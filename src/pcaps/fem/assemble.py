@@ -14,6 +14,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps._kernels import assembly as _k
+from pcaps.memory import trim_heap
 from pcaps.fem.element import LagrangeLine, LagrangeTriangle
 from pcaps.fem.quadrature import line_rule, triangle_rule
 
@@ -318,16 +319,19 @@ class CooMatrix:
     def __init__(self, layout, blocks: list[tuple[np.ndarray, np.ndarray]],
                  prefix: str | None = None):
         comm = layout.mesh.comm
-        rows, cols = [], []
-        self.shapes = []
-        for rmap, cmap in blocks:
-            r = np.repeat(rmap[:, :, None], cmap.shape[1], axis=2)
-            c = np.repeat(cmap[:, None, :], rmap.shape[1], axis=1)
-            rows.append(r.ravel())
-            cols.append(c.ravel())
-            self.shapes.append((rmap.shape[0], rmap.shape[1] * cmap.shape[1]))
-        i = np.concatenate(rows).astype(np.int32) if rows else np.zeros(0, np.int32)
-        j = np.concatenate(cols).astype(np.int32) if cols else np.zeros(0, np.int32)
+        # the (row, col) index of every element-matrix entry, written straight into
+        # int32 arrays: no int64 temporaries of the COO length (the set-up's memory peak)
+        self.shapes = [(rmap.shape[0], rmap.shape[1] * cmap.shape[1]) for rmap, cmap in blocks]
+        total = sum(a * b for a, b in self.shapes)
+        i = np.empty(total, np.int32)
+        j = np.empty(total, np.int32)
+        start = 0
+        for (rmap, cmap), (ne, rc) in zip(blocks, self.shapes, strict=True):
+            stop = start + ne * rc
+            shape = (ne, rmap.shape[1], cmap.shape[1])
+            i[start:stop].reshape(shape)[...] = rmap[:, :, None]
+            j[start:stop].reshape(shape)[...] = cmap[:, None, :]
+            start = stop
         n, N = layout.owned_size, layout.global_size
         mat = PETSc.Mat().create(comm=comm)
         mat.setSizes(((n, N), (n, N)))
@@ -335,8 +339,10 @@ class CooMatrix:
         if prefix:
             mat.setOptionsPrefix(prefix)
         _k.coo_preallocate(mat, i, j)
-        self.mat = mat
         self.nnz_entries = len(i)
+        del i, j
+        trim_heap()        # PETSc's sort of the COO entries: a transient of ~3x their size
+        self.mat = mat
 
     def assemble(self, values: list[np.ndarray]) -> PETSc.Mat:
         """Refill the matrix with element values, block by block (collective)."""

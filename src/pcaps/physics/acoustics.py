@@ -75,8 +75,10 @@ cell at each corner, an area of order ``h_wall^2`` (``~1e-16 m^2``).
 Solver
 ------
 MUMPS LU (options prefix ``acoustics_``).  :class:`AcousticProblem` keeps the unit
-element matrices, the unconstrained operator and the constrained one separate, so that
-a new phase only needs a new right-hand side, a new frequency or geometry only a refill
+element matrices, the constrained operator (assembled in place, rows and columns of the
+wall DOFs replaced by the identity) and the lift, the small rectangular block
+``A[:, wall DOFs]`` of the unconstrained operator, so that a new phase only needs a new
+right-hand side, a new frequency or geometry only a refill
 (``MatSetValuesCOO``) and a numerical refactorization with the symbolic analysis kept,
 and, with ``reuse_factorization=True``, a lagged factorization serves as the
 preconditioner of GMRES on slowly changing geometry (the coupled time stepper's case).
@@ -197,8 +199,10 @@ class AcousticProblem:
                         (xr, pr), (xr, pi_), (xi_, pr), (xi_, pi_),
                         (pr, xr), (pi_, xi_), (pr, pr), (pi_, pi_)]
         self._coo = fa.CooMatrix(self.layout, self._blocks, prefix=prefix)
-        self.operator = self._coo.mat          # unconstrained (for the boundary lift)
-        self.matrix: PETSc.Mat | None = None   # constrained (factorized)
+        # the constrained operator, refilled in place (factorized); only the columns of
+        # the constrained DOFs of the unconstrained one are kept, as the lift
+        self.matrix: PETSc.Mat = self._coo.mat
+        self._lift: PETSc.Mat | None = None
         self.lu: solvers.LaggedLU | None = None
         self.relative_residual = float("nan")
         self._setup_constraints()
@@ -286,12 +290,13 @@ class AcousticProblem:
                   # eq (2.6): div(xi) + p1 / (rho0 c0^2) = 0, tested with -q
                   on * u["D"], on * u["D"], -s * u["Mp"], -s * u["Mp"]]
         self._coo.assemble(values)
-        self.operator.assemble()
-        if self.matrix is None:
-            self.matrix = self.operator.duplicate(copy=True)
+        mat = self.matrix
+        mat.assemble()
+        if self._lift is None:
+            self._lift = mat.createSubMatrix(self._owned_is, self._bc_is)
         else:
-            self.operator.copy(self.matrix, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        self.matrix.zeroRowsColumns(self._rows, 1.0)
+            mat.createSubMatrix(self._owned_is, self._bc_is, submat=self._lift)
+        mat.zeroRowsColumns(self._rows, 1.0)
         if self.lu is not None:
             self.lu.changed()
         self.timings["assembly_s"] += time.perf_counter() - t0
@@ -334,6 +339,9 @@ class AcousticProblem:
         owned[lay.owned_local] = True
         self._bc_local = dofs
         self._rows = lay.local_to_global[dofs[owned[dofs]]].astype(np.int32)
+        r0, r1 = self._coo.mat.getOwnershipRange()
+        self._owned_is = PETSc.IS().createStride(r1 - r0, r0, 1, comm=self.comm)
+        self._bc_is = PETSc.IS().createGeneral(np.sort(self._rows), comm=self.comm)
 
     def wall_displacement(self, x: np.ndarray) -> np.ndarray:
         """Scaled complex wall displacement (3.2)-(3.3) at points ``x`` (..., 2).
@@ -365,14 +373,17 @@ class AcousticProblem:
 
     def rhs(self) -> PETSc.Vec:
         """Right-hand side: the lift ``-A x_bc`` and ``x_bc`` on constrained rows (collective)."""
+        assert self._lift is not None
         xbc = self._boundary_vector()
         b = self.layout.create_vec()
-        self.operator.mult(xbc, b)
-        b.scale(-1.0)
         r0 = b.getOwnershipRange()[0]
-        idx = self._rows - r0
+        idx = self._bc_is.getIndices() - r0
+        wall, _ = self._lift.createVecs()
+        wall.setArray(xbc.getArray(readonly=True)[idx])
+        self._lift.mult(wall, b)
+        b.scale(-1.0)
         b.getArray()[idx] = xbc.getArray(readonly=True)[idx]
-        xbc.destroy()
+        solvers.destroy(xbc, wall)
         return b
 
     # -- solve ------------------------------------------------------------------------
@@ -556,10 +567,10 @@ class AcousticProblem:
 
     def destroy(self) -> None:
         """Free the factorization, the matrices and the layout (collective)."""
-        solvers.destroy(self.lu, self.matrix, self.solution)
+        solvers.destroy(self.lu, self._lift, self.solution, self._owned_is, self._bc_is)
         self._coo.destroy()
         self.layout.destroy()
-        self.lu = self.matrix = self.solution = None
+        self.lu = self._lift = self.solution = None
 
 
 def problem_from_scene(scene, mesh, length_scale_m: float, prefix: str = "acoustics_"
