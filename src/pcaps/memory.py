@@ -39,7 +39,7 @@ def trim_heap() -> None:
 
 
 def resident_mb() -> tuple[float, float]:
-    """``(current, peak)`` resident memory of this process in MB (Linux; current after trim).
+    """Return ``(current, peak)`` resident memory in MB (Linux; current after a trim).
 
     Local (not collective).
     """

@@ -14,9 +14,9 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps._kernels import assembly as _k
-from pcaps.memory import trim_heap
 from pcaps.fem.element import LagrangeLine, LagrangeTriangle
 from pcaps.fem.quadrature import line_rule, triangle_rule
+from pcaps.memory import trim_heap
 
 MASS = _k.FORM_MASS
 LAPLACE = _k.FORM_LAPLACE
