@@ -155,8 +155,11 @@ def test_run_shear_small(tmp_path):
     out = tmp_path / "shear"
     res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=2e-3",
                 "--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
-                "--set", "mesh.bulk_size_m=4e-6", *COARSE_LAYERS)
+                "--set", "mesh.bulk_size_m=4e-6", *COARSE_LAYERS, "--", "-capsule_snes_monitor")
     assert res.returncode == 0, res.stderr[-3000:]
+    # the PETSc options after '--' reach the solvers (they did not: PETSc was imported
+    # by the scene check before petsc4py.init saw them)
+    assert "SNES Function norm" in res.stdout
     lines = (out / "timeseries.csv").read_text().splitlines()
     header = lines[0].split(",")
     assert all(c in header for c in SHEAR_COLUMNS)

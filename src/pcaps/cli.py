@@ -21,10 +21,18 @@ def _split_petsc_args(argv: list[str]) -> tuple[list[str], list[str]]:
     return argv, []
 
 
-def _init_petsc(petsc_args: list[str]):
+def _hand_petsc_args(petsc_args: list[str]) -> None:
+    """Give the PETSc options to ``petsc4py.init``: before any module imports ``PETSc``.
+
+    ``petsc4py.init`` only records the arguments; PETSc (and MPI) start when
+    ``petsc4py.PETSc`` is first imported, and options given later are not read.
+    """
     import petsc4py
 
     petsc4py.init([sys.argv[0], *petsc_args])
+
+
+def _init_petsc():
     from petsc4py import PETSc
 
     return PETSc
@@ -282,6 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ours, petsc_args = _split_petsc_args(argv)
     args = _parser().parse_args(ours)
+    # first: the scene validation below imports modules that import PETSc
+    _hand_petsc_args(petsc_args)
     # validate user input before PETSc/MPI start doing collective work
     from pcaps import RunStopped
     from pcaps.scene import SceneError
@@ -297,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
                 check_scene(scene)
                 if args.resume:
                     _resume_outdir(args, scene)
-        PETSc = _init_petsc(petsc_args)
+        PETSc = _init_petsc()
         if args.command == "info":
             return cmd_info(PETSc)
         if args.command == "mesh":
