@@ -240,6 +240,8 @@ def test_wrong_types_and_ranges(data, key, expected):
         ({"mesh": {"wall_grading": "graded"}}, "mesh.wall_grading", "'anisotropic'"),
         ({"mesh": {"order": 4}}, "mesh.order", "one of 1, 2, 3; got the integer 4"),
         ({"scene": {"physics": ["acoustic"]}}, "scene.physics", "did you mean 'acoustics'?"),
+        ({"solver": {"nonlinear": "newton"}}, "solver.nonlinear",
+         "'anderson', 'picard', 'newton-krylov'"),
     ],
 )
 def test_bad_choices_list_the_choices(data, key, expected):

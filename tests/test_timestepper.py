@@ -74,6 +74,35 @@ def test_newton_and_its_first_iteration_agree():
         obj.destroy()
 
 
+@pytest.mark.parametrize("nonlinear", ["picard", "newton-krylov"])
+def test_nonlinear_solvers_agree(nonlinear):
+    """Every ``solver.nonlinear`` converges to the same steps; Anderson costs no more.
+
+    Shear, dt = 0.1 / k: Picard needs 2-3 iterations a step here, so there is nothing to
+    gain; the coupled scene's gain is measured by ``pcaps verify capsule``
+    (``capsule_nonlinear_default``).
+    """
+    runs = {}
+    for name in ("anderson", nonlinear):
+        pb, st, recs = _ts_run(0.1, 0.3, cells=24, prefix=f"nl_{name}_".replace("-", "_"),
+                               nonlinear=name)
+        runs[name] = (pb.observables()["D"], pb.residual_evaluations, len(recs))
+        st.destroy()
+        pb.destroy()
+    (d_a, evals_a, steps_a), (d_o, evals_o, steps_o) = runs["anderson"], runs[nonlinear]
+    assert steps_a == steps_o
+    assert d_a == pytest.approx(d_o, rel=1e-6)
+    assert evals_a <= evals_o
+
+
+def test_unknown_nonlinear_solver_is_refused():
+    pb = CapsuleProblem(shear_scene(CA, 8.0, interface_cells=16), PETSc.COMM_SELF,
+                        prefix="nl_bad_")
+    with pytest.raises(ValueError, match="nonlinear must be one of anderson"):
+        Stepper(pb, 0.1, nonlinear="newton")
+    pb.destroy()
+
+
 def test_bdf2_time_order():
     steps = (0.1, 0.05, 0.025)
     d = {}

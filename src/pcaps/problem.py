@@ -343,13 +343,18 @@ class CapsuleProblem:
         """Solve the first-order field on the current geometry (collective)."""
         return self.acoustics.solve()
 
-    def solve_streaming(self, rotation=None) -> StreamingResult:
+    def solve_streaming(self, rotation=None, release_acoustics: bool = False
+                        ) -> StreamingResult:
         """Acoustics, acoustic stress (2.11) and fixed-capsule streaming (collective).
 
         ``rotation``: the ``Omega = 1`` solve of a rigid particle from an earlier call
-        (it does not depend on the drive).
+        (it does not depend on the drive).  ``release_acoustics``: free the acoustic
+        factors before the flow is solved (a single solve: the memory peak is then one
+        factorization, not two; a later acoustic solve refactors).
         """
         self.solve_acoustics()
+        if release_acoustics:
+            self.acoustics.release_factorization()
         return solve_streaming(self.acoustics, self.stokes, rotation)
 
     # -- the time-dependent membrane: callbacks of the time stepper ----------------------

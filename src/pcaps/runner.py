@@ -139,7 +139,7 @@ def _quasi_static(scene, outdir: Path, pcomm) -> dict:
             pb.solve_acoustics()
             res = None
         else:
-            res = pb.solve_streaming()
+            res = pb.solve_streaming(release_acoustics=True)
         phases["acoustics_s"] = ac.timings["assembly_s"] + ac.timings["factorization_s"] \
             + ac.timings["solve_s"]
         phases["streaming_s"] = time.perf_counter() - t0 - phases["acoustics_s"]
@@ -321,7 +321,8 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     ts_ = scales.time_s
     stepper = Stepper(pb, scene["time.dt_s"] / ts_, scheme=scene["time.scheme"],
                       adaptive=scene["time.adaptive"], tolerance=scene["time.tolerance"],
-                      dt_max=scene["time.dt_max_s"] / ts_)
+                      dt_max=scene["time.dt_max_s"] / ts_,
+                      nonlinear=scene["solver.nonlinear"])
     if resume:
         stepper.restore(saved)
     else:

@@ -467,6 +467,10 @@ SCHEMA: tuple[Key, ...] = (
         "linear solver of the Stokes / streaming flow (pcaps.solvers.STOKES_PRESETS)",
         choices=("lu", "schur", "schur-krylov"),
         default_doc='"lu" with a membrane, else "schur"'),
+    Key("solver.nonlinear", "str", "anderson", "",
+        "nonlinear solve of a time step: fixed-point iterations on the frozen operator "
+        "with Anderson mixing, plain (picard), or Jacobian-free Newton-Krylov "
+        "(pcaps.timestepper)", choices=("anderson", "picard", "newton-krylov")),
 )
 
 #: The keys by dotted name.

@@ -9,18 +9,36 @@ The step
 Variable-step BDF2 with step ratio ``w = dt_n / dt_{n-1}``: ``X = X* + beta dt V(X)``,
 ``X* = ((1+w)^2 x^n - w^2 x^{n-1}) / (1+2w)``, ``beta = (1+w) / (1+2w)`` (BDF1, implicit
 Euler, on the first step and with ``scheme = "euler"``).  Each step solves the BDF
-residual ``shift (X - X*) - V(X) = 0``, ``shift = 1 / (beta dt)``, with PETSc SNES
-(Newton, full steps, rtol 1e-10, at most 12 iterations) in the problem's preconditioned
-form :meth:`CapsuleProblem.residual`: the Stokes operator is frozen on the geometry
-extrapolated to the end of the step, ``x_p = x^n + w (x^n - x^{n-1})`` (second-order
-close to ``X``, so BDF2 keeps its order), ``M = A + K0 B / shift`` with the membrane
-tangent at the initial guess is factored once (:meth:`CapsuleProblem.freeze`), and the
-membrane load is evaluated on ``X`` itself.  The residual's Jacobian is ``shift I`` at the
-initial guess (the extrapolation of the history), so Newton's first iteration is the
-linearly implicit BDF2 step and the next ones converge fast (a shell ``shift I``,
-``-capsule_ksp_type preonly``): a step costs one factorization and a few
-back-substitutions.  (Jacobian-free Newton-Krylov remains available from the command
-line: ``-capsule_snes_mf_operator -capsule_ksp_type gmres``.)
+residual ``shift (X - X*) - V(X) = 0``, ``shift = 1 / (beta dt)``, in the problem's
+preconditioned form :meth:`CapsuleProblem.residual` ``G``: the Stokes operator is frozen
+on the geometry extrapolated to the end of the step, ``x_p = x^n + w (x^n - x^{n-1})``
+(second-order close to ``X``, so BDF2 keeps its order), ``M = A + K0 B / shift`` with the
+membrane tangent at the initial guess is factored once (:meth:`CapsuleProblem.freeze`),
+and the membrane load is evaluated on ``X`` itself.  ``G``'s Jacobian is ``shift I`` at
+the initial guess (the extrapolation of the history), so the SNES solves the
+*fixed-point form* ``F(X) = G(X) / shift = X - Phi(X)`` (units of the positions; its
+norm is the ``residual_membrane`` column), whose Jacobian there is the identity, to
+rtol 1e-10 (1e-8 coupled):
+
+* ``"picard"``: Newton with that identity Jacobian (``newtonls``, full steps, at most
+  12 iterations): chord iterations ``X <- Phi(X)``, one residual evaluation each; the
+  first is the linearly implicit BDF2 step.  Converges at the rate of what the frozen
+  operator misses: the change of the membrane tangent within the step and, in the
+  coupled scene, the shape dependence of the acoustic load, which the frozen operator
+  does not hold at all (issue 12's note: 3-7 iterations at 1 ms, divergence at 2 ms).
+* ``"anderson"`` (default): the same iterations with Anderson mixing of the last 5
+  (``SNESANDERSON``, at most 20 iterations): the secant information of the earlier
+  iterates stands in for the missing Jacobian, at no extra residual evaluation.
+* ``"newton-krylov"``: Jacobian-free Newton-Krylov (``-snes_mf_operator``, GMRES with
+  Eisenstat-Walker tolerances, the identity as preconditioner): quadratic, but every
+  Krylov iteration is a residual evaluation.
+
+Measured on the coarse coupled demo (phi = 15 pi/64, 6 ms at dt = 2 ms, 2-core VM with a
+test suite on the other core): picard 84 residual evaluations and 112 s (2 steps
+rejected: DIVERGED_MAX_IT at 2 ms), newton-krylov 103 evaluations and 97 s (none
+rejected), anderson 45 evaluations and 54 s (none rejected); Broyden (``SNESQN``) was
+slower than Picard.  Every choice can be overridden from the command line
+(``-capsule_snes_type``, ``-capsule_snes_anderson_m``, ...).
 
 Why pcaps' own BDF2 (a TS of type ``python``) rather than TSBDF: the history must be
 pcaps'.  An ALE remap moves the nodes along the curve and transports the positions of
@@ -59,6 +77,12 @@ from petsc4py import PETSc
 from pcaps import solvers
 from pcaps.solvers import ConvergenceError, OptionsManager
 
+#: nonlinear solvers of a step (``solver.nonlinear``; module docstring)
+NONLINEAR = ("anderson", "picard", "newton-krylov")
+#: iteration limits (a Picard or Anderson iteration costs one residual evaluation)
+MAX_ITERATIONS = {"anderson": 20, "picard": 12, "newton-krylov": 12}
+#: depth of the Anderson mixing (earlier iterates kept)
+ANDERSON_DEPTH = 5
 #: factor of a step retried after a failed solve
 FAILED_SOLVE_SCALE = 0.25
 #: controller constants (TSAdaptBasic's defaults; BDF clips the growth at 2)
@@ -117,9 +141,12 @@ class Stepper:
     def __init__(self, problem, dt: float, *, scheme: str = "bdf2", adaptive: bool = False,
                  tolerance: float = 1e-4, dt_min: float | None = None,
                  dt_max: float | None = None, callback: Callable | None = None,
-                 max_failures: int = 8):
+                 max_failures: int = 8, nonlinear: str = "anderson"):
         if scheme not in ("bdf2", "euler"):
             raise ValueError(f"scheme must be 'bdf2' or 'euler', got {scheme!r}")
+        if nonlinear not in NONLINEAR:
+            raise ValueError(f"nonlinear must be one of {', '.join(NONLINEAR)}, "
+                             f"got {nonlinear!r}")
         if not tolerance > 0:
             raise ValueError(f"tolerance must be > 0, got {tolerance!r}")
         if not dt > 0:
@@ -133,6 +160,7 @@ class Stepper:
         self.dt_max = max(self.dt, 10 * self.dt if dt_max is None else float(dt_max))
         self.callback = callback
         self.max_failures = int(max_failures)
+        self.nonlinear = nonlinear
         self.prefix = pb.prefix
         #: (time, positions (nn, 2)) of the accepted steps, newest first (at most 3)
         self.history: list[tuple[float, np.ndarray]] = []
@@ -151,20 +179,24 @@ class Stepper:
         ts.setPostStep(self._poststep)
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         snes = ts.getSNES()
-        snes.setType("newtonls")
-        snes.setTolerances(rtol=getattr(pb, "newton_rtol", 1e-10), atol=1e-12, max_it=12)
+        snes.setType("anderson" if nonlinear == "anderson" else "newtonls")
+        snes.setTolerances(rtol=getattr(pb, "newton_rtol", 1e-10), atol=1e-12,
+                           max_it=MAX_ITERATIONS[nonlinear])
         self._f = PETSc.Vec().createSeq(self.n, comm=comm)
         snes.setFunction(self._residual, self._f)
-        jac = PETSc.Mat().createPython([self.n, self.n], context=_Shift(self), comm=comm)
+        jac = PETSc.Mat().createPython([self.n, self.n], context=_Identity(), comm=comm)
         jac.setUp()
         self._jac = jac
         snes.setJacobian(self._jacobian, jac, jac)
         ksp = snes.getKSP()
-        pc = ksp.getPC()
-        pc.setType("python")
-        pc.setPythonContext(_Shift(self, inverse=True))
-        defaults: dict = {"snes_linesearch_type": "basic"}   # Newton: full steps
+        ksp.getPC().setType("none")
         ksp.setType("preonly")
+        defaults: dict = {"snes_linesearch_type": "basic"}   # full steps
+        if nonlinear == "anderson":
+            defaults["snes_anderson_m"] = ANDERSON_DEPTH
+        elif nonlinear == "newton-krylov":
+            defaults.update({"snes_mf_operator": True, "ksp_type": "gmres",
+                             "snes_ksp_ew": True})
         with OptionsManager(self.prefix, defaults).inserted():
             ts.setFromOptions()
             snes.setFromOptions()
@@ -331,7 +363,8 @@ class Stepper:
 
     # -- SNES callbacks --------------------------------------------------------------------
     def _residual(self, snes, x: PETSc.Vec, f: PETSc.Vec) -> None:
-        self._fill(f, self.problem.residual(self._nodes(x)))
+        # the fixed-point form F = G / shift = X - Phi(X) (module docstring)
+        self._fill(f, self.problem.residual(self._nodes(x)) / self._shift)
 
     def _jacobian(self, snes, x: PETSc.Vec, jmat: PETSc.Mat, pmat: PETSc.Mat) -> None:
         jmat.assemble()          # with -snes_mf_operator: sets the base of the MFFD operator
@@ -390,16 +423,8 @@ class _Step:
         self.owner.step(ts)
 
 
-class _Shift:
-    """``shift I`` (the residual's Jacobian at the initial guess) or, as PC, its inverse."""
-
-    def __init__(self, owner: Stepper, inverse: bool = False):
-        self.owner, self.inverse = owner, inverse
+class _Identity:
+    """The Jacobian of the fixed-point form at the initial guess: the identity."""
 
     def mult(self, mat, d, out) -> None:
         d.copy(out)
-        out.scale(self.owner._shift)
-
-    def apply(self, pc, r, out) -> None:
-        r.copy(out)
-        out.scale(1.0 / self.owner._shift)

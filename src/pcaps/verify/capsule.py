@@ -26,6 +26,9 @@ Cases
   fixed steps, the error against the implicit run on the finest step.  Each mode
   converges (``capsule_coupling_<mode>_rate``); the table is what ``time.coupling``'s
   default was chosen on.
+* ``capsule_nonlinear_<solver>`` rows and ``capsule_nonlinear_default``: the three
+  ``solver.nonlinear`` choices at dt = 2 ms (where Picard iterations start to fail):
+  residual evaluations, rejections, wall time; Anderson must beat Picard.
 * slow: ``capsule_state_phi<k>``: runs to steady state (``time.until_steady``) at
   ``phi = k pi / 64`` for ``k`` in 0, 15, 32, compared with the paper's statements of
   section 4.2 (elongation along the nodal line ``y = -x`` without rotation at
@@ -169,6 +172,42 @@ def coupling_cases(comm=None, dts=(1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2) -> l
     return cases
 
 
+def nonlinear_cases(comm=None, dt: float = 2e-3, at_s: float = 6e-3) -> list[dict]:
+    """Run the three ``solver.nonlinear`` choices at fixed steps ``dt`` to ``at_s`` (collective).
+
+    Rows: ``D`` and ``theta`` at ``at_s``, residual evaluations, rejected steps and the
+    wall time of each.  Passes when every run reaches ``at_s``, the runs that took the
+    same steps agree to 1e-6 in ``D``, and Anderson needs fewer residual evaluations
+    than Picard (the table ``solver.nonlinear``'s default was chosen on).
+    """
+    rows = {}
+    for name in ("anderson", "picard", "newton-krylov"):
+        scene = capsule_scene(f"time.dt_s={dt!r}", f"time.end_s={at_s!r}",
+                              f"solver.nonlinear={name}", f"drive.phase_rad={PHI_FIG8!r}")
+        summary, _, wall = coupled_run(scene, comm)
+        ob, cap = summary["observables"], summary["capsule"]
+        rows[name] = {"D": ob["D"], "theta_rad": ob["theta_rad"], "t_s": ob["t_s"],
+                      "wall_s": wall, "steps": cap["accepted_steps"],
+                      "rejected_steps": cap["rejected_steps"],
+                      "residual_evaluations": cap["residual_evaluations"],
+                      "newton_iterations_mean": cap["newton_iterations_mean"]}
+    cases = [{"name": f"capsule_nonlinear_{name.replace('-', '_')}", "dt_s": dt, **row,
+              "passed": bool(abs(row["t_s"] - at_s) < 1e-12 * at_s + 1e-15),
+              "note": f"phi = 15 pi/64, fixed steps dt up to t = {at_s} s"}
+             for name, row in rows.items()]
+    a, p = rows["anderson"], rows["picard"]
+    same = [r for r in rows.values() if r["steps"] == a["steps"] and not r["rejected_steps"]]
+    spread = max(abs(r["D"] / a["D"] - 1) for r in same)
+    cases.append({"name": "capsule_nonlinear_default", "default": "anderson",
+                  "evaluations": {k: r["residual_evaluations"] for k, r in rows.items()},
+                  "D_spread_same_steps": spread,
+                  "passed": bool(a["residual_evaluations"] < p["residual_evaluations"]
+                                 and not a["rejected_steps"] and spread < 1e-6),
+                  "note": "Anderson needs fewer residual evaluations than Picard, no "
+                          "rejected step, and the runs with the same steps agree"})
+    return cases
+
+
 def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
                 tolerance: float = 1e-3, dt_max_s: float = 5e-3) -> list[dict]:
     """Run to steady state at ``phi = k pi / 64``; the paper's statements (collective).
@@ -207,5 +246,5 @@ def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
 def run(comm=None, quick: bool = False) -> list[dict]:
     """All cases (collective on ``comm``, default ``COMM_WORLD``)."""
     if quick:
-        return coupling_cases(comm, dts=(1e-3, 5e-4), at_s=4e-3)
-    return coupling_cases(comm) + state_cases(comm)
+        return coupling_cases(comm, dts=(1e-3, 5e-4), at_s=4e-3) + nonlinear_cases(comm)
+    return coupling_cases(comm) + nonlinear_cases(comm) + state_cases(comm)
