@@ -427,6 +427,8 @@ class CapsuleProblem:
                 self.wall_velocity if self.shear_rate else None)
         if self.coupled:
             self.load.geometry_changed()
+            if self.acoustics.lu is not None:
+                self.acoustics.lu.jump()          # the step's first field: a whole step on
         self._shift, self._x_star = float(shift), np.asarray(x_star)
         with self._timed("membrane_tangent_s"):
             self._kmat = self.membrane.nodal_tangent(self.state, guess, self._curve_at,

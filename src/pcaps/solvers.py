@@ -179,6 +179,11 @@ def direct_solver(mat: PETSc.Mat, prefix: str, comm, refine: bool = False) -> PE
     return ksp
 
 
+#: jumps after which a lagged solve is tried again (:meth:`LaggedLU.jump`), doubled after
+#: each failed retry up to the maximum
+JUMP_RETRY, JUMP_RETRY_MAX = 4, 32
+
+
 class LaggedLU:
     """A MUMPS LU whose factorization may lag behind a matrix that changes in place.
 
@@ -188,6 +193,15 @@ class LaggedLU:
     iterations, the previous solution as the initial guess) and refactorizes only when
     that fails; without ``reuse`` a changed matrix is refactorized.  Collective on the
     matrix's communicator.
+
+    A failed lagged solve costs ``max_it`` iterations on top of the factorization.  The
+    owner may announce a larger change than usual (:meth:`jump`: a new time step moves
+    the mesh by a whole step, the iterates within a step by much less); when the lagged
+    solve after the last jump failed, the solve after the next jump refactorizes at once;
+    it tries GMRES again after :data:`JUMP_RETRY` skipped jumps, twice as many after each
+    failed retry (at most :data:`JUMP_RETRY_MAX`).  (Coupled demo,
+    dt = 2 ms: the first acoustic solve of every step failed after 30 iterations, 0.8 s
+    of a 4.5 s step, while the others of the step needed 2-4.)
 
     Parameters
     ----------
@@ -225,7 +239,16 @@ class LaggedLU:
         self.iterations = 0
         self.refactorizations = 0
         self.lagged_solves = 0
+        self.skipped_lags = 0
         self.timings = {"factorization_s": 0.0, "solve_s": 0.0}
+        self._jump = False
+        self._jump_failed = False
+        self._jumps_skipped = 0
+        self._retry_after = JUMP_RETRY
+
+    def jump(self) -> None:
+        """Announce that the next change of the matrix is a large one (not collective)."""
+        self._jump = True
 
     def changed(self) -> None:
         """Record that the matrix values changed (not collective)."""
@@ -247,7 +270,17 @@ class LaggedLU:
 
         ksp = self.ksp
         t0 = time.perf_counter()
-        if reuse and not self.current and self._factored is not None:
+        jump, self._jump = self._jump, False
+        lag = reuse and not self.current and self._factored is not None
+        if lag and jump and self._jump_failed:
+            self._jumps_skipped += 1
+            if self._jumps_skipped < self._retry_after:
+                lag = False                      # it failed after the last jump
+                self.skipped_lags += 1
+            else:
+                self._jumps_skipped = 0
+                self._retry_after = min(2 * self._retry_after, JUMP_RETRY_MAX)
+        if lag:
             pc = ksp.getPC()
             ksp.setType("gmres")
             if self._base_type == "richardson":      # its norm and test are refinement's
@@ -259,6 +292,10 @@ class LaggedLU:
             ksp.solve(rhs, x)
             ok = ksp.getConvergedReason() > 0
             self.iterations = ksp.getIterationNumber()
+            if jump:
+                self._jump_failed = not ok
+                if ok:
+                    self._retry_after = JUMP_RETRY
             pc.setReusePreconditioner(False)
             ksp.setInitialGuessNonzero(False)
             self._restore_type()

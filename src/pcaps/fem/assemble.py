@@ -62,6 +62,11 @@ class CellIntegrator:
         self.phig = geom.tabulate(self.points)
         self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
         self._tab: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        # reference gradients of the geometry basis as one (nn, nq*2) matrix (BLAS)
+        nq, nn = self.phig.shape
+        self._dphig_mat = np.ascontiguousarray(self.dphig.transpose(1, 0, 2).reshape(nn, -1))
+        self._geometry: tuple | None = None
+        self._geometry_of: np.ndarray | None = None
 
     def tabulation(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Values (nq, nn) and reference gradients (nq, nn, 2) of the degree-k basis."""
@@ -77,17 +82,28 @@ class CellIntegrator:
         return self.mesh.cell_coords
 
     def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Physical points (nc, nq, 2), |det J| w (nc, nq), inverse Jacobians (nc, nq, 2, 2)."""
+        """Physical points (nc, nq, 2), |det J| w (nc, nq), inverse Jacobians (nc, nq, 2, 2).
+
+        Cached until the mesh moves (:meth:`pcaps.mesh.plex.Mesh.set_geometry` replaces
+        ``cell_coords`` by a new array); the arrays returned are shared: do not modify.
+        """
         x = self.coords
-        xq = np.einsum("qn,cnd->cqd", self.phig, x)
-        jac = np.einsum("cnd,qne->cqde", x, self.dphig)
+        if self._geometry is not None and self._geometry_of is x:
+            return self._geometry
+        nc, nn, _ = x.shape
+        xq = np.matmul(self.phig, x)
+        # jac[c, q, d, e] = sum_n x[c, n, d] dphig[q, n, e]
+        jac = np.matmul(x.transpose(0, 2, 1), self._dphig_mat).reshape(nc, 2, self.nq, 2)
+        jac = jac.transpose(0, 2, 1, 3)
         det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
         inv = np.empty_like(jac)
         inv[..., 0, 0] = jac[..., 1, 1] / det
         inv[..., 0, 1] = -jac[..., 0, 1] / det
         inv[..., 1, 0] = -jac[..., 1, 0] / det
         inv[..., 1, 1] = jac[..., 0, 0] / det
-        return xq, np.abs(det) * self.weights[None, :], inv
+        self._geometry = (xq, np.abs(det) * self.weights[None, :], inv)
+        self._geometry_of = x
+        return self._geometry
 
     def _coef(self, coef) -> np.ndarray:
         coef = np.asarray(coef, dtype=float)
@@ -161,12 +177,15 @@ class CellIntegrator:
         fld = self.layout.fields[field]
         ph, dph = self.tabulation(fld.degree)
         u = fld.cell_values(local)
-        val = np.einsum("qn,cnk->cqk", ph, u)
+        val = np.matmul(ph, u)                                   # (nc, nq, ncomp)
         if not gradient:
             return val
         _, _, inv = self.geometry()
-        gref = np.einsum("qnb,cnk->cqkb", dph, u)
-        return val, np.einsum("cqkb,cqba->cqka", gref, inv)
+        nc, nn, ncomp = u.shape
+        # gref[c, q, k, b] = sum_n dph[q, n, b] u[c, n, k]
+        dmat = dph.transpose(1, 0, 2).reshape(nn, -1)
+        gref = np.matmul(u.transpose(0, 2, 1), dmat).reshape(nc, ncomp, self.nq, 2)
+        return val, np.matmul(gref.transpose(0, 2, 1, 3), inv)
 
     def integrate(self, values_q: np.ndarray) -> float:
         """Integral over all cells of a quantity at quadrature points (collective)."""

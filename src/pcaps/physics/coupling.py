@@ -64,7 +64,8 @@ class AcousticLoad:
     timings : dict
         ``acoustics_s`` (assembly, factorization, solve), ``stress_s`` (``S^a`` and its
         forcing vector), ``moment_s``; counts ``acoustic_updates``,
-        ``acoustic_gmres_iterations``, ``acoustic_refactorizations`` (the ``timings``
+        ``acoustic_gmres_iterations``, ``acoustic_refactorizations``,
+        ``acoustic_skipped_lags`` (:meth:`pcaps.solvers.LaggedLU.jump`; the ``timings``
         dict given, e.g. the problem's, which outlives a remesh).
     """
 
@@ -79,7 +80,8 @@ class AcousticLoad:
         self._held_current = True       # the held operator is on the mesh's geometry
         self.timings = timings if timings is not None else {}
         for key in ("acoustics_s", "stress_s", "moment_s", "acoustic_updates",
-                    "acoustic_gmres_iterations", "acoustic_refactorizations"):
+                    "acoustic_gmres_iterations", "acoustic_refactorizations",
+                    "acoustic_skipped_lags"):
             self.timings.setdefault(key, 0)
 
     def geometry_changed(self) -> None:
@@ -99,9 +101,11 @@ class AcousticLoad:
         if solve_acoustics:
             ac.update_geometry()
             before = ac.lu.refactorizations if ac.lu is not None else 0
+            skipped = ac.lu.skipped_lags if ac.lu is not None else 0
             ac.solve(reuse_factorization=True)
             self.timings["acoustic_gmres_iterations"] += ac.ksp_iterations
             self.timings["acoustic_refactorizations"] += ac.lu.refactorizations - before
+            self.timings["acoustic_skipped_lags"] += ac.lu.skipped_lags - skipped
         t1 = time.perf_counter()
         stress = acoustic_stress_of(ac, self.stokes.integrator)
         local = float(np.max(np.abs(stress))) if stress.size else 0.0
