@@ -5,7 +5,10 @@ test (and a barrier) keeps one rank from waiting in a destructor the others neve
 PETSc 3.18 frees the objects Python dropped only in ``PetscGarbageCleanup``
 (:func:`pcaps.solvers.collect_garbage`): without it the suite's processes grew to 4.6 GB.
 With ``PCAPS_RSS_LOG=path`` each process appends its resident memory after every test
-to ``path.<pid>``.
+to ``path.<pid>``.  A process whose peak resident memory exceeds
+``PCAPS_PEAK_MEMORY_MB`` (default 2048, the limit of the redesign issue; 0 switches the
+check off) fails the session with the number: the suite's memory is part of what CI
+checks (measured 1.81 GB serial and on each of 2 ranks, Debian 12 / PETSc 3.18).
 """
 
 import gc
@@ -44,6 +47,22 @@ def _collective_cleanup(request):
         _log_memory(request.node.nodeid)
     except ImportError:  # pragma: no cover
         pass
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Fail the session when this process's peak memory exceeded the limit."""
+    limit = float(os.environ.get("PCAPS_PEAK_MEMORY_MB", "2048"))
+    if limit <= 0:
+        return
+    from pcaps.memory import resident_mb
+
+    peak = resident_mb()[1]
+    if peak > limit:
+        print(f"\npcaps: peak resident memory of this test process {peak:.0f} MB exceeds "
+              f"PCAPS_PEAK_MEMORY_MB = {limit:.0f} MB (tests/conftest.py; "
+              "PCAPS_RSS_LOG=path logs it per test)")
+        if session.exitstatus == 0:
+            session.exitstatus = 1
 
 
 @pytest.fixture
