@@ -115,7 +115,8 @@ def energy_residual(series: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarr
     return np.array(out_t), np.array(out_r)
 
 
-def coupling_cases(comm=None, dts=(1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2) -> list[dict]:
+def coupling_cases(comm=None, dts=(2e-3, 1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2
+                   ) -> list[dict]:
     """Both couplings at fixed steps ``dts`` up to ``at_s`` (collective).
 
     The moment by reciprocity, the energy balance of every run, and ``D(at_s)`` with
@@ -166,9 +167,10 @@ def coupling_cases(comm=None, dts=(1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2) -> l
         cases.append({"name": f"capsule_coupling_{mode}_rate", "dt_s": list(h),
                       "errors": e, "rate": rate, "expected": expected,
                       "passed": bool(len(h) < 2 or rate >= expected - 0.5),
-                      "note": "D(t) against the implicit finest-step run (for the implicit "
-                              "mode a rate from the two coarser steps is an estimate); the "
-                              "partitioned coupling lags the acoustic stress by one step"})
+                      "note": "D(t) against the implicit finest-step run (implicit: the "
+                              "rate fitted on the coarser steps; measured 1.86, successive "
+                              "differences 1.41 -> 1.74, docs/results/capsule_bdf2_order.json); "
+                              "the partitioned coupling lags the acoustic stress by one step"})
     return cases
 
 
