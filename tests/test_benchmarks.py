@@ -79,3 +79,24 @@ def test_shear_shape():
             assert key in c
     assert out["cases"][-1]["D_error_discretization"] == 0.0     # the finest is the reference
     assert "| curve elements |" in shear.table(out["cases"])
+
+
+def test_capsule_floor_shape():
+    """bench/capsule.py's measurement on the demo mesh, one full step: shape only."""
+    from mpi4py import MPI
+
+    from pcaps import Scene
+    from pcaps.benchmarks import capsule
+
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("one coupled run is enough (serial)")
+    scene = Scene.load("scenes/demo.toml").with_overrides(["time.dt_s=2e-3"])
+    out = capsule.run(scene, comm=MPI.COMM_SELF, steps=1, repeats=1)
+    f, s = out["floor"], out["step"]
+    assert f["floor_s"] == pytest.approx(f["acoustic_substitution_s"]
+                                         + f["stokes_substitution_s"]
+                                         + f["residual_assembly_s"])
+    assert s["full_steps"] == 1 and s["accepted_steps"] == 6      # dt/16 ... dt/2, dt
+    assert out["step_over_floor"] > 1
+    json.dumps(out, default=float)
+    assert "| **step / floor** |" in capsule.table(out)

@@ -1,0 +1,142 @@
+"""Cost of a coupled capsule step against the floor of the fast-runs issue (collective).
+
+The *floor* of a scene is what one step cannot avoid:
+
+* one forward/back substitution with the acoustic factorization (MUMPS LU),
+* one with the factored Stokes/streaming operator of a time step,
+* one residual assembly: the acoustic matrix refilled on the current geometry, the
+  acoustic stress (2.11) and its forcing (3.5), and the membrane load (2.13)-(2.18).
+
+Each part is timed (median of ``repeats``) on a :class:`~pcaps.problem.CapsuleProblem`
+of the scene, the production object.  A coupled run of ``steps`` full steps is then
+made with :func:`pcaps.runner.run` (what ``pcaps run`` runs), and the mean wall time of
+its accepted steps of size ``time.dt_s`` (the ``dt/16 ... dt/2`` start excluded) is
+reported in floors, with the residual evaluations per step.  Timings are never asserted.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from pcaps.benchmarks.common import machine_info
+from pcaps.io import read_timeseries
+from pcaps.problem import CapsuleProblem
+from pcaps.scene import Scene
+
+
+def _median_time(func, repeats: int, comm) -> float:
+    times = []
+    for _ in range(repeats):
+        comm.Barrier()
+        t0 = time.perf_counter()
+        func()
+        times.append(comm.allreduce(time.perf_counter() - t0, op=MPI.MAX))
+    return float(statistics.median(times))
+
+
+def floor_parts(scene: Scene, comm, repeats: int = 5) -> dict:
+    """Time the three parts of the floor on the scene's problem at t = 0 (collective)."""
+    from petsc4py import PETSc
+
+    pcomm = PETSc.Comm(comm)
+    t0 = time.perf_counter()
+    with CapsuleProblem(scene, pcomm) as pb:
+        setup_s = time.perf_counter() - t0
+        ac, load = pb.acoustics, pb.load
+        ac.solve()
+        x = pb.positions()
+        pb.freeze(x, x, 1.0, x)          # the step operator on the rest geometry
+        rhs = ac.rhs()
+        sol = rhs.duplicate()
+        assert ac.lu is not None
+        acoustic = _median_time(lambda: ac.lu.ksp.solve(rhs, sol), repeats, comm)
+        forcing = pb.stokes.forcing()
+        flow_rhs = pb.stokes.constrain(forcing, pb.stokes.boundary_values(None))
+        stokes = _median_time(lambda: pb.stokes.solve_rhs(flow_rhs, system="step").destroy(),
+                              repeats, comm)
+
+        def assembly() -> None:
+            ac.update_geometry()
+            load.update(solve_acoustics=False)
+            pb.membrane.load(pb.state)
+
+        residual = _median_time(assembly, repeats, comm)
+        for vec in (rhs, sol, forcing, flow_rhs):
+            vec.destroy()
+        info = {"cells": pb.mesh.global_num_cells(), "acoustic_dofs": ac.dofs,
+                "stokes_dofs": pb.stokes.layout.global_size,
+                "membrane_nodes": pb.state.nn, "setup_s": setup_s}
+    return {"acoustic_substitution_s": acoustic, "stokes_substitution_s": stokes,
+            "residual_assembly_s": residual,
+            "floor_s": acoustic + stokes + residual, **info}
+
+
+def step_cost(scene: Scene, comm, steps: int = 3) -> dict:
+    """Run ``steps`` full steps with :func:`pcaps.runner.run`; their mean cost (collective)."""
+    from pcaps.runner import run
+
+    dt = float(scene["time.dt_s"])
+    run_scene = scene.with_overrides([f"time.end_s={(steps + 1) * dt!r}",
+                                      "time.adaptive=false", "time.until_steady=false",
+                                      "output.fields=false", "output.plots=false"])
+    tmp = tempfile.mkdtemp(prefix="pcaps-bench-capsule-") if comm.rank == 0 else None
+    tmp = comm.bcast(tmp, root=0)
+    try:
+        t0 = time.perf_counter()
+        summary = run(run_scene, Path(tmp) / "run", comm)
+        wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+        series = read_timeseries(Path(tmp) / "run" / "timeseries.csv") \
+            if comm.rank == 0 else None
+        series = comm.bcast(series, root=0)
+        summary = json.loads(json.dumps(summary, default=float))
+    finally:
+        comm.Barrier()
+        if comm.rank == 0:
+            shutil.rmtree(tmp, ignore_errors=True)
+    full = np.isclose(series["dt_s"], dt, rtol=1e-9)
+    cap = summary["capsule"]
+    return {"dt_s": dt, "full_steps": int(full.sum()),
+            "step_s": float(np.mean(series["step_s"][full])) if full.any() else float("nan"),
+            "newton_iterations_per_step": float(np.mean(series["newton_iterations"][full]))
+            if full.any() else float("nan"),
+            "run_wall_s": wall, "residual_evaluations": cap["residual_evaluations"],
+            "accepted_steps": cap["accepted_steps"], "timings": cap["timings"],
+            "nonlinear": run_scene["solver.nonlinear"], "D": summary["observables"]["D"]}
+
+
+def run(scene: Scene, comm=None, steps: int = 3, repeats: int = 5) -> dict:
+    """Floor and step cost of ``scene`` (collective; default ``COMM_WORLD``)."""
+    comm = comm if comm is not None else MPI.COMM_WORLD
+    floor = floor_parts(scene, comm, repeats)
+    step = step_cost(scene, comm, steps)
+    return {"machine": machine_info(), "ranks": comm.size, "scene": scene.name,
+            "floor": floor, "step": step,
+            "step_over_floor": step["step_s"] / floor["floor_s"],
+            "note": "floor = one acoustic + one Stokes substitution + one residual assembly "
+                    "(median of repeats); step = mean wall time of the accepted full steps "
+                    "of a pcaps.run; issue 13's target: step <= 3 floors"}
+
+
+def table(result: dict) -> str:
+    """Return a Markdown table of :func:`run`'s result."""
+    f, s = result["floor"], result["step"]
+    lines = [f"scene {result['scene']}: {f['cells']} cells, {f['acoustic_dofs']} acoustic / "
+             f"{f['stokes_dofs']} Stokes unknowns, {f['membrane_nodes']} membrane nodes, "
+             f"{result['ranks']} rank(s)", "",
+             "| part | s |", "|---|---|",
+             f"| acoustic substitution | {f['acoustic_substitution_s']:.4f} |",
+             f"| Stokes substitution | {f['stokes_substitution_s']:.4f} |",
+             f"| residual assembly | {f['residual_assembly_s']:.4f} |",
+             f"| **floor** | {f['floor_s']:.4f} |",
+             f"| coupled step (dt = {s['dt_s']:g} s, {s['nonlinear']}, "
+             f"{s['newton_iterations_per_step']:.1f} iterations) | {s['step_s']:.3f} |",
+             f"| **step / floor** | {result['step_over_floor']:.1f} |"]
+    return "\n".join(lines)
