@@ -13,6 +13,8 @@ Serial (COMM_SELF), the capsule in shear at Ca = 0.05, box 16 a0, coarse curve m
   tolerance and take fewer steps than fixed steps of a similar error.
 """
 
+import re
+
 import numpy as np
 import pytest
 from petsc4py import PETSc
@@ -131,13 +133,18 @@ def test_failed_newton_steps_are_retried(adaptive, retry_reference):
     PETSc.Options().setValue("retry_snes_max_it", 2)
     try:
         pb, st, recs = _ts_run(0.4, 0.4, cells=24, prefix="retry_", adaptive=adaptive,
-                               tolerance=1e-3)
+                               tolerance=1e-3, time_unit_s=CA)
     finally:
         PETSc.Options().delValue("retry_snes_max_it")
     assert st.solve_failures > 0
     assert any(r["rejections"] for r in recs)               # logged with the reason
     assert all("did not converge" in n for r in recs for n in r["rejections"]
                if "local error" not in n)
+    # in the time unit given (here 1/k), the retry a quarter of the failed step
+    notes = [n for r in recs for n in r["rejections"] if "did not converge" in n]
+    for n in notes:
+        failed, retry = re.search(r"at dt = (\S+) s; retried with (\S+) s", n).groups()
+        assert float(retry) == pytest.approx(float(failed) / 4, rel=1e-2)
     assert pb.time * CA == pytest.approx(0.4, abs=1e-12)
     assert abs(pb.observables()["D"] / retry_reference - 1) < 0.02
     st.destroy()

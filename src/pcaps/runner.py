@@ -322,7 +322,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     stepper = Stepper(pb, scene["time.dt_s"] / ts_, scheme=scene["time.scheme"],
                       adaptive=scene["time.adaptive"], tolerance=scene["time.tolerance"],
                       dt_max=scene["time.dt_max_s"] / ts_,
-                      nonlinear=scene["solver.nonlinear"])
+                      nonlinear=scene["solver.nonlinear"], time_unit_s=ts_)
     if resume:
         stepper.restore(saved)
     else:

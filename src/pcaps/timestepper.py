@@ -136,12 +136,17 @@ class Stepper:
         ``callback(problem, info)`` after each accepted step.
     max_failures : int
         Failed solves allowed within one step before the run stops.
+    nonlinear : {"anderson", "picard", "newton-krylov"}
+        The nonlinear solve of a step (module docstring).
+    time_unit_s : float, optional
+        Seconds per unit of the stepper's time, for the messages of failed steps.
     """
 
     def __init__(self, problem, dt: float, *, scheme: str = "bdf2", adaptive: bool = False,
                  tolerance: float = 1e-4, dt_min: float | None = None,
                  dt_max: float | None = None, callback: Callable | None = None,
-                 max_failures: int = 8, nonlinear: str = "anderson"):
+                 max_failures: int = 8, nonlinear: str = "anderson",
+                 time_unit_s: float | None = None):
         if scheme not in ("bdf2", "euler"):
             raise ValueError(f"scheme must be 'bdf2' or 'euler', got {scheme!r}")
         if nonlinear not in NONLINEAR:
@@ -161,6 +166,7 @@ class Stepper:
         self.callback = callback
         self.max_failures = int(max_failures)
         self.nonlinear = nonlinear
+        self.time_unit_s = time_unit_s
         self.prefix = pb.prefix
         #: (time, positions (nn, 2)) of the accepted steps, newest first (at most 3)
         self.history: list[tuple[float, np.ndarray]] = []
@@ -294,11 +300,11 @@ class Stepper:
                 if failures > self.max_failures:
                     raise ConvergenceError(
                         err.kind, err.prefix, err.reason,
-                        f"the step at t = {t:.6g} (scaled) failed {failures} times, the "
-                        f"last with dt = {dt:.3g}; try a smaller time.dt_s or a finer "
-                        f"mesh") from err
-                notes.append(f"{err} at dt = {dt:.3g}; retried with "
-                             f"{FAILED_SOLVE_SCALE * dt:.3g}")
+                        f"the step at t = {self._time_text(t, 6)} failed {failures} times, "
+                        f"the last with dt = {self._time_text(dt)}; try a smaller "
+                        f"time.dt_s or a finer mesh") from err
+                notes.append(f"{err} at dt = {self._time_text(dt)}; retried with "
+                             f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")
                 dt *= FAILED_SOLVE_SCALE
                 continue
             if not self.adaptive:
@@ -360,6 +366,12 @@ class Stepper:
     def stop(self) -> None:
         """End the integration after the current step (e.g. from the callback: a steady state)."""
         self.stopped = True
+
+    def _time_text(self, t: float, digits: int = 3) -> str:
+        """Format a time of the stepper for messages: seconds when the unit is known."""
+        if self.time_unit_s is None:
+            return f"{t:.{digits}g} (scaled)"
+        return f"{t * self.time_unit_s:.{digits}g} s"
 
     # -- SNES callbacks --------------------------------------------------------------------
     def _residual(self, snes, x: PETSc.Vec, f: PETSc.Vec) -> None:
