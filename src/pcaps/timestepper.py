@@ -315,8 +315,8 @@ class Stepper:
                 break
             self.rejected += 1
             new_dt = self._choose(dt, wlte, order, SAFETY * REJECT_SAFETY)
-            notes.append(f"local error {wlte:.3g} x tolerance at dt = {dt:.3g}; retried "
-                         f"with {new_dt:.3g}")
+            notes.append(f"local error {wlte:.3g} x tolerance at dt = "
+                         f"{self._time_text(dt)}; retried with {self._time_text(new_dt)}")
             dt = new_dt
         snes = self.snes
         info = {"newton_iterations": snes.getIterationNumber(),
