@@ -211,12 +211,15 @@ def nonlinear_cases(comm=None, dt: float = 2e-3, at_s: float = 6e-3) -> list[dic
 
 
 def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
-                tolerance: float = 1e-3, dt_max_s: float = 5e-3) -> list[dict]:
+                tolerance: float = 1e-3, dt_max_s: float = 1e-3) -> list[dict]:
     """Run to steady state at ``phi = k pi / 64``; the paper's statements (collective).
 
-    Adaptive steps (local error ``tolerance`` on the node positions, in units of a0, and
-    steps up to ``dt_max_s``): the approach to the steady state is slow (0.2 s) and
-    smooth, the error of D at fixed steps is 1e-5 at dt = 1e-3 s.
+    Adaptive steps (local error ``tolerance`` on the node positions, in units of a0) up
+    to ``dt_max_s`` = 1 ms, the paper's largest step: with 5 ms steps the tank-treading
+    rate runs away (omega_tt -0.9 -> -8.7 rad/s with a spurious body rotation,
+    ``docs/results/capsule_phi15_adaptive_dt5ms.json``) before the position-based error
+    estimate rejects a step, and omega_tt is already 7 % off at 2 ms
+    (``docs/results/capsule_bdf2_order.json``).
     """
     cases = []
     for k in phases:
