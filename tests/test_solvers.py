@@ -5,18 +5,6 @@ from petsc4py import PETSc
 from pcaps import solvers
 
 
-def _tridiagonal(n: int, diag: float) -> PETSc.Mat:
-    mat = PETSc.Mat().createAIJ([n, n], nnz=3, comm=PETSc.COMM_SELF)
-    for i in range(n):
-        mat.setValue(i, i, diag)
-        if i > 0:
-            mat.setValue(i, i - 1, -1.0)
-        if i < n - 1:
-            mat.setValue(i, i + 1, -1.0)
-    mat.assemble()
-    return mat
-
-
 def _refill(mat: PETSc.Mat, diag: float) -> None:
     mat.zeroEntries()
     n = mat.getSize()[0]
@@ -27,6 +15,12 @@ def _refill(mat: PETSc.Mat, diag: float) -> None:
         if i < n - 1:
             mat.setValue(i, i + 1, -1.0)
     mat.assemble()
+
+
+def _tridiagonal(n: int, diag: float) -> PETSc.Mat:
+    mat = PETSc.Mat().createAIJ([n, n], nnz=3, comm=PETSc.COMM_SELF)
+    _refill(mat, diag)
+    return mat
 
 
 def test_jump_skips_a_lag_that_failed_and_retries_later():

@@ -16,18 +16,13 @@ reported in floors, with the residual evaluations per step.  Timings are never a
 
 from __future__ import annotations
 
-import json
-import shutil
 import statistics
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
 from pcaps.benchmarks.common import machine_info
-from pcaps.io import read_timeseries
 from pcaps.problem import CapsuleProblem
 from pcaps.scene import Scene
 
@@ -81,26 +76,13 @@ def floor_parts(scene: Scene, comm, repeats: int = 5) -> dict:
 
 def step_cost(scene: Scene, comm, steps: int = 3) -> dict:
     """Run ``steps`` full steps with :func:`pcaps.runner.run`; their mean cost (collective)."""
-    from pcaps.runner import run
+    from pcaps.verify.capsule import coupled_run
 
     dt = float(scene["time.dt_s"])
     run_scene = scene.with_overrides([f"time.end_s={(steps + 1) * dt!r}",
                                       "time.adaptive=false", "time.until_steady=false",
                                       "output.fields=false", "output.plots=false"])
-    tmp = tempfile.mkdtemp(prefix="pcaps-bench-capsule-") if comm.rank == 0 else None
-    tmp = comm.bcast(tmp, root=0)
-    try:
-        t0 = time.perf_counter()
-        summary = run(run_scene, Path(tmp) / "run", comm)
-        wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
-        series = read_timeseries(Path(tmp) / "run" / "timeseries.csv") \
-            if comm.rank == 0 else None
-        series = comm.bcast(series, root=0)
-        summary = json.loads(json.dumps(summary, default=float))
-    finally:
-        comm.Barrier()
-        if comm.rank == 0:
-            shutil.rmtree(tmp, ignore_errors=True)
+    summary, series, wall = coupled_run(run_scene, comm)
     full = np.isclose(series["dt_s"], dt, rtol=1e-9)
     cap = summary["capsule"]
     return {"dt_s": dt, "full_steps": int(full.sum()),

@@ -41,6 +41,19 @@ def region_coefficient(mesh, values: dict[int, float], default: float | None = N
     return out
 
 
+def _gradient_matrix(dphi: np.ndarray) -> np.ndarray:
+    """Return reference gradients (nq, nn, 2) of a basis as one (nn, nq*2) matrix (BLAS)."""
+    nn = dphi.shape[1]
+    return np.ascontiguousarray(dphi.transpose(1, 0, 2).reshape(nn, -1))
+
+
+def _reference_gradients(dmat: np.ndarray, u: np.ndarray, nq: int) -> np.ndarray:
+    """``g[c, q, k, b] = sum_n dphi[q, n, b] u[c, n, k]``: nodal values (nc, nn, ncomp)."""
+    nc, _, ncomp = u.shape
+    g = np.matmul(u.transpose(0, 2, 1), dmat).reshape(nc, ncomp, nq, 2)
+    return g.transpose(0, 2, 1, 3)
+
+
 class CellIntegrator:
     """Tabulated elements of a layout at a triangle rule exact to ``degree`` (local).
 
@@ -62,9 +75,7 @@ class CellIntegrator:
         self.phig = geom.tabulate(self.points)
         self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
         self._tab: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        # reference gradients of the geometry basis as one (nn, nq*2) matrix (BLAS)
-        nq, nn = self.phig.shape
-        self._dphig_mat = np.ascontiguousarray(self.dphig.transpose(1, 0, 2).reshape(nn, -1))
+        self._dphig_mat = _gradient_matrix(self.dphig)
         self._geometry: tuple | None = None
         self._geometry_of: np.ndarray | None = None
 
@@ -90,11 +101,8 @@ class CellIntegrator:
         x = self.coords
         if self._geometry is not None and self._geometry_of is x:
             return self._geometry
-        nc, nn, _ = x.shape
         xq = np.matmul(self.phig, x)
-        # jac[c, q, d, e] = sum_n x[c, n, d] dphig[q, n, e]
-        jac = np.matmul(x.transpose(0, 2, 1), self._dphig_mat).reshape(nc, 2, self.nq, 2)
-        jac = jac.transpose(0, 2, 1, 3)
+        jac = _reference_gradients(self._dphig_mat, x, self.nq)     # [c, q, d, e]
         det = jac[..., 0, 0] * jac[..., 1, 1] - jac[..., 0, 1] * jac[..., 1, 0]
         inv = np.empty_like(jac)
         inv[..., 0, 0] = jac[..., 1, 1] / det
@@ -181,11 +189,8 @@ class CellIntegrator:
         if not gradient:
             return val
         _, _, inv = self.geometry()
-        nc, nn, ncomp = u.shape
-        # gref[c, q, k, b] = sum_n dph[q, n, b] u[c, n, k]
-        dmat = dph.transpose(1, 0, 2).reshape(nn, -1)
-        gref = np.matmul(u.transpose(0, 2, 1), dmat).reshape(nc, ncomp, self.nq, 2)
-        return val, np.matmul(gref.transpose(0, 2, 1, 3), inv)
+        gref = _reference_gradients(_gradient_matrix(dph), u, self.nq)
+        return val, np.matmul(gref, inv)
 
     def integrate(self, values_q: np.ndarray) -> float:
         """Integral over all cells of a quantity at quadrature points (collective)."""
