@@ -33,7 +33,8 @@ trace of the velocity at the membrane nodes.  The time stepper
 * :meth:`CapsuleProblem.freeze` -- move the mesh to the geometry of a step (the
   stepper's second-order extrapolation to the end of the step), assemble ``A`` there
   and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
-  the membrane nodes at the stepper's initial guess
+  the membrane nodes at the stepper's initial guess (reused for :data:`TANGENT_REUSE`
+  steps)
   (:meth:`pcaps.physics.membrane.MembraneModel.nodal_tangent`: the tension part exact,
   the bending part a coloured finite-difference Jacobian in a band of
   :data:`TANGENT_BAND` nodes) -- the one factorization of a step;
@@ -52,21 +53,34 @@ The coupled capsule
 ------------------
 With acoustics, the flow is also forced by the acoustic stress (2.11) of the first-order
 field, ``A v = F^a(X) + L(X) + lift``, and ``F^a`` depends on the membrane through the
-mesh: the inner fluid's density and sound speed move with the capsule.  Two couplings
+mesh: the inner fluid's density and sound speed move with the capsule.  Three couplings
 (scene key ``time.coupling``):
 
 * ``"implicit"``: every residual evaluation moves the whole mesh to the iterate ``X``,
   solves the first-order field there (its factorization reused as the preconditioner of
-  GMRES) and assembles ``F^a(X)`` -- one Newton iteration converges positions, mesh,
-  acoustics, stress and flow together, to the SNES tolerance.  The Jacobian ``shift I``
-  leaves out ``dF^a/dX`` (small: ``Delta f^a`` is ~1e-2 of the membrane stress
+  GMRES), assembles ``F^a(X)`` and refills the Stokes operator on that mesh (GMRES
+  preconditioned by the step's factorization, :meth:`StokesProblem.refill_system`) --
+  one Newton iteration converges positions, mesh, acoustics, stress and flow together,
+  to the SNES tolerance.  The Jacobian ``shift I`` leaves out ``dF^a/dX`` and the
+  geometry dependence of ``A`` (small: ``Delta f^a`` is ~1e-2 of the membrane stress
   ``Es / a0``), so Newton converges linearly, fast;
-* ``"partitioned"``: ``F^a`` of the start-of-step geometry (the accepted mesh), one
-  acoustic solve per step; first order in the coupling.
+* ``"extrapolated"``: the mesh, the first-order field, ``F^a`` and ``A`` on the step's
+  extrapolated geometry (the stepper's prediction of the end of the step, second order),
+  the membrane load on the iterate: one acoustic solve per step, second order in time;
+* ``"partitioned"``: the first-order field of the start-of-step geometry, carried with
+  the mesh to the step's geometry (its stress re-evaluated there); first order in the
+  coupling.
 
-In both the Stokes operator is frozen on the extrapolated geometry of the step (as
-without sound).  After each step :meth:`CapsuleProblem.accept` measures the power of
-the acoustic stress, the viscous dissipation and the acoustic moment ``M^a``.
+The forcing and the Stokes operator always share one mesh.  (They did not before: the
+operator was frozen on the extrapolated geometry while the implicit forcing followed the
+iterate.  The acoustic stress is mostly a gradient balanced by the pressure, and the
+mismatch of the two geometries turned a small part of it into a spurious torque that grew
+with the step: at 5 ms steps omega_tt ran away from -2 to -4.2 rad/s within 50 ms; see
+``docs/results/capsule_step_consistency.json``.)
+
+After each step :meth:`CapsuleProblem.accept` measures the power of the acoustic stress,
+the viscous dissipation and the acoustic moment ``M^a`` (with ``"extrapolated"``: of the
+step's field, on the step's geometry).
 
 Remeshing (:meth:`CapsuleProblem.remesh`, when the mesh quality drops below
 ``remesh_below``) builds a mesh of the scene's spec around the membrane elements
@@ -109,6 +123,12 @@ from pcaps.physics.streaming import StreamingResult, fixed_capsule_stokes, solve
 TANGENT_BAND = 24
 #: least distance (nodes) between nodes perturbed together in the tangent's colouring
 TANGENT_SPACING = 50
+#: accepted steps for which a membrane tangent is reused: it only preconditions the step
+#: (the roots of :meth:`CapsuleProblem.residual` do not depend on it); a retried step, or
+#: one after a step that needed more than :data:`TANGENT_REUSE_EVALUATIONS` residual
+#: evaluations, gets a fresh one
+TANGENT_REUSE = 4
+TANGENT_REUSE_EVALUATIONS = 3
 
 #: D above which the orientation theta is followed continuously in time
 ORIENTED = 1e-3
@@ -188,7 +208,9 @@ class CapsuleProblem:
         self.ale = scene["mesh_motion.interface_nodes"] == "ale"
         self.time_dependent = "membrane" in physics
         self.coupled = {"acoustics", "membrane"} <= physics
-        self.implicit = scene["time.coupling"] == "implicit"
+        #: time.coupling: "implicit", "extrapolated" or "partitioned" (module docstring)
+        self.coupling = scene["time.coupling"]
+        self.implicit = self.coupling == "implicit"
         self.last_flow: PETSc.Vec | None = None
         #: drive frequency (Hz) when it differs from the scene's (a peak search)
         self.frequency_Hz: float | None = frequency_Hz
@@ -200,6 +222,10 @@ class CapsuleProblem:
         self.timings: dict[str, float] = {}
         self.residual_evaluations = 0
         self.residuals: dict[str, float] = {}
+        #: the membrane tangent of the step operator, its age (accepted steps) and whether
+        #: the next freeze retries a step (:data:`TANGENT_REUSE`)
+        self._kmat: np.ndarray | None = None
+        self._kmat_age, self._retry, self._evaluations_at_freeze = 0, False, 0
         if self.time_dependent:
             self.membrane = mb.MembraneModel(scene["membrane.law"], 1.0,
                                              scene["membrane.bending_modulus_J"]
@@ -415,10 +441,9 @@ class CapsuleProblem:
         The mesh moves to the membrane ``geometry`` (the extrapolated end of the step;
         not checked: the bulk operators only), the Stokes operator ``A`` is assembled
         there, and ``M = A + K0 B / shift`` with the membrane tangent ``K0`` on the
-        curve ``guess`` is factored: the one factorization of a step.
+        curve ``guess`` (that of up to :data:`TANGENT_REUSE` steps ago) is factored: the
+        one factorization of a step.
         """
-        if self.coupled and not self.implicit and self.load.vector is None:
-            self.load.update()            # the start-of-step field (first step, remesh)
         with self._timed("mesh_s"):
             self.motion.move(self.state.local_slots(geometry), check=False)
         with self._timed("stokes_assembly_s"):
@@ -429,10 +454,23 @@ class CapsuleProblem:
             self.load.geometry_changed()
             if self.acoustics.lu is not None:
                 self.acoustics.lu.jump()          # the step's first field: a whole step on
+            first = self.load.vector is None          # first step, or after a remesh
+            if self.coupling == "extrapolated" or (self.coupling == "partitioned" and first):
+                self.load.update()                # the field on the step's geometry
+            elif self.coupling == "partitioned":
+                # the start-of-step field, carried with the mesh to the step's geometry
+                self.load.update(solve_acoustics=False)
+            if self.coupling == "extrapolated":
+                self._step_moment = self.load.moment()
         self._shift, self._x_star = float(shift), np.asarray(x_star)
-        with self._timed("membrane_tangent_s"):
-            self._kmat = self.membrane.nodal_tangent(self.state, guess, self._curve_at,
-                                                     band=TANGENT_BAND, spacing=TANGENT_SPACING)
+        if self._kmat is None or self._kmat_age >= TANGENT_REUSE or self._retry:
+            with self._timed("membrane_tangent_s"):
+                self._kmat = self.membrane.nodal_tangent(
+                    self.state, guess, self._curve_at, band=TANGENT_BAND,
+                    spacing=TANGENT_SPACING)
+            self._kmat_age = 0
+        self._retry = True                # until accept: a second freeze is a retry
+        self._evaluations_at_freeze = self.residual_evaluations
         with self._timed("stokes_factorization_s"):
             self.stokes.assemble_system("step", self._kmat / self._shift,
                                         self.prefix + "stokes_step_")
@@ -455,6 +493,11 @@ class CapsuleProblem:
             with self._timed("mesh_s"):
                 self.motion.move(self.state.local_slots(positions), check=False)
             self.load.update()
+            with self._timed("stokes_assembly_s"):
+                # the Stokes operator on the iterate's mesh too (the step's factorization
+                # preconditions it): the forcing and the operator share one geometry
+                self.stokes.update_geometry()
+                self.stokes.refill_system("step")
         with self._timed("membrane_s"), self._curve_at(positions):
             load, _, _ = self.membrane.load(self.state)
         with self._timed("stokes_solve_s"):
@@ -489,6 +532,10 @@ class CapsuleProblem:
         """
         state = self.state
         state.nodal["velocity"] = self._trace(self.last_flow)
+        self._retry = False
+        self._kmat_age += 1
+        if self.residual_evaluations - self._evaluations_at_freeze > TANGENT_REUSE_EVALUATIONS:
+            self._kmat_age = TANGENT_REUSE        # converging slowly: a fresh tangent
         if self.coupled:
             # the step's flow on the step's operator: power in, dissipation out
             self.flow_measures = {
@@ -520,7 +567,10 @@ class CapsuleProblem:
             with self._timed("remesh_s"):
                 quality = self.remesh()
             remeshed += 1
-        if self.coupled and (not self.implicit or "moment_acoustic" not in self.flow_measures):
+        if self.coupled and self.coupling == "extrapolated":
+            self.flow_measures["moment_acoustic"] = self._step_moment
+        elif self.coupled and (self.coupling == "partitioned"
+                               or "moment_acoustic" not in self.flow_measures):
             # partitioned: the start-of-step field of the next step, on the final mesh
             self.load.update()
             self.flow_measures["moment_acoustic"] = self.load.moment()

@@ -421,10 +421,11 @@ SCHEMA: tuple[Key, ...] = (
         choices=("bdf2", "euler")),
     Key("time.dt_max_s", "float", _dt_max, "s", "largest adaptive step", gt=0,
         default_doc="max(dt, 0.5 / k) in shear, else max(dt, end / 20)"),
-    Key("time.coupling", "str", "implicit", "",
-        "acoustics in the time step: re-solved on every Newton iterate's mesh (implicit) "
-        "or taken from the start of the step (partitioned)",
-        choices=("implicit", "partitioned")),
+    Key("time.coupling", "str", "extrapolated", "",
+        "acoustics in the time step: re-solved on every Newton iterate's mesh (implicit), "
+        "solved once on the step's extrapolated mesh (extrapolated), or the start-of-step "
+        "field carried with the mesh (partitioned)",
+        choices=("implicit", "extrapolated", "partitioned")),
     Key("time.until_steady", "bool", False, "",
         "end the run once D, theta and omega_tt have settled (time.steady_tolerance over "
         "time.steady_window_s), or at time.end_s"),

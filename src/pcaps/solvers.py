@@ -304,18 +304,25 @@ class LaggedLU:
                 self.timings["solve_s"] += time.perf_counter() - t0
                 return self.iterations
         self.iterations = 0
-        if not self.current:
-            trim_heap()    # the free heap back to the system before the factors are allocated
-            ksp.setOperators(self.mat)
-            ksp.setUp()
-            self._factored = self._state
-            self.refactorizations += 1
-            t1 = time.perf_counter()
-            self.timings["factorization_s"] += t1 - t0
-            t0 = t1
+        self.factor()
+        t0 = time.perf_counter()
         solve(ksp, rhs, x, detail=detail)
         self.timings["solve_s"] += time.perf_counter() - t0
         return 0
+
+    def factor(self) -> None:
+        """Factor the current matrix unless its factorization is current (collective)."""
+        import time
+
+        if self.current:
+            return
+        t0 = time.perf_counter()
+        trim_heap()    # the free heap back to the system before the factors are allocated
+        self.ksp.setOperators(self.mat)
+        self.ksp.setUp()
+        self._factored = self._state
+        self.refactorizations += 1
+        self.timings["factorization_s"] += time.perf_counter() - t0
 
     def _restore_type(self) -> None:
         ksp = self.ksp

@@ -229,7 +229,10 @@ class StokesProblem:
         self._pattern()
         self._element: list[np.ndarray] = []
         self.ksp: PETSc.KSP | None = None
-        self._systems: dict[str, tuple[PETSc.Mat, PETSc.KSP]] = {}
+        #: named systems (matrix, lagged LU, membrane tangent): :meth:`assemble_system`
+        self._systems: dict[str, tuple[PETSc.Mat, solvers.LaggedLU, np.ndarray]] = {}
+        #: GMRES iterations of the last solve of a named system (0: a direct solve)
+        self.system_iterations = 0
         self._inner = {"solves": 0, "iterations": 0}
         self._aux: list = []
         self.update_geometry()
@@ -435,19 +438,31 @@ class StokesProblem:
         the time step; the system ``name`` gets a MUMPS LU solver with options prefix
         ``prefix`` (built once, refactored on each call).
         """
-        mat = self._fill(tangent)
         old = self._systems.get(name)
         if old is None:
-            m = mat.duplicate(copy=True)
+            m = self._fill(tangent).duplicate(copy=True)
+            m.zeroRowsColumns(self._rows, 1.0)
+            lu = solvers.LaggedLU(m, prefix, self.comm)
+            self._systems[name] = (m, lu, tangent)
         else:
-            m = old[0]
-            mat.copy(m, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+            self._systems[name] = (old[0], old[1], tangent)
+            self.refill_system(name)
+            lu = old[1]
+        lu.factor()                       # factor now (the solves are back-substitutions)
+        return self._systems[name][0]
+
+    def refill_system(self, name: str) -> None:
+        """Refill system ``name`` on the current geometry, keeping its factorization.
+
+        Collective.  After :meth:`update_geometry` (the mesh moved a little since
+        :meth:`assemble_system`): the next solves of ``name`` are GMRES on the refilled
+        matrix, preconditioned by the factorization of the geometry it was assembled on
+        (:class:`pcaps.solvers.LaggedLU`), so they solve the current geometry's system.
+        """
+        m, lu, tangent = self._systems[name]
+        self._fill(tangent).copy(m, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         m.zeroRowsColumns(self._rows, 1.0)
-        ksp = old[1] if old is not None else solvers.direct_solver(m, prefix, self.comm)
-        ksp.setOperators(m)
-        ksp.setUp()                       # factor now (the solves are back-substitutions)
-        self._systems[name] = (m, ksp)
-        return m
+        lu.changed()
 
     # -- solver -----------------------------------------------------------------------
     def flow_solver(self) -> PETSc.KSP:
@@ -591,7 +606,9 @@ class StokesProblem:
         t0 = time.perf_counter()
         x = self.layout.create_vec()
         if system is not None:
-            solvers.solve(self._systems[system][1], rhs, x, detail=f"Stokes system {system}")
+            lu = self._systems[system][1]
+            lu.solve(rhs, x, reuse=True, detail=f"Stokes system {system}")
+            self.system_iterations = lu.iterations
         elif self.solver == "lu":
             self.flow_solver()
             assert self.lu is not None
@@ -739,8 +756,8 @@ class StokesProblem:
 
     def destroy(self) -> None:
         """Free the solvers, matrices and index sets (collective)."""
-        for mat, ksp in self._systems.values():
-            solvers.destroy(ksp, mat)
+        for mat, lu, _ in self._systems.values():
+            solvers.destroy(lu, mat)
         self._systems = {}
         solvers.destroy(self.lu, self._last_x)
         self.lu = self._last_x = None

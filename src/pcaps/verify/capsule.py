@@ -21,9 +21,10 @@ Cases
   the coupling table below is at most ``1e-3``.  (Measured: about 1e-4 at every step
   size, a floor of the spatial discretization, not of the time step.)
 * ``capsule_coupling_<mode>_dt<k>`` rows: ``D`` at a fixed time and the wall time of the
-  fully implicit coupling (the acoustics re-solved on every Newton iterate's geometry)
-  and the partitioned one (acoustic stress of the start-of-step geometry) for several
-  fixed steps, the error against the implicit run on the finest step.  Each mode
+  fully implicit coupling (the acoustics re-solved on every Newton iterate's geometry),
+  the extrapolated one (solved once per step on the extrapolated geometry) and the
+  partitioned one (the start-of-step field) for several fixed steps, the error against
+  the implicit run on the finest step.  Each mode
   converges (``capsule_coupling_<mode>_rate``); the table is what ``time.coupling``'s
   default was chosen on.
 * ``capsule_nonlinear_<solver>`` rows and ``capsule_nonlinear_default``: the three
@@ -55,6 +56,9 @@ from pcaps.verify import comparison_case, fitted_rate
 COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
           "mesh.interface_layer_cells=1", "mesh.interface_size_m=6e-7",
           "output.plots=false", "output.fields=false", "time.until_steady=false"]
+
+#: the time.coupling choices, compared by :func:`coupling_cases`
+COUPLINGS = ("implicit", "extrapolated", "partitioned")
 
 #: figure 8's phase difference
 PHI_FIG8 = 15 * np.pi / 64
@@ -117,14 +121,14 @@ def energy_residual(series: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarr
 
 def coupling_cases(comm=None, dts=(2e-3, 1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2
                    ) -> list[dict]:
-    """Both couplings at fixed steps ``dts`` up to ``at_s`` (collective).
+    """Run the three couplings at fixed steps ``dts`` up to ``at_s`` (collective).
 
     The moment by reciprocity, the energy balance of every run, and ``D(at_s)`` with
     the wall time of each run, the error against the implicit run on the finest step.
     """
     rows: dict[str, list] = {}
     first = None
-    for mode in ("implicit", "partitioned"):
+    for mode in COUPLINGS:
         rows[mode] = []
         for dt in dts:
             scene = capsule_scene(f"time.dt_s={dt!r}", f"time.end_s={at_s!r}",
@@ -163,14 +167,15 @@ def coupling_cases(comm=None, dts=(2e-3, 1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2
                           "note": f"D at t = {at_s} s, phi = 15 pi/64"})
         h, e = (dts[:-1], errors[:-1]) if mode == "implicit" else (dts, errors)
         rate = fitted_rate(h, e) if len(h) >= 2 and min(e) > 0 else float("nan")
-        expected = 2.0 if mode == "implicit" else 1.0
+        expected = 1.0 if mode == "partitioned" else 2.0
         cases.append({"name": f"capsule_coupling_{mode}_rate", "dt_s": list(h),
                       "errors": e, "rate": rate, "expected": expected,
                       "passed": bool(len(h) < 2 or rate >= expected - 0.5),
                       "note": "D(t) against the implicit finest-step run (implicit: the "
-                              "rate fitted on the coarser steps; measured 1.86, successive "
-                              "differences 1.41 -> 1.74, docs/results/capsule_bdf2_order.json); "
-                              "the partitioned coupling lags the acoustic stress by one step"})
+                              "rate fitted on the coarser steps, "
+                              "docs/results/capsule_bdf2_order.json); the extrapolated "
+                              "coupling is second order, the partitioned one lags the "
+                              "acoustic stress by one step"})
     return cases
 
 
