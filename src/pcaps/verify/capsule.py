@@ -216,40 +216,48 @@ def nonlinear_cases(comm=None, dt: float = 2e-3, at_s: float = 6e-3) -> list[dic
 
 
 def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
-                tolerance: float = 1e-3, dt_max_s: float = 1e-3) -> list[dict]:
+                tolerance: float = 1e-4, dt_max_s: float | None = None) -> list[dict]:
     """Run to steady state at ``phi = k pi / 64``; the paper's statements (collective).
 
     Adaptive steps (local error ``tolerance`` on the node positions, in units of a0) up
-    to ``dt_max_s`` = 1 ms, the paper's largest step: with 5 ms steps the tank-treading
-    rate runs away (omega_tt -0.9 -> -8.7 rad/s with a spurious body rotation,
-    ``docs/results/capsule_phi15_adaptive_dt5ms.json``) before the position-based error
-    estimate rejects a step, and omega_tt is already 7 % off at 2 ms
-    (``docs/results/capsule_bdf2_order.json``).
+    to ``dt_max_s`` (default: the scene's, ``end_s / 20`` = 15 ms), as
+    ``scenes/capsule.toml``.  (Coarse mesh, phi = 15 pi/64: steady D, theta, omega_tt
+    within 0.05 %, 1e-5 rad, 0.2 % of fixed 2.5 ms steps; at the last stop the
+    inconsistent step of ``docs/results/capsule_step_consistency.json`` limited these
+    runs to 1 ms steps.)
     """
     cases = []
     for k in phases:
         phi = k * np.pi / 64
         scene = capsule_scene(f"drive.phase_rad={phi!r}", f"time.end_s={end_s!r}",
                               "time.until_steady=true", "time.adaptive=true",
-                              f"time.tolerance={tolerance!r}", f"time.dt_max_s={dt_max_s!r}")
+                              f"time.tolerance={tolerance!r}",
+                              *([f"time.dt_max_s={dt_max_s!r}"] if dt_max_s else []))
         summary, _, wall = coupled_run(scene, comm)
         ob, cap = summary["observables"], summary["capsule"]
         row = {"phi_over_pi_64": k, "D": ob["D"], "theta_rad": ob["theta_rad"],
                "omega_tt_rad_s": ob["omega_tt_rad_s"], "steady": cap["steady"],
-               "t_steady_s": cap["t_steady_s"], "wall_s": wall}
+               "t_steady_s": cap["t_steady_s"], "wall_s": wall,
+               "steps": cap["accepted_steps"], "rejected_steps": cap["rejected_steps"],
+               "area_drift": cap["area_drift"]}
         if k == 0:
             ok = (abs(ob["theta_rad"] - 3 * np.pi / 4) < 0.05
                   and abs(ob["omega_tt_rad_s"]) < 0.05)
             statement = "elongation along y = -x (theta -> 3 pi/4), no rotation"
         elif k == 32:
-            ok = ob["omega_tt_rad_s"] < 0 and ob["D"] < 0.01
+            # a rotating circle has no steady orientation, and its rate creeps (coarse
+            # mesh: -2.92 -> -3.03 rad/s over 0.14-0.3 s): the rate within 10 %, no
+            # steady state asked
+            rev_s = -ob["omega_tt_rad_s"] / (2 * np.pi)
+            ok = ob["D"] < 0.01 and abs(rev_s / 0.45 - 1) < 0.1
+            row["rev_s"] = rev_s
             statement = ("no visible deformation, clockwise rotation (paper 0.45 rev/s = "
                          f"{0.45 * 2 * np.pi:.2f} rad/s)")
         else:
             ok = ob["omega_tt_rad_s"] < 0 and np.pi / 2 < ob["theta_rad"] < 3 * np.pi / 4
             statement = "steady tank-treading, clockwise, theta between pi/2 and 3 pi/4"
         cases.append({"name": f"capsule_state_phi{k}", **row, "statement": statement,
-                      "passed": bool(ok and cap["steady"])})
+                      "passed": bool(ok and (cap["steady"] or k == 32))})
     return cases
 
 
