@@ -23,7 +23,7 @@ from pcaps.verify.capsule import energy_residual
 COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
           "mesh.interface_layer_cells=1", "mesh.interface_size_m=6e-7",
           "drive.phase_rad=0.7363107781851077", "time.dt_s=1e-3", "time.end_s=2e-3",
-          "output.plots=false"]
+          "time.adaptive=false", "time.until_steady=false", "output.plots=false"]
 
 
 def coarse_scene(*more):
@@ -104,6 +104,31 @@ def test_implicit_coupling_converges_with_named_residuals():
         ob = pb.observables()
         assert 0 < ob["D"] < 0.01
         assert ob["moment_acoustic"] < 0
+
+
+def test_large_steps_keep_the_tank_treading_rate():
+    """5 ms steps: implicit and extrapolated agree, and omega_tt relaxes as at small steps.
+
+    The forcing and the Stokes operator of a step share one mesh.  When they did not
+    (operator frozen on the extrapolated geometry, forcing on the iterate), |omega_tt|
+    grew from 1.95 rad/s at 10 ms to 2.25 at 30 ms and on without bound; with 1 ms steps
+    it falls to 1.60 (``docs/results/capsule_step_consistency.json``).
+    """
+    if MPI.COMM_WORLD.size > 1:
+        pytest.skip("serial: two coupled runs of 11 steps")
+    from pcaps.verify.capsule import coupled_run
+
+    omega = {}
+    for mode in ("implicit", "extrapolated"):
+        scene = coarse_scene(f"time.coupling={mode}", "time.dt_s=5e-3", "time.end_s=3e-2",
+                             "output.fields=false")
+        _, series, _ = coupled_run(scene, MPI.COMM_SELF)
+        rates = dict(zip(np.round(series["t_s"] * 1e3, 6), series["omega_tt_rad_s"]))
+        omega[mode] = {t: rates[t] for t in (10.0, 30.0)}
+    for mode, rates in omega.items():
+        assert -1.75 < rates[30.0] < -1.45, mode              # measured -1.61, -1.60
+        assert abs(rates[30.0]) < abs(rates[10.0]), mode
+    assert omega["implicit"][30.0] == pytest.approx(omega["extrapolated"][30.0], rel=1e-2)
 
 
 def test_runner_outputs(shared_outdir):

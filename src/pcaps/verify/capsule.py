@@ -55,7 +55,8 @@ from pcaps.verify import comparison_case, fitted_rate
 #: the coarse coupled mesh of ``scenes/demo.toml`` (2 100 cells, 44 membrane elements)
 COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
           "mesh.interface_layer_cells=1", "mesh.interface_size_m=6e-7",
-          "output.plots=false", "output.fields=false", "time.until_steady=false"]
+          "output.plots=false", "output.fields=false", "time.until_steady=false",
+          "time.adaptive=false"]
 
 #: the time.coupling choices, compared by :func:`coupling_cases`
 COUPLINGS = ("implicit", "extrapolated", "partitioned")
