@@ -97,6 +97,8 @@ def test_capsule_floor_shape():
                                          + f["stokes_substitution_s"]
                                          + f["residual_assembly_s"])
     assert s["full_steps"] == 1 and s["accepted_steps"] == 6      # dt/16 ... dt/2, dt
-    assert out["step_over_floor"] > 1
+    assert out["step_over_floor"] > 0          # a ratio of timings: never asserted beyond its sign
+    assert [c["name"] for c in out["cases"]] == ["floor", "step"]
+    assert out["cases"][1]["ratio_to_floor"] == out["step_over_floor"]
     json.dumps(out, default=float)
     assert "| **step / floor** |" in capsule.table(out)

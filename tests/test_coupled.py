@@ -123,7 +123,8 @@ def test_large_steps_keep_the_tank_treading_rate():
         scene = coarse_scene(f"time.coupling={mode}", "time.dt_s=5e-3", "time.end_s=3e-2",
                              "output.fields=false")
         _, series, _ = coupled_run(scene, MPI.COMM_SELF)
-        rates = dict(zip(np.round(series["t_s"] * 1e3, 6), series["omega_tt_rad_s"]))
+        rates = dict(zip(np.round(series["t_s"] * 1e3, 6), series["omega_tt_rad_s"],
+                         strict=True))
         omega[mode] = {t: rates[t] for t in (10.0, 30.0)}
     for mode, rates in omega.items():
         assert -1.75 < rates[30.0] < -1.45, mode              # measured -1.61, -1.60

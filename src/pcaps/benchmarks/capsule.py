@@ -94,17 +94,58 @@ def step_cost(scene: Scene, comm, steps: int = 3) -> dict:
             "nonlinear": run_scene["solver.nonlinear"], "D": summary["observables"]["D"]}
 
 
-def run(scene: Scene, comm=None, steps: int = 3, repeats: int = 5) -> dict:
-    """Floor and step cost of ``scene`` (collective; default ``COMM_WORLD``)."""
+def run_cost(scene: Scene, comm) -> dict:
+    """Run ``scene`` as ``pcaps run`` does, without field output and plots (collective).
+
+    Its own time settings (``time.until_steady``, adaptive steps): the wall time of the
+    run from rest to steady state (or ``time.end_s``) and its final observables.
+    """
+    from pcaps.verify.capsule import coupled_run
+
+    summary, _, wall = coupled_run(
+        scene.with_overrides(["output.fields=false", "output.plots=false"]), comm)
+    ob, cap = summary["observables"], summary["capsule"]
+    return {"wall_s": wall, "ranks": comm.size, "t_s": ob["t_s"], "D": ob["D"],
+            "theta_rad": ob["theta_rad"], "omega_tt_rad_s": ob["omega_tt_rad_s"],
+            "steady": cap["steady"], "t_steady_s": cap["t_steady_s"],
+            "accepted_steps": cap["accepted_steps"], "rejected_steps": cap["rejected_steps"],
+            "timings": cap["timings"]}
+
+
+def run(scene: Scene, comm=None, steps: int = 3, repeats: int = 5,
+        whole_run: bool = False) -> dict:
+    """Floor and step cost of ``scene``, and with ``whole_run`` a whole run (collective).
+
+    ``cases`` lists them in the benchmark contract of the fast-runs issue:
+    ``{"name": "floor", "floor_s"}``, ``{"name": "step", "step_s", "ratio_to_floor"}``,
+    ``{"name": "run", "wall_s", "floors", "ranks"}``.
+    """
     comm = comm if comm is not None else MPI.COMM_WORLD
     floor = floor_parts(scene, comm, repeats)
     step = step_cost(scene, comm, steps)
-    return {"machine": machine_info(), "ranks": comm.size, "scene": scene.name,
-            "floor": floor, "step": step,
-            "step_over_floor": step["step_s"] / floor["floor_s"],
-            "note": "floor = one acoustic + one Stokes substitution + one residual assembly "
-                    "(median of repeats); step = mean wall time of the accepted full steps "
-                    "of a pcaps.run; issue 13's target: step <= 3 floors"}
+    out = {"machine": machine_info(), "ranks": comm.size, "scene": scene.name,
+           "floor": floor, "step": step,
+           "step_over_floor": step["step_s"] / floor["floor_s"],
+           "note": "floor = one acoustic + one Stokes substitution + one residual assembly "
+                   "(median of repeats); step = mean wall time of the accepted full steps "
+                   "of a pcaps.run at fixed time.dt_s; run = pcaps.run of the scene as it is "
+                   "(adaptive steps to steady state); issue 13's targets: step <= 3 floors, "
+                   "run <= 300 floors"}
+    mesh = {"cells": floor["cells"], "acoustic_dofs": floor["acoustic_dofs"],
+            "stokes_dofs": floor["stokes_dofs"]}
+    out["cases"] = [
+        {"name": "floor", "floor_s": floor["floor_s"], "ranks": comm.size, **mesh},
+        {"name": "step", "step_s": step["step_s"], "ratio_to_floor": out["step_over_floor"],
+         "dt_s": step["dt_s"], "ranks": comm.size, **mesh}]
+    if whole_run:
+        out["run"] = run_cost(scene, comm)
+        out["cases"].append({"name": "run", "wall_s": out["run"]["wall_s"],
+                             "floors": out["run"]["wall_s"] / floor["floor_s"],
+                             "ranks": comm.size, **mesh})
+    machine = f"{out['machine']['cpu']}, {out['machine']['cores']} cores"
+    for case in out["cases"]:
+        case["machine"] = machine
+    return out
 
 
 def table(result: dict) -> str:
@@ -121,4 +162,15 @@ def table(result: dict) -> str:
              f"| coupled step (dt = {s['dt_s']:g} s, {s['nonlinear']}, "
              f"{s['newton_iterations_per_step']:.1f} iterations) | {s['step_s']:.3f} |",
              f"| **step / floor** | {result['step_over_floor']:.1f} |"]
+    for case in result.get("cases", []):
+        if case["name"].startswith("run"):
+            r = result.get("run" if case["name"] == "run" else f"run_{case['ranks']}_ranks",
+                           case)
+            lines.append(f"| run to t = {r.get('t_s', float('nan')):.3g} s on {case['ranks']} "
+                         f"rank(s), {r.get('accepted_steps', '?')} steps | "
+                         f"{case['wall_s']:.1f} |")
+            if "floors" in case:
+                lines.append(f"| **run / floor** | {case['floors']:.0f} |")
+            if "speedup" in case:
+                lines.append(f"| **speedup of {case['ranks']} ranks** | {case['speedup']:.2f} |")
     return "\n".join(lines)
