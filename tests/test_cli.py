@@ -316,3 +316,22 @@ def test_run_shear_adaptive_steps_and_resume(tmp_path):
     assert dt[0] == 0.0 and t[-1] == pytest.approx(3e-3, abs=1e-12)
     assert np.allclose(np.diff(t), dt[1:], rtol=1e-9, atol=0)
     assert any(abs(v - 1e-3) < 1e-12 for v in t)           # the rows up to the checkpoint
+
+
+def test_verify_table_prints_every_kind_of_case():
+    """Rate, comparison and a study's own rows (e.g. pcaps verify capsule's) all print."""
+    from pcaps.cli import format_cases
+
+    text = format_cases("capsule", [
+        {"name": "rate_case", "rate": 1.98, "errors": [1e-5, 2.5e-6], "expected": 2.0,
+         "passed": True},
+        {"name": "cmp_case", "value": 1.0, "reference": 1.0, "rel_error": 0.0,
+         "tolerance": 1e-8, "passed": True},
+        {"name": "row_case", "dt_s": 1e-3, "D": 0.0497768, "steps": 14, "passed": False,
+         "note": "not printed"}])
+    lines = text.splitlines()
+    assert lines[0] == "study capsule" and len(lines) == 4
+    assert "rate  1.98 (expected 2.0)" in lines[1]
+    assert "value 1.000e+00" in lines[2]
+    assert lines[3].split()[:2] == ["FAIL", "row_case"]
+    assert "D 0.04978" in lines[3] and "steps 14" in lines[3] and "not printed" not in text

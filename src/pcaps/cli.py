@@ -253,14 +253,23 @@ def format_cases(study: str, cases: list[dict]) -> str:
     rows = [f"study {study}"]
     for c in cases:
         flag = "ok  " if c["passed"] else "FAIL"
-        if "rate" in c:
+        if "rate" in c and "errors" in c and ("min_rate" in c or "expected" in c):
             errs = " ".join(f"{e:.3e}" for e in c["errors"])
+            bound = (f">= {c['min_rate']:.1f}" if "min_rate" in c
+                     else f"expected {c['expected']:.1f}")
             rows.append(f"  {flag} {c['name']:<40s} rate {c['rate']:5.2f} "
-                        f"(>= {c['min_rate']:.1f})  errors {errs}")
-        else:
+                        f"({bound})  errors {errs}")
+        elif {"value", "reference", "rel_error", "tolerance"} <= c.keys():
             rows.append(f"  {flag} {c['name']:<40s} value {c['value']:.3e} "
                         f"ref {c['reference']:.3e} err {c['rel_error']:.2e} "
                         f"(tol {c['tolerance']:.0e})")
+        else:
+            # a study's own row (a table line, a statement): its scalar entries
+            fields = "  ".join(
+                f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                for k, v in c.items() if k not in ("name", "passed", "note")
+                and isinstance(v, (bool, int, float, str)) and not isinstance(v, bool))
+            rows.append(f"  {flag} {c['name']:<40s} {fields}")
     return "\n".join(rows)
 
 

@@ -29,7 +29,7 @@ Cases
   default was chosen on.
 * ``capsule_nonlinear_<solver>`` rows and ``capsule_nonlinear_default``: the three
   ``solver.nonlinear`` choices at dt = 2 ms (where Picard iterations start to fail):
-  residual evaluations, rejections, wall time; Anderson must beat Picard.
+  residual evaluations, rejections, wall time; Anderson must cost no more than Picard.
 * slow: ``capsule_state_phi<k>``: runs to steady state (``time.until_steady``) at
   ``phi = k pi / 64`` for ``k`` in 0, 15, 32, compared with the paper's statements of
   section 4.2 (elongation along the nodal line ``y = -x`` without rotation at
@@ -185,7 +185,7 @@ def nonlinear_cases(comm=None, dt: float = 2e-3, at_s: float = 6e-3) -> list[dic
 
     Rows: ``D`` and ``theta`` at ``at_s``, residual evaluations, rejected steps and the
     wall time of each.  Passes when every run reaches ``at_s``, the runs that took the
-    same steps agree to 1e-6 in ``D``, and Anderson needs fewer residual evaluations
+    same steps agree to 1e-6 in ``D``, and Anderson needs no more residual evaluations
     than Picard (the table ``solver.nonlinear``'s default was chosen on).
     """
     rows = {}
@@ -209,10 +209,13 @@ def nonlinear_cases(comm=None, dt: float = 2e-3, at_s: float = 6e-3) -> list[dic
     cases.append({"name": "capsule_nonlinear_default", "default": "anderson",
                   "evaluations": {k: r["residual_evaluations"] for k, r in rows.items()},
                   "D_spread_same_steps": spread,
-                  "passed": bool(a["residual_evaluations"] < p["residual_evaluations"]
+                  "passed": bool(a["residual_evaluations"] <= p["residual_evaluations"]
                                  and not a["rejected_steps"] and spread < 1e-6),
-                  "note": "Anderson needs fewer residual evaluations than Picard, no "
-                          "rejected step, and the runs with the same steps agree"})
+                  "note": "Anderson needs no more residual evaluations than Picard, no "
+                          "rejected step, and the runs with the same steps agree (with "
+                          "the default extrapolated coupling only the membrane is "
+                          "nonlinear in a step: both need 22 evaluations; in the old "
+                          "implicit step Picard needed 84 against 45 and was rejected)"})
     return cases
 
 
