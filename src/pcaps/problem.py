@@ -210,7 +210,6 @@ class CapsuleProblem:
         self.coupled = {"acoustics", "membrane"} <= physics
         #: time.coupling: "implicit", "extrapolated" or "partitioned" (module docstring)
         self.coupling = scene["time.coupling"]
-        self.implicit = self.coupling == "implicit"
         self.last_flow: PETSc.Vec | None = None
         #: drive frequency (Hz) when it differs from the scene's (a peak search)
         self.frequency_Hz: float | None = frequency_Hz
@@ -382,6 +381,11 @@ class CapsuleProblem:
         if release_acoustics:
             self.acoustics.release_factorization()
         return solve_streaming(self.acoustics, self.stokes, rotation)
+
+    @property
+    def implicit(self) -> bool:
+        """Whether the step re-solves acoustics and streaming on every iterate's mesh."""
+        return self.coupling == "implicit"
 
     # -- the time-dependent membrane: callbacks of the time stepper ----------------------
     @property

@@ -231,8 +231,6 @@ class StokesProblem:
         self.ksp: PETSc.KSP | None = None
         #: named systems (matrix, lagged LU, membrane tangent): :meth:`assemble_system`
         self._systems: dict[str, tuple[PETSc.Mat, solvers.LaggedLU, np.ndarray]] = {}
-        #: GMRES iterations of the last solve of a named system (0: a direct solve)
-        self.system_iterations = 0
         self._inner = {"solves": 0, "iterations": 0}
         self._aux: list = []
         self.update_geometry()
@@ -608,7 +606,6 @@ class StokesProblem:
         if system is not None:
             lu = self._systems[system][1]
             lu.solve(rhs, x, reuse=True, detail=f"Stokes system {system}")
-            self.system_iterations = lu.iterations
         elif self.solver == "lu":
             self.flow_solver()
             assert self.lu is not None
