@@ -60,7 +60,7 @@ def main(argv=None) -> int:
         out = capsule.run_cost(scene, comm)
     else:
         ranks = [int(r) for r in args.ranks.split(",")] if args.ranks else []
-        out = capsule.run(scene, steps=args.steps, whole_run=args.run and not ranks)
+        out = capsule.run(comm, scene, steps=args.steps, whole_run=args.run and not ranks)
         out["overrides"] = args.set
         floor = out["floor"]["floor_s"]
         first = None

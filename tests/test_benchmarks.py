@@ -91,7 +91,7 @@ def test_capsule_floor_shape():
     if MPI.COMM_WORLD.size > 1:
         pytest.skip("one coupled run is enough (serial)")
     scene = Scene.load("scenes/demo.toml").with_overrides(["time.dt_s=2e-3"])
-    out = capsule.run(scene, comm=MPI.COMM_SELF, steps=1, repeats=1)
+    out = capsule.run(MPI.COMM_SELF, scene, steps=1, repeats=1)
     f, s = out["floor"], out["step"]
     assert f["floor_s"] == pytest.approx(f["acoustic_substitution_s"]
                                          + f["stokes_substitution_s"]

@@ -48,6 +48,28 @@ def test_moment_by_reciprocity_equals_the_held_reaction(coupled):
     assert np.all(np.isfinite(d["normal_Pa"])) and len(d["angle_rad"]) > 100
 
 
+def test_load_balance_of_the_unloaded_membrane_is_the_jump(coupled):
+    """At rest in its reference shape the membrane carries almost no load: balance = Delta f^a.
+
+    The P3 circle's discrete stretch and curvature are uniform to the interpolation
+    error: its elastic + bending load is 5e-5 (normal) and 1e-3 (tangential, a periodic
+    pattern of the P3 stretch within each element) of ``max |Delta f^a|`` (coarse mesh),
+    6e-5 of the elastic stress scale ``Es / a0``, so
+    ``membrane load + Delta f^a`` (:meth:`CapsuleProblem.load_balance`, what
+    ``summary.json``'s ``load_balance_rel`` and ``traction_jump.csv`` report) is the jump
+    itself, point by point, with the sign of the reaction; at a steady state it vanishes
+    (``pcaps verify capsule``, ``docs/results/capsule_phi0_balance.json``).
+    """
+    assert coupled.steps == 0
+    out = coupled.load_balance()
+    scale = np.abs(out["normal_Pa"]).max()
+    assert scale > 0.01                                     # Pa, the paper's figure 17
+    assert np.abs(out["balance_normal_Pa"] - out["normal_Pa"]).max() < 1e-4 * scale
+    assert np.abs(out["balance_tangential_Pa"] - out["tangential_Pa"]).max() < 2e-3 * scale
+    assert out["balance_rel"] == pytest.approx(1.0, rel=2e-3)
+    assert out["moment_N"] == pytest.approx(coupled.load.moment(), rel=1e-8)
+
+
 def test_fixed_capsule_streaming_gives_the_same_moment():
     """The quasi-static fixed-capsule run of the same scene (another Stokes object) agrees."""
     scene = coarse_scene()
@@ -106,6 +128,43 @@ def test_implicit_coupling_converges_with_named_residuals():
         assert ob["moment_acoustic"] < 0
 
 
+def test_confined_mesh_motion_condenses_the_fixed_operators():
+    """``mesh_motion.disc_radius_m``: the cells outside never move, their blocks are condensed.
+
+    The acoustic field and the Stokes steps are those of one LU of the whole operator
+    (:class:`pcaps.solvers.CondensedLU` is exact): the residuals against the full
+    matrices are at round-off, and a fresh LU of the moved mesh's acoustic operator gives
+    the same field.
+    """
+    from pcaps import solvers
+
+    scene = coarse_scene("mesh_motion.disc_radius_m=9.3e-6")
+    with CapsuleProblem(scene) as pb:
+        records = _steps(pb, 2)
+        moving = pb.motion.moving_cells
+        comm = MPI.COMM_WORLD
+        share = comm.allreduce(int(moving.sum())) / comm.allreduce(len(moving))
+        assert 0 < share < 0.5
+        moved = np.abs(pb.mesh.cell_coords - pb.motion.reference_cells).max(axis=(1, 2))
+        assert comm.allreduce(float(moved[~moving].max(initial=0.0)), op=MPI.MAX) == 0.0
+        assert comm.allreduce(float(moved[moving].max(initial=0.0)), op=MPI.MAX) > 1e-4
+        ac = pb.acoustics
+        assert isinstance(ac.lu, solvers.CondensedLU) and ac.lu.condensations == 1
+        assert ac.lu.sizes["changing"] < ac.lu.sizes["fixed"]
+        for r in records:
+            assert r["residuals"]["stokes"] < 1e-10
+            assert r["residuals"]["acoustics"] < 1e-9
+        ac.update_geometry()
+        field = ac.solve(reuse_factorization=True).copy()
+        b = ac.rhs()
+        x = b.duplicate()
+        ksp = solvers.direct_solver(ac.matrix, "test_whole_acoustics_", ac.comm)
+        solvers.solve(ksp, b, x)
+        whole = ac.layout.global_to_local(x)
+        assert np.abs(field - whole).max() <= 1e-9 * np.abs(whole).max()
+        solvers.destroy(ksp, b, x)
+
+
 def test_large_steps_keep_the_tank_treading_rate():
     """5 ms steps: implicit and extrapolated agree, and omega_tt relaxes as at small steps.
 
@@ -138,7 +197,8 @@ def test_runner_outputs(shared_outdir):
     summary = pcaps.run(scene, out)
     cap = summary["capsule"]
     for key in ("steady", "t_steady_s", "p1_wall_mid_left_Pa", "frequency_Hz", "coupling",
-                "timings", "moment_acoustic_held_N", "traction_jump_normal_max_Pa"):
+                "timings", "moment_acoustic_held_N", "traction_jump_normal_max_Pa",
+                "load_balance_rel", "membrane_speed_max_m_s", "flow_speed_max_m_s"):
         assert key in cap, key
     assert 1e5 < cap["p1_wall_mid_left_Pa"] < 1e6
     ob = summary["observables"]
@@ -156,7 +216,9 @@ def test_runner_outputs(shared_outdir):
             assert col in header, col
         xdmf = open(f"{out}/fields.xdmf").read()
         assert xdmf.count('<Grid Name="step_') >= 3           # t = 0, every 2 steps, the end
-        assert open(f"{out}/traction_jump.csv").readline().startswith("alpha_rad")
+        assert open(f"{out}/traction_jump.csv").readline().strip().split(",") == [
+            "alpha_rad", "normal_Pa", "tangential_clockwise_Pa", "balance_normal_Pa",
+            "balance_tangential_clockwise_Pa"]
         assert json.load(open(f"{out}/summary.json"))["capsule"]["coupling"] == "partitioned"
         # the energy balance P_a = Phi + dE/dt of every step (pcaps verify capsule)
         t, r = energy_residual(read_timeseries(f"{out}/timeseries.csv"))

@@ -57,3 +57,84 @@ def test_jump_skips_a_lag_that_failed_and_retries_later():
     assert lu.solve(b, x, reuse=True) > 0
     lu.destroy()
     mat.destroy()
+
+
+def _grid_operator(comm, n: int, centre_shift: float, outer_shift: float) -> PETSc.Mat:
+    """Return a 5-point operator on an n x n grid (by rows), its changing rows and rim.
+
+    The shift is ``centre_shift`` in the central square (the changing block of a
+    :class:`~pcaps.solvers.CondensedLU` test) and ``outer_shift`` elsewhere, and the
+    coupling across the edge of the square is unsymmetric (as the acoustic operator).
+    """
+    import numpy as np
+
+    mat = PETSc.Mat().createAIJ([n * n, n * n], nnz=(5, 4), comm=comm)
+    r0, r1 = mat.getOwnershipRange()
+    for row in range(r0, r1):
+        i, j = divmod(row, n)
+        centre = n // 4 <= i < 3 * n // 4 and n // 4 <= j < 3 * n // 4
+        mat.setValue(row, row, 4.0 + (centre_shift if centre else outer_shift))
+        for di, dj, w in ((1, 0, -1.0), (-1, 0, -1.3), (0, 1, -0.9), (0, -1, -1.0)):
+            if 0 <= i + di < n and 0 <= j + dj < n:
+                mat.setValue(row, (i + di) * n + j + dj, w)
+    mat.assemble()
+    rows = np.arange(r0, r1)
+    i, j = np.divmod(rows, n)
+    lo, hi = n // 4 - 1, 3 * n // 4                     # the square plus a ring
+    near = (lo <= i) & (i <= hi) & (lo <= j) & (j <= hi)
+    edge = near & ((i == lo) | (i == hi) | (j == lo) | (j == hi))   # coupled to the rest
+    return mat, near, edge
+
+
+def test_condensed_lu_is_exact_and_refactors_only_the_changing_block():
+    """Block elimination of the fixed rows: the same solution as one LU, to round-off.
+
+    The changing block (the central square plus a ring) is refilled, the condensation of
+    the fixed rows is kept; a change of everything (a new frequency) redoes it.  Serial
+    and on 2 ranks (the blocks are distributed as the matrix).
+    """
+    import numpy as np
+
+    comm = PETSc.COMM_WORLD
+    n = 40
+    mat, changing, rim = _grid_operator(comm, n, 0.3, 0.1)
+    condensed = solvers.CondensedLU(mat, changing, rim, "test_condensed_", comm)
+    full = solvers.LaggedLU(mat, "test_condensed_full_", comm)
+    assert condensed.sizes["rim"] > 0 and condensed.sizes["fixed"] > condensed.sizes["changing"]
+    b = mat.createVecLeft()
+    r0, r1 = b.getOwnershipRange()
+    b.setArray(np.sin(np.arange(r0, r1) * 0.37))
+    for shift in (0.3, 0.7, 2.0):
+        centre, fresh = _grid_operator(comm, n, shift, 0.1)[0], mat
+        centre.copy(fresh, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        condensed.changed()
+        full.changed()
+        x, y = mat.createVecRight(), mat.createVecRight()
+        condensed.solve(b, x)
+        full.solve(b, y)
+        x.axpy(-1.0, y)
+        assert x.norm() <= 1e-12 * y.norm()
+    assert condensed.condensations == 1 and condensed.refactorizations == 3
+    same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
+    _grid_operator(comm, n, 2.0, 0.5)[0].copy(mat, structure=same)
+    condensed.changed(everything=True)
+    full.changed()
+    x, y = mat.createVecRight(), mat.createVecRight()
+    condensed.solve(b, x)
+    full.solve(b, y)
+    x.axpy(-1.0, y)
+    assert x.norm() <= 1e-12 * y.norm()
+    assert condensed.condensations == 2
+    # a small change with reuse: the old factors of S precondition GMRES on the new S
+    refactorizations = condensed.refactorizations
+    _grid_operator(comm, n, 2.001, 0.5)[0].copy(mat, structure=same)
+    condensed.changed()
+    full.changed()
+    x, y = mat.createVecRight(), mat.createVecRight()
+    assert condensed.solve(b, x, reuse=True) > 0
+    assert condensed.refactorizations == refactorizations and condensed.lagged_solves == 1
+    full.solve(b, y)
+    x.axpy(-1.0, y)
+    assert x.norm() <= 1e-10 * y.norm()
+    condensed.destroy()
+    full.destroy()

@@ -251,9 +251,21 @@ class CapsuleProblem:
         """Build everything that depends on the mesh (collective)."""
         scene, pre = self.scene, self.prefix
         self.mesh = mesh
+        moving = None
+        if "mesh_motion" in self.physics:
+            # built first, on the reference geometry: a motion confined to a disc tells
+            # the operators which cells never move (their condensation, CondensedLU)
+            radius = scene["mesh_motion.disc_radius_m"]
+            self.motion = MeshMotion(
+                mesh, self.min_scaled_jacobian, prefix=pre + "mesh_",
+                radius=radius / self.length if radius > 0 else None,
+                center=np.asarray(scene["capsule.center_m"], float) / self.length)
+            if radius > 0:
+                moving = self.motion.moving_cells
         if "acoustics" in self.physics:
             self.acoustics = problem_from_scene(scene, mesh, self.length,
-                                                prefix=pre + "acoustics_")
+                                                prefix=pre + "acoustics_",
+                                                moving_cells=moving)
             if self.frequency_Hz is not None:
                 self.acoustics.set_frequency(2 * np.pi * self.frequency_Hz)
         if "streaming" in self.physics and not self.time_dependent:
@@ -272,7 +284,8 @@ class CapsuleProblem:
                                         membrane_nodes=self.state.own_nodes,
                                         membrane_pairs=self._tangent_pairs(),
                                         solver=scene["solver.stokes"], prefix=pre + "stokes_",
-                                        center_m=scene["capsule.center_m"])
+                                        center_m=scene["capsule.center_m"],
+                                        moving_cells=moving)
             self.membrane.attach(mesh, self.stokes.curve, pre + "membrane_")
             if self.ale:
                 self.transport = CurveTransport(self.state.edge_nodes)
@@ -282,10 +295,9 @@ class CapsuleProblem:
                                       fl.inner.viscosity, interface="fixed",
                                       stress_scale_Pa=self.scales.stress_Pa, solver="lu",
                                       reuse_factorization=True, prefix=pre + "stokes_held_",
-                                      center_m=scene["capsule.center_m"])
+                                      center_m=scene["capsule.center_m"],
+                                      moving_cells=moving)
             self.load = AcousticLoad(self.acoustics, self.stokes, self.held, self.timings)
-        if "mesh_motion" in self.physics:
-            self.motion = MeshMotion(mesh, self.min_scaled_jacobian, prefix=pre + "mesh_")
         self._geometry = fa.CellIntegrator(mesh.geometry_layout, 8)
         self._geometry_curve = fa.CurveIntegrator(mesh.geometry_layout, 10)
 
@@ -614,6 +626,41 @@ class CapsuleProblem:
         self.freeze(x, x, 1e300, x)
         self.residual(x)
         return self.stokes.layout.global_to_local(self.last_flow)
+
+    def load_balance(self) -> dict:
+        """``Delta f^a`` on the current shape and its balance with the membrane (collective).
+
+        The first-order field and its stress are solved on the current mesh (one lagged
+        acoustic solve), the membrane held in that shape (one held flow solve) gives the
+        traction jump ``Delta f^a`` (:meth:`pcaps.physics.coupling.AcousticLoad.traction`),
+        and the elastic + bending load of the membrane (3.6) is added to it.  At a steady
+        state the membrane is at rest and the sum vanishes pointwise; away from one it is
+        the viscous traction of the membrane's motion.  Returns the traction curves (all
+        ranks, sorted by the position angle), ``moment_N`` and ``balance_rel`` (max
+        ``|membrane load + Delta f^a|`` over max ``|Delta f^a|``, normal parts without their
+        curve mean), ``membrane_speed_max_m_s`` (the node velocity of the last step) and
+        ``flow_speed_max_m_s`` (that of its mean flow).
+        """
+        if not self.coupled:
+            raise RuntimeError("CapsuleProblem.load_balance: a scene without sound has no "
+                               "acoustic load")
+        self.load.update()
+        with self._timed("membrane_s"):
+            load, _, _ = self.membrane.load(self.state)
+        vec = self.stokes.forcing(curve_load=load)
+        out = self.load.traction(vec)
+        vec.destroy()
+        jump = np.hypot(out["normal_Pa"], out["tangential_Pa"])
+        rest = np.hypot(out["balance_normal_Pa"], out["balance_tangential_Pa"])
+        out["balance_rel"] = float(rest.max() / jump.max())
+        u = self.stokes.velocity_scale
+        velocity = self.state.nodal.get("velocity")
+        out["membrane_speed_max_m_s"] = (self.state.allmax(np.linalg.norm(velocity, axis=1)) * u
+                                         if velocity is not None else float("nan"))
+        out["flow_speed_max_m_s"] = (self.stokes.velocity_max(
+            self.stokes.layout.global_to_local(self.last_flow))
+            if self.last_flow is not None else float("nan"))
+        return out
 
     # -- observables ----------------------------------------------------------------
     def observables(self) -> dict:

@@ -505,15 +505,22 @@ def _coupled_start(scene, outdir: Path, pb: CapsuleProblem) -> dict:
 
 
 def _coupled_end(scene, outdir: Path, pb: CapsuleProblem, final: dict) -> dict:
-    """``Delta f^a`` on the final shape (figure 17), streamlines (6b/7b/8b) (collective)."""
+    """``Delta f^a`` on the final shape (figure 17), its balance, streamlines (collective).
+
+    ``Delta f^a`` and the membrane's balance with it are those of the final shape with the
+    field solved on it (:meth:`CapsuleProblem.load_balance`): ``balance_rel`` -> 0 and
+    the membrane speed -> 0 at a steady state.
+    """
     comm = pb.comm.tompi4py()
-    tr = pb.load.traction()
+    tr = pb.load_balance()
     theta = final["theta_rad"]
     # the paper's convention: alpha from the long axis, tangent pointing clockwise
     alpha = np.mod(tr["angle_rad"] - theta, 2 * np.pi)
     order = np.argsort(alpha)
     curve = {"alpha_rad": alpha[order], "normal_Pa": tr["normal_Pa"][order],
-             "tangential_clockwise_Pa": -tr["tangential_Pa"][order]}
+             "tangential_clockwise_Pa": -tr["tangential_Pa"][order],
+             "balance_normal_Pa": tr["balance_normal_Pa"][order],
+             "balance_tangential_clockwise_Pa": -tr["balance_tangential_Pa"][order]}
     if scene["output.plots"]:
         st = pb.stokes
         nodes = st.integrator.node_coordinates("v") * pb.length
@@ -536,10 +543,8 @@ def _coupled_end(scene, outdir: Path, pb: CapsuleProblem, final: dict) -> dict:
         comm.Barrier()
     if comm.rank == 0:
         io.write_timeseries(outdir, None, [
-            {"alpha_rad": float(a), "normal_Pa": float(n), "tangential_clockwise_Pa": float(t)}
-            for a, n, t in zip(curve["alpha_rad"], curve["normal_Pa"],
-                               curve["tangential_clockwise_Pa"], strict=True)],
-            name="traction_jump.csv")
+            {key: float(values[i]) for key, values in curve.items()}
+            for i in range(len(curve["alpha_rad"]))], name="traction_jump.csv")
     comm.Barrier()
     timings = {k: (float(v) if isinstance(v, float) else v) for k, v in pb.timings.items()}
     return {"coupling": scene["time.coupling"],
@@ -547,6 +552,9 @@ def _coupled_end(scene, outdir: Path, pb: CapsuleProblem, final: dict) -> dict:
             "traction_jump_tangential_max_Pa":
                 float(np.max(np.abs(curve["tangential_clockwise_Pa"]))),
             "moment_acoustic_held_N": tr["moment_N"],
+            "load_balance_rel": tr["balance_rel"],
+            "membrane_speed_max_m_s": tr["membrane_speed_max_m_s"],
+            "flow_speed_max_m_s": tr["flow_speed_max_m_s"],
             "residual_evaluations": pb.residual_evaluations,
             "timings": timings}
 

@@ -458,6 +458,10 @@ SCHEMA: tuple[Key, ...] = (
     Key("mesh_motion.interface_nodes", "str", "lagrangian", "",
         "membrane nodes: material points, or ALE nodes kept at equal arc length (the "
         "material slides through them)", choices=("lagrangian", "ale")),
+    Key("mesh_motion.disc_radius_m", "float", 0.0, "m",
+        "confine the mesh motion to the disc of this radius about the capsule centre, so "
+        "that the acoustic operator outside is condensed once and a step refactors only "
+        "the disc; 0: the whole of B' moves", ge=0),
     Key("mesh_motion.remesh", "bool", True, "",
         "remesh when the mesh quality drops; false: stop with a checkpoint instead"),
     Key("output.plots", "bool", True, "", "write plots/*.png"),
@@ -691,6 +695,13 @@ def _check_capsule(r: _Partial, where: str) -> list[str]:
             f"'capsule.center_m' = {[cx, cy]!r} it leaves {gap:.4g} m to the {wall} wall "
             f"of 'domain.size_m' = {r['domain.size_m']!r}; it needs more than "
             f"'domain.wall_layer_m' + 2 'mesh.interface_layer_m' = {need:.4g} m")
+    radius = r["mesh_motion.disc_radius_m"]
+    if radius > 0 and not radius >= 1.5 * a1:
+        errors.append(
+            f"'mesh_motion.disc_radius_m' in {where} must be 0 (the whole of B' moves) or at "
+            f"least 1.5 a1 = {1.5 * a1:.4g} m, 1.5 times the major semi-axis, so that the "
+            f"deformed capsule and its interface layers stay inside the moving disc; got "
+            f"{radius!r}")
     return errors
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 #: benchmark names accepted by :func:`run`
-STUDIES = ("assembly", "solvers", "acoustics", "shear")
+STUDIES = ("assembly", "solvers", "acoustics", "shear", "capsule")
 
 
 def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
@@ -27,8 +27,9 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
     quick : bool
         Tiny sizes (a smoke check of the harness, not a measurement).
     **options
-        Passed to the ``run`` of :mod:`pcaps.benchmarks.assembly`, ``.solvers`` or
-        ``.acoustics`` (``sizes``, ``repeat``, ``mesh_dir``, ...).
+        Passed to the ``run`` of :mod:`pcaps.benchmarks.assembly`, ``.solvers``,
+        ``.acoustics``, ``.shear`` or ``.capsule`` (``sizes``, ``repeat``, ``mesh_dir``,
+        ...).
 
     Returns
     -------
@@ -46,4 +47,6 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
             options.setdefault("repeat", 1)
         if name == "shear":
             options.setdefault("t_end", 0.5)
+    if name == "capsule":
+        options.setdefault("whole_run", True)
     return mod.run(comm, **options)

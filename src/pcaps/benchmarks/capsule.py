@@ -26,6 +26,13 @@ from pcaps.benchmarks.common import machine_info
 from pcaps.problem import CapsuleProblem
 from pcaps.scene import Scene
 
+#: the scene of ``pcaps bench capsule`` (the paper's, its default mesh)
+DEFAULT_SCENE = "scenes/capsule.toml"
+#: ``--quick``: the demo scene (coarse mesh) instead; the sentinel the other benchmarks
+#: use for their tiny sizes
+QUICK_SIZES = ("demo",)
+QUICK_SCENE = "scenes/demo.toml"
+
 
 def _median_time(func, repeats: int, comm) -> float:
     times = []
@@ -52,7 +59,9 @@ def floor_parts(scene: Scene, comm, repeats: int = 5) -> dict:
         rhs = ac.rhs()
         sol = rhs.duplicate()
         assert ac.lu is not None
-        acoustic = _median_time(lambda: ac.lu.ksp.solve(rhs, sol), repeats, comm)
+        # one solve with the current factors (a condensed LU: two substitutions of the
+        # fixed block's factors and one of the condensed block's)
+        acoustic = _median_time(lambda: ac.lu.solve(rhs, sol), repeats, comm)
         forcing = pb.stokes.forcing()
         flow_rhs = pb.stokes.constrain(forcing, pb.stokes.boundary_values(None))
         stokes = _median_time(lambda: pb.stokes.solve_rhs(flow_rhs, system="step").destroy(),
@@ -112,15 +121,24 @@ def run_cost(scene: Scene, comm) -> dict:
             "timings": cap["timings"]}
 
 
-def run(scene: Scene, comm=None, steps: int = 3, repeats: int = 5,
-        whole_run: bool = False) -> dict:
+def run(comm=None, scene: Scene | str = DEFAULT_SCENE, steps: int = 3, repeats: int = 5,
+        whole_run: bool = False, sizes=None) -> dict:
     """Floor and step cost of ``scene``, and with ``whole_run`` a whole run (collective).
+
+    ``scene`` is a :class:`~pcaps.scene.Scene` or a scene file (default the paper's
+    scene); ``sizes`` is not used (the other benchmarks' ``--quick`` option:
+    :data:`QUICK_SIZES` selects the demo scene instead).
 
     ``cases`` lists them in the benchmark contract of the fast-runs issue:
     ``{"name": "floor", "floor_s"}``, ``{"name": "step", "step_s", "ratio_to_floor"}``,
     ``{"name": "run", "wall_s", "floors", "ranks"}``.
     """
     comm = comm if comm is not None else MPI.COMM_WORLD
+    comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
+    if sizes == QUICK_SIZES:
+        scene = QUICK_SCENE
+    if isinstance(scene, str):
+        scene = Scene.load(scene)
     floor = floor_parts(scene, comm, repeats)
     step = step_cost(scene, comm, steps)
     out = {"machine": machine_info(), "ranks": comm.size, "scene": scene.name,

@@ -294,6 +294,22 @@ class Layout:
         self.dm.restoreLocalVec(lvec)
         return out
 
+    def owned_dofs_of_cells(self, cells: np.ndarray) -> np.ndarray:
+        """Whether each owned DOF belongs to one of ``cells`` on some rank (collective).
+
+        ``cells`` is a boolean array over the local cells; the result has one flag per
+        owned DOF, in the order of the global vector's ownership range (every field).
+        """
+        local = np.zeros(self.local_size)
+        for fld in self.fields.values():
+            local[fld.cell_local[np.asarray(cells, bool)].ravel()] = 1.0
+        vec = self.create_vec()
+        vec.zeroEntries()
+        self.local_to_global_add(local, vec)
+        out = vec.getArray(readonly=True) > 0
+        vec.destroy()
+        return np.array(out)
+
     def local_to_global_add(self, local: np.ndarray, vec: PETSc.Vec) -> None:
         """Sum a local array (element contributions) into a global vector (collective)."""
         lvec = self.dm.getLocalVec()

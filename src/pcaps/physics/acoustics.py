@@ -164,12 +164,19 @@ class AcousticProblem:
     grad_div : float
         Factor ``g`` of the consistent grad-div term (``gamma = g rho0 c0^2``); 0 gives
         the plain mixed form.
+    moving_cells : ndarray of bool or None
+        The local cells whose geometry may change (a mesh motion confined to a disc,
+        :class:`pcaps.physics.meshmotion.MeshMotion`): the operator on the others is
+        condensed once and a new geometry refactors only the moving part
+        (:class:`pcaps.solvers.CondensedLU`).  ``None``: one LU of the whole, lagged
+        as a preconditioner while the mesh moves (:class:`pcaps.solvers.LaggedLU`).
     """
 
     def __init__(self, mesh, length_scale_m: float, outer: Fluid, inner: Fluid | None,
                  omega: float, amplitude_m: float = 1e-11, phase_rad: float = 0.0,
                  rigid: bool = False, degree: int = 3, walls: str = "cavity",
-                 prefix: str = "acoustics_", grad_div: float = 1.0):
+                 prefix: str = "acoustics_", grad_div: float = 1.0,
+                 moving_cells: np.ndarray | None = None):
         if walls not in ("cavity", "slip_y"):
             raise ValueError(f"AcousticProblem: walls must be 'cavity' or 'slip_y', got {walls!r}")
         if degree not in (2, 3):
@@ -187,6 +194,7 @@ class AcousticProblem:
         self.walls = walls
         self.prefix = prefix
         self.grad_div = float(grad_div)
+        self.moving_cells = None if moving_cells is None else np.asarray(moving_cells, bool)
         self.layout = Layout(mesh, [FieldSpec("xi_re", degree, 2), FieldSpec("xi_im", degree, 2),
                                     FieldSpec("p_re", degree - 1, 1),
                                     FieldSpec("p_im", degree - 1, 1)])
@@ -203,7 +211,7 @@ class AcousticProblem:
         # the constrained DOFs of the unconstrained one are kept, as the lift
         self.matrix: PETSc.Mat = self._coo.mat
         self._lift: PETSc.Mat | None = None
-        self.lu: solvers.LaggedLU | None = None
+        self.lu: solvers.LaggedLU | solvers.CondensedLU | None = None
         self.relative_residual = float("nan")
         self._setup_constraints()
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
@@ -266,13 +274,13 @@ class AcousticProblem:
     def set_frequency(self, omega: float) -> None:
         """Change the angular frequency; refills the matrix (collective)."""
         self.omega = float(omega)
-        self._refill()
+        self._refill(everything=True)
 
     def set_phase(self, phase_rad: float) -> None:
         """Change the drive phase phi of (3.3); only the right-hand side changes."""
         self.phase = float(phase_rad)
 
-    def _refill(self) -> None:
+    def _refill(self, everything: bool = False) -> None:
         t0 = time.perf_counter()
         co = self.coefficients()
         u = self._unit
@@ -298,7 +306,7 @@ class AcousticProblem:
             mat.createSubMatrix(self._owned_is, self._bc_is, submat=self._lift)
         mat.zeroRowsColumns(self._rows, 1.0)
         if self.lu is not None:
-            self.lu.changed()
+            self.lu.changed(everything=everything)
         self.timings["assembly_s"] += time.perf_counter() - t0
 
     # -- boundary conditions ----------------------------------------------------------
@@ -387,6 +395,15 @@ class AcousticProblem:
         return b
 
     # -- solve ------------------------------------------------------------------------
+    def _direct_solver(self) -> solvers.LaggedLU | solvers.CondensedLU:
+        """Return the LU of the operator: condensed when the moving cells are given (collective)."""
+        if self.moving_cells is None:
+            return solvers.LaggedLU(self.matrix, self.prefix, self.comm)
+        lay = self.layout
+        changing = lay.owned_dofs_of_cells(self.moving_cells)
+        rim = changing & lay.owned_dofs_of_cells(~self.moving_cells)
+        return solvers.CondensedLU(self.matrix, changing, rim, self.prefix, self.comm)
+
     @property
     def ksp(self) -> PETSc.KSP | None:
         """The KSP of the direct solver (None before the first solve)."""
@@ -411,9 +428,8 @@ class AcousticProblem:
         ndarray
             The local solution array (also kept as :attr:`solution_local`).
         """
-        if self.lu is None:
-            self.lu = solvers.LaggedLU(self.matrix, self.prefix, self.comm)
-        lu = self.lu
+        lu = self.lu if self.lu is not None else self._direct_solver()
+        self.lu = lu
         lu.max_it = int(max_lagged_iterations)
         b = self.rhs()
         x = self.layout.create_vec() if self.solution is None else self.solution
@@ -573,13 +589,14 @@ class AcousticProblem:
         self.lu = self._lift = self.solution = None
 
 
-def problem_from_scene(scene, mesh, length_scale_m: float, prefix: str = "acoustics_"
-                       ) -> AcousticProblem:
+def problem_from_scene(scene, mesh, length_scale_m: float, prefix: str = "acoustics_",
+                       moving_cells: np.ndarray | None = None) -> AcousticProblem:
     """Build the :class:`AcousticProblem` of a scene on ``mesh`` (collective).
 
     Frequency ``drive.frequency_Hz`` (default resonance ``c_out / (2 L)``), amplitude
     ``drive.amplitude_m``, phase ``drive.phase_rad``, fluids ``fluid.inner/outer.*``;
     ``capsule.kind = "rigid"`` removes the inner region (no-slip, zero displacement).
+    ``moving_cells``: see :class:`AcousticProblem`.
     """
     kind = scene["capsule.kind"]
     outer = Fluid.from_scene(scene, "outer")
@@ -589,4 +606,5 @@ def problem_from_scene(scene, mesh, length_scale_m: float, prefix: str = "acoust
                            omega=float(scene.derived["omega_rad_s"]),
                            amplitude_m=float(scene["drive.amplitude_m"]),
                            phase_rad=float(scene["drive.phase_rad"]),
-                           rigid=(kind == "rigid"), degree=degree, prefix=prefix)
+                           rigid=(kind == "rigid"), degree=degree, prefix=prefix,
+                           moving_cells=moving_cells)

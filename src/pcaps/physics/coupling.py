@@ -38,7 +38,7 @@ from petsc4py import PETSc
 
 from pcaps import solvers
 from pcaps.physics.stokes import StokesProblem
-from pcaps.physics.streaming import traction_curve
+from pcaps.physics.streaming import curve_traction, gathered_curve, traction_curve
 from pcaps.physics.stress import acoustic_stress_of
 
 
@@ -150,17 +150,34 @@ class AcousticLoad:
         self.timings["moment_s"] += time.perf_counter() - t0
         return self.moment_N
 
-    def traction(self) -> dict:
+    def traction(self, membrane_load: PETSc.Vec | None = None) -> dict:
         """``Delta f^a`` on the current shape against the position angle (all ranks).
 
         Collective: one held solve with the acoustic forcing of the last :meth:`update`.
-        The centre of the angles is the held problem's centre.
+        The centre of the angles is the held problem's centre.  With ``membrane_load``
+        (the nodal elastic + bending load of the membrane, a forcing vector of the flow's
+        layout, :meth:`pcaps.physics.stokes.StokesProblem.forcing`) the traction of
+        ``membrane load + Delta f^a`` is returned too, as ``balance_normal_Pa`` (curve
+        mean removed: the pressure level of the enclosed fluid) and
+        ``balance_tangential_Pa``, in the same order: at a steady state of the coupled
+        problem the membrane is at rest, its flow is the held flow, and the two balance
+        pointwise (the discrete statement: the free problem's solution with a zero
+        membrane velocity is the held one, so ``L = R`` at the membrane's DOFs).
         """
         held = self.held
         self._held_geometry()
         sol = held.solve(self._stress)
         out = traction_curve(held, sol)
         out["moment_N"] = sol.moment_N
+        if membrane_load is not None:
+            assert sol.reaction is not None
+            total = sol.reaction.copy()
+            total.scale(-1.0)                         # the nodal Delta f^a
+            total.axpy(1.0, membrane_load)
+            balance = gathered_curve(held, curve_traction(held, total))
+            total.destroy()
+            out["balance_normal_Pa"] = balance["normal_Pa"]
+            out["balance_tangential_Pa"] = balance["tangential_Pa"]
         sol.destroy()
         return out
 

@@ -85,10 +85,24 @@ class MeshMotion:
         capsule tips at D ~ 0.32; 2 keeps the layer near the membrane almost rigid).
     prefix : str
         Options prefix of the extension solve (MUMPS LU by default).
+    radius : float or None
+        Confine the motion to the disc of this radius about ``center`` (mesh units):
+        the vertices outside stay put, so the cells outside never change and the
+        operators on them can be condensed once (:class:`pcaps.solvers.CondensedLU`).
+        ``None``: the whole of B' moves.
+    center : sequence of float
+        Centre of the disc (mesh units).
+
+    Attributes
+    ----------
+    moving_cells : ndarray of bool
+        The local cells that can move (a vertex inside the disc or an edge on C): the
+        others keep their reference geometry for ever.
     """
 
     def __init__(self, mesh, min_scaled_jacobian: float = 0.1, stiffening: float = 2.0,
-                 prefix: str = "mesh_"):
+                 prefix: str = "mesh_", radius: float | None = None,
+                 center=(0.0, 0.0)):
         from pcaps.fem.space import FieldSpec, Layout
 
         self.mesh = mesh
@@ -111,8 +125,18 @@ class MeshMotion:
         # the walls and the boundary of B' stay put: the wall strip (the resolved Stokes
         # layers of the walls, where the streaming is not solved) never moves
         fixed_tags = list(labels.WALLS) + [labels.BPRIME_BOUNDARY]
-        self.fixed = np.unique(np.concatenate([lay.boundary_dofs("d", fixed_tags),
-                                               fld.edge_local.ravel()]))
+        still = [lay.boundary_dofs("d", fixed_tags)]
+        if radius is not None:
+            xn = ci.node_coordinates("d")                          # (nc, 3, 2)
+            far = np.linalg.norm(xn - np.asarray(center, float), axis=-1) > radius
+            still.append(fld.cell_local.reshape(len(xn), 3, 2)[far].ravel())
+        still_dofs = np.unique(np.concatenate(still))
+        self.fixed = np.unique(np.concatenate([still_dofs, fld.edge_local.ravel()]))
+        free = np.ones(lay.local_size, bool)
+        free[still_dofs] = False
+        free[fld.edge_local.ravel()] = True
+        self.moving_cells = free[fld.cell_local].any(axis=1)
+        self.radius = radius
         owned = np.zeros(lay.local_size, bool)
         owned[lay.owned_local] = True
         self._fixed_owned = self.fixed[owned[self.fixed]]
@@ -167,6 +191,8 @@ class MeshMotion:
         new = self.field.cell_values(loc).copy()
         if mesh.order == 3:
             new[:, 9] = 0.25 * new[:, 3:9].sum(axis=1) - new[:, 0:3].sum(axis=1) / 6.0
+        # the cells that cannot move keep their reference geometry bit for bit
+        new[~self.moving_cells] = self.reference_cells[~self.moving_cells]
         quality = cell_quality(mesh, new)
         if check and (quality["min_scaled_jacobian"] < self.threshold
                       or quality["min_signed_area"] <= 0.0):

@@ -164,6 +164,11 @@ class StokesProblem:
         LU preset: after a geometry update keep the old factorization as the
         preconditioner of GMRES while it converges in a few iterations
         (:class:`pcaps.solvers.LaggedLU`), for slowly moving meshes.
+    moving_cells : ndarray of bool or None
+        LU preset: the local cells whose geometry may change (a mesh motion confined to
+        a disc): the flow operator and the named systems are condensed on the others
+        once and refactored on the moving part only (:class:`pcaps.solvers.CondensedLU`,
+        exact; ``refine`` and ``reuse_factorization`` then have no effect).
     """
 
     operator: PETSc.Mat
@@ -178,7 +183,8 @@ class StokesProblem:
                  membrane_nodes: np.ndarray | None = None,
                  membrane_pairs: np.ndarray | None = None, solver: str = "lu",
                  prefix: str = "stokes_",
-                 center_m=None, refine: bool = False, reuse_factorization: bool = False):
+                 center_m=None, refine: bool = False, reuse_factorization: bool = False,
+                 moving_cells: np.ndarray | None = None):
         if interface not in ("fixed", "free"):
             raise ValueError(f"StokesProblem: interface must be 'fixed' or 'free', "
                              f"got {interface!r}")
@@ -201,7 +207,9 @@ class StokesProblem:
         self.solver = solver
         self.refine = bool(refine)
         self.reuse_factorization = bool(reuse_factorization) and solver == "lu"
-        self.lu: solvers.LaggedLU | None = None
+        self.lu: solvers.LaggedLU | solvers.CondensedLU | None = None
+        self.moving_cells = (None if moving_cells is None or solver != "lu"
+                             else np.asarray(moving_cells, bool))
         self._last_x: PETSc.Vec | None = None
         self.layout = Layout(mesh, [FieldSpec("v", degree, 2),
                                     FieldSpec("p", degree - 1, 1,
@@ -230,7 +238,8 @@ class StokesProblem:
         self._element: list[np.ndarray] = []
         self.ksp: PETSc.KSP | None = None
         #: named systems (matrix, lagged LU, membrane tangent): :meth:`assemble_system`
-        self._systems: dict[str, tuple[PETSc.Mat, solvers.LaggedLU, np.ndarray]] = {}
+        self._systems: dict[str, tuple[PETSc.Mat, solvers.LaggedLU | solvers.CondensedLU,
+                                       np.ndarray]] = {}
         self._inner = {"solves": 0, "iterations": 0}
         self._aux: list = []
         self.update_geometry()
@@ -440,7 +449,7 @@ class StokesProblem:
         if old is None:
             m = self._fill(tangent).duplicate(copy=True)
             m.zeroRowsColumns(self._rows, 1.0)
-            lu = solvers.LaggedLU(m, prefix, self.comm)
+            lu = self._direct_solver(m, prefix)
             self._systems[name] = (m, lu, tangent)
         else:
             self._systems[name] = (old[0], old[1], tangent)
@@ -463,13 +472,24 @@ class StokesProblem:
         lu.changed()
 
     # -- solver -----------------------------------------------------------------------
+    def _direct_solver(self, mat: PETSc.Mat, prefix: str, refine: bool = False
+                       ) -> solvers.LaggedLU | solvers.CondensedLU:
+        """Return an LU of ``mat``, condensed on the cells that never move (collective)."""
+        if self.moving_cells is None:
+            return solvers.LaggedLU(mat, prefix, self.comm, refine=refine)
+        lay = self.layout
+        changing = lay.owned_dofs_of_cells(self.moving_cells)
+        rim = changing & lay.owned_dofs_of_cells(~self.moving_cells)
+        return solvers.CondensedLU(mat, changing, rim, prefix, self.comm)
+
     def flow_solver(self) -> PETSc.KSP:
         """Return the KSP of the flow system, built (and for Krylov presets set up) on first use."""
-        if self.ksp is not None:
-            return self.ksp
         if self.solver == "lu":
-            self.lu = solvers.LaggedLU(self.matrix, self.prefix, self.comm, refine=self.refine)
-            self.ksp = self.lu.ksp
+            if self.lu is None:
+                self.lu = self._direct_solver(self.matrix, self.prefix, refine=self.refine)
+            self.ksp = self.lu.ksp         # a CondensedLU's exists once it has factored
+            return self.ksp
+        if self.ksp is not None:
             return self.ksp
         vecs = []
         for ind in self._levels:

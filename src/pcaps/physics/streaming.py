@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from mpi4py import MPI
+from petsc4py import PETSc
 from scipy.special import j0
 
 from pcaps import solvers
@@ -142,7 +143,26 @@ def traction_jump(stokes: StokesProblem, solution: StokesSolution) -> dict[str, 
     Returns, at the curve quadrature points of the owned interface elements (local),
     ``points_m``, ``angle_rad`` (position angle about the centre), ``normal_Pa``
     (curve mean removed), ``normal_raw_Pa``, ``tangential_Pa``, ``weights_m`` and
-    ``vector_Pa``.
+    ``vector_Pa`` (:func:`curve_traction`).
+    """
+    assert solution.reaction is not None, "traction_jump: a held (fixed-interface) solution"
+    load = solution.reaction.copy()
+    load.scale(-1.0)                      # R(w) = -int_C Delta f . w dl
+    out = curve_traction(stokes, load)
+    load.destroy()
+    return out
+
+
+def curve_traction(stokes: StokesProblem, nodal: PETSc.Vec) -> dict[str, np.ndarray]:
+    """Return the traction ``f`` (Pa) whose nodal load is ``int_C f . w dl`` (collective).
+
+    ``nodal`` is a global vector of ``stokes``'s layout in its scaled units; only its
+    interface velocity DOFs are read.  ``f`` is their L2 projection onto the P_k vector
+    fields on the curve (one solve of the curve mass matrix), evaluated at the curve
+    quadrature points of the owned interface elements (local arrays): ``points_m``,
+    ``angle_rad`` (position angle about the centre), ``normal_Pa`` (curve mean removed:
+    a uniform normal load is the pressure level of the enclosed fluid), ``normal_raw_Pa``,
+    ``tangential_Pa`` (counterclockwise tangent), ``weights_m`` and ``vector_Pa``.
     """
     lay = stokes.layout
     flay = Layout(stokes.mesh, [FieldSpec("f", stokes.degree, 2, support="interface")])
@@ -150,9 +170,9 @@ def traction_jump(stokes: StokesProblem, solution: StokesSolution) -> dict[str, 
     dmap = cu.dofmap("f")
     coo = fa.CooMatrix(flay, [(dmap, dmap)])
     mat = coo.assemble([cu.matrix(fa.CURVE_MASS, "f")])
-    rloc = lay.global_to_local(solution.reaction)
+    rloc = lay.global_to_local(nodal)
     floc = np.zeros(flay.local_size)
-    floc[flay.fields["f"].edge_local] = -rloc[lay.fields["v"].edge_local]
+    floc[flay.fields["f"].edge_local] = rloc[lay.fields["v"].edge_local]
     rhs = flay.create_vec()
     rhs.zeroEntries()
     flay.local_to_global_insert(floc, rhs)
@@ -179,9 +199,17 @@ def traction_curve(stokes: StokesProblem, sol: StokesSolution) -> dict:
 
     Collective; ranks that hold no interface element contribute empty arrays.
     """
-    tj = traction_jump(stokes, sol)
+    return gathered_curve(stokes, traction_jump(stokes, sol))
+
+
+def gathered_curve(stokes: StokesProblem, traction: dict) -> dict:
+    """Gather a :func:`curve_traction` result on all ranks, sorted by the angle (collective).
+
+    The keys ``angle_rad``, ``normal_Pa``, ``tangential_Pa``, ``normal_raw_Pa`` and
+    ``weights_m``; two tractions on the same curve come back in the same order.
+    """
     comm = stokes.comm.tompi4py()
     names = ("angle_rad", "normal_Pa", "tangential_Pa", "normal_raw_Pa", "weights_m")
-    gathered = {n: np.concatenate(comm.allgather(tj[n].ravel())) for n in names}
-    order = np.argsort(gathered["angle_rad"])
+    gathered = {n: np.concatenate(comm.allgather(traction[n].ravel())) for n in names}
+    order = np.argsort(gathered["angle_rad"], kind="stable")
     return {n: v[order] for n, v in gathered.items()}

@@ -34,7 +34,9 @@ Cases
   ``phi = k pi / 64`` for ``k`` in 0, 15, 32, compared with the paper's statements of
   section 4.2 (elongation along the nodal line ``y = -x`` without rotation at
   ``phi = 0``; tank-treading at ``15 pi / 64``; clockwise rotation at ``pi / 2``, paper
-  0.45 rev/s).
+  0.45 rev/s).  At ``phi = 0`` also the steady balance of the membrane: its elastic +
+  bending load plus ``Delta f^a`` of the held membrane on the final shape, pointwise
+  (``summary.json``'s ``load_balance_rel``), and its speed.
 """
 
 from __future__ import annotations
@@ -245,9 +247,19 @@ def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
                "steps": cap["accepted_steps"], "rejected_steps": cap["rejected_steps"],
                "area_drift": cap["area_drift"]}
         if k == 0:
+            # the steady balance: the membrane at rest, its load + Delta f^a = 0 pointwise
+            # (CapsuleProblem.load_balance); what is left is the viscous traction of a
+            # slow spurious tank-treading (the mesh is not mirror-symmetric about y = -x),
+            # which vanishes with the mesh: load_balance_rel 1.45e-2, 2.2e-3 on the coarse
+            # and default meshes (docs/results/capsule_phi0_balance.json)
+            speed = cap["membrane_speed_max_m_s"] / cap["flow_speed_max_m_s"]
+            row.update(load_balance_rel=cap["load_balance_rel"], membrane_speed_rel=speed)
             ok = (abs(ob["theta_rad"] - 3 * np.pi / 4) < 0.05
-                  and abs(ob["omega_tt_rad_s"]) < 0.05)
-            statement = "elongation along y = -x (theta -> 3 pi/4), no rotation"
+                  and abs(ob["omega_tt_rad_s"]) < 0.05
+                  and cap["load_balance_rel"] < 3e-2 and speed < 3e-3)
+            statement = ("elongation along y = -x (theta -> 3 pi/4), no rotation; at rest: "
+                         "membrane load + Delta f^a < 3e-2 max |Delta f^a| pointwise, "
+                         "membrane speed < 3e-3 of the streaming's (coarse mesh)")
         elif k == 32:
             # a rotating circle has no steady orientation, and its rate creeps (coarse
             # mesh: -2.92 -> -3.03 rad/s over 0.14-0.3 s): the rate within 10 %, no
