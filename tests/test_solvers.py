@@ -97,6 +97,7 @@ def test_condensed_lu_is_exact_and_refactors_only_the_changing_block():
 
     comm = PETSc.COMM_WORLD
     n = 40
+    same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
     mat, changing, rim = _grid_operator(comm, n, 0.3, 0.1)
     condensed = solvers.CondensedLU(mat, changing, rim, "test_condensed_", comm)
     full = solvers.LaggedLU(mat, "test_condensed_full_", comm)
@@ -104,37 +105,27 @@ def test_condensed_lu_is_exact_and_refactors_only_the_changing_block():
     b = mat.createVecLeft()
     r0, r1 = b.getOwnershipRange()
     b.setArray(np.sin(np.arange(r0, r1) * 0.37))
-    for shift in (0.3, 0.7, 2.0):
-        centre, fresh = _grid_operator(comm, n, shift, 0.1)[0], mat
-        centre.copy(fresh, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        condensed.changed()
+
+    def refill_and_compare(centre_shift, outer_shift, everything=False, reuse=False):
+        """Refill ``mat``, solve with both; return the condensed solve's iterations."""
+        _grid_operator(comm, n, centre_shift, outer_shift)[0].copy(mat, structure=same)
+        condensed.changed(everything=everything)
         full.changed()
         x, y = mat.createVecRight(), mat.createVecRight()
-        condensed.solve(b, x)
+        iterations = condensed.solve(b, x, reuse=reuse)
         full.solve(b, y)
         x.axpy(-1.0, y)
-        assert x.norm() <= 1e-12 * y.norm()
+        assert x.norm() <= (1e-10 if reuse else 1e-12) * y.norm()
+        return iterations
+
+    for shift in (0.3, 0.7, 2.0):
+        refill_and_compare(shift, 0.1)
     assert condensed.condensations == 1 and condensed.refactorizations == 3
-    same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
-    _grid_operator(comm, n, 2.0, 0.5)[0].copy(mat, structure=same)
-    condensed.changed(everything=True)
-    full.changed()
-    x, y = mat.createVecRight(), mat.createVecRight()
-    condensed.solve(b, x)
-    full.solve(b, y)
-    x.axpy(-1.0, y)
-    assert x.norm() <= 1e-12 * y.norm()
+    refill_and_compare(2.0, 0.5, everything=True)
     assert condensed.condensations == 2
     # a small change with reuse: the old factors of S precondition GMRES on the new S
     refactorizations = condensed.refactorizations
-    _grid_operator(comm, n, 2.001, 0.5)[0].copy(mat, structure=same)
-    condensed.changed()
-    full.changed()
-    x, y = mat.createVecRight(), mat.createVecRight()
-    assert condensed.solve(b, x, reuse=True) > 0
+    assert refill_and_compare(2.001, 0.5, reuse=True) > 0
     assert condensed.refactorizations == refactorizations and condensed.lagged_solves == 1
-    full.solve(b, y)
-    x.axpy(-1.0, y)
-    assert x.norm() <= 1e-10 * y.norm()
     condensed.destroy()
     full.destroy()

@@ -620,6 +620,22 @@ class CondensedLU:
         trim_heap()
 
 
+def layout_lu(mat: PETSc.Mat, layout, moving_cells, prefix: str, comm,
+              refine: bool = False) -> LaggedLU | CondensedLU:
+    """Return the LU of a matrix on ``layout``: condensed when ``moving_cells`` is given.
+
+    Collective.  ``moving_cells`` (bool over the local cells, or None): the cells whose
+    geometry may change; the DOFs of the others are condensed once
+    (:class:`CondensedLU`, ``refine`` then unused), else one :class:`LaggedLU` of the
+    whole matrix.
+    """
+    if moving_cells is None:
+        return LaggedLU(mat, prefix, comm, refine=refine)
+    changing = layout.owned_dofs_of_cells(moving_cells)
+    rim = changing & layout.owned_dofs_of_cells(~moving_cells)
+    return CondensedLU(mat, changing, rim, prefix, comm)
+
+
 def _refinement_test(ksp, its, rnorm, state):
     """Stop refinement at rtol * ||r0|| or after max_it steps; both count as converged."""
     rtol, _, _, max_it = ksp.getTolerances()

@@ -397,12 +397,8 @@ class AcousticProblem:
     # -- solve ------------------------------------------------------------------------
     def _direct_solver(self) -> solvers.LaggedLU | solvers.CondensedLU:
         """Return the LU of the operator: condensed when the moving cells are given (collective)."""
-        if self.moving_cells is None:
-            return solvers.LaggedLU(self.matrix, self.prefix, self.comm)
-        lay = self.layout
-        changing = lay.owned_dofs_of_cells(self.moving_cells)
-        rim = changing & lay.owned_dofs_of_cells(~self.moving_cells)
-        return solvers.CondensedLU(self.matrix, changing, rim, self.prefix, self.comm)
+        return solvers.layout_lu(self.matrix, self.layout, self.moving_cells, self.prefix,
+                                 self.comm)
 
     @property
     def ksp(self) -> PETSc.KSP | None:

@@ -475,12 +475,8 @@ class StokesProblem:
     def _direct_solver(self, mat: PETSc.Mat, prefix: str, refine: bool = False
                        ) -> solvers.LaggedLU | solvers.CondensedLU:
         """Return an LU of ``mat``, condensed on the cells that never move (collective)."""
-        if self.moving_cells is None:
-            return solvers.LaggedLU(mat, prefix, self.comm, refine=refine)
-        lay = self.layout
-        changing = lay.owned_dofs_of_cells(self.moving_cells)
-        rim = changing & lay.owned_dofs_of_cells(~self.moving_cells)
-        return solvers.CondensedLU(mat, changing, rim, prefix, self.comm)
+        return solvers.layout_lu(mat, self.layout, self.moving_cells, prefix, self.comm,
+                                 refine=refine)
 
     def flow_solver(self) -> PETSc.KSP:
         """Return the KSP of the flow system, built (and for Krylov presets set up) on first use."""
