@@ -1,4 +1,4 @@
-"""Command line: ``pcaps info | mesh | run | verify | bench | demo``.
+"""Command line: ``pcaps info | mesh | run | sweep | verify | bench | demo``.
 
 PETSc options follow a ``--`` separator (``pcaps demo -- -verify_stokes_ksp_view``) and
 are handed to ``petsc4py.init`` before PETSc is imported, so the command line wins over
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -68,6 +69,24 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true", help="reuse an existing output directory")
     r.add_argument("--resume", action="store_true",
                    help="continue a time-dependent run from OUTDIR/checkpoint (needs -o)")
+
+    w = sub.add_parser("sweep", help="run a grid of scenes (--vary KEY=V1,V2,...) N at a "
+                       "time, resumable, into sweep.csv/sweep.json; or plot a sweep folder")
+    w.add_argument("target", type=Path, help="scene TOML file (or, with --plot, a sweep "
+                   "folder)")
+    w.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a scene key and its values (TOML values; numbers may be "
+                   "expressions of pi, e.g. drive.phase_rad=0,5*pi/64); repeat for a grid")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key in every case")
+    w.add_argument("-o", "--outdir", type=Path, help="sweep folder (default "
+                   "runs/<scene>-sweep); the same command again resumes it")
+    w.add_argument("-j", "--jobs", type=int, default=1, metavar="N",
+                   help="cases run at a time, each a serial run in its own process "
+                   "(default 1)")
+    w.add_argument("--plot", nargs=2, metavar=("X", "Y"),
+                   help="draw Y against X for the sweep folder TARGET (a phase diagram "
+                   "by state when both are varied keys)")
 
     from pcaps.verify import STUDIES
 
@@ -209,6 +228,39 @@ def cmd_run(PETSc, args, argv) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """Run (or plot) a sweep: :mod:`pcaps.sweep` (not collective; no MPI in this process)."""
+    from pcaps import sweep
+    from pcaps.scene import SceneError
+
+    for name in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS"):
+        if int(os.environ.get(name, "1") or 1) > 1:
+            raise SceneError(["pcaps sweep runs its cases as separate processes: start it "
+                              "without mpirun (-j N runs N cases at a time)"])
+    if args.plot:
+        if args.vary or args.set or args.outdir:
+            raise SceneError(["pcaps sweep DIR --plot X Y takes no --vary, --set or -o"])
+        path = sweep.plot(args.target, *args.plot)
+        print(f"wrote {path}")
+        return 0
+    if args.jobs < 1:
+        raise SceneError([f"-j {args.jobs}: the number of cases at a time must be >= 1"])
+    if not args.target.is_file():
+        raise FileNotFoundError(f"scene file {str(args.target)!r} not found")
+    from pcaps.scene import load_scene
+
+    name = load_scene(args.target, args.set).name
+    outdir = args.outdir if args.outdir is not None else Path("runs") / f"{name}-sweep"
+    sw = sweep.Sweep.define(args.target, args.vary, args.set, outdir)
+    rows = sw.run(args.jobs)
+    failed = [r for r in rows if r["status"] != "done"]
+    print(f"sweep of {len(rows)} cases: wrote {outdir / sweep.SWEEP_CSV} and "
+          f"{outdir / sweep.SWEEP_JSON}" + (f"; {len(failed)} failed (their errors are in "
+                                             f"the tables and {outdir / 'logs'})"
+                                             if failed else ""))
+    return 1 if failed else 0
+
+
 def cmd_verify(PETSc, args) -> int:
     """Run a verification study; JSON on stdout with --json (collective)."""
     from pcaps.verify import run_study
@@ -316,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
                 check_scene(scene)
                 if args.resume:
                     _resume_outdir(args, scene)
+        if args.command == "sweep":
+            return cmd_sweep(args)
         PETSc = _init_petsc()
         if args.command == "info":
             return cmd_info(PETSc)

@@ -163,3 +163,134 @@ def steady(times, D, theta, omega, window: float, tolerance: float,
             return False
     w_spread, w_mean = spread(omega)
     return bool(w_spread <= tolerance * max(abs(w_mean), omega_floor))
+
+
+# -- the dynamical state (section 4.3, figure 12) ----------------------------------------
+#: net change of theta that makes a tumble: one period of the shape (an ellipse turned by
+#: pi is the same ellipse; swinging oscillates with a peak-to-peak amplitude below pi)
+TUMBLE_TURN = np.pi
+#: marker revolutions relative to the body that decide a circulating membrane (swinging)
+CIRCULATION_REVOLUTIONS = 1.0
+#: below this D a shape has no orientation (theta means nothing): as ``steady``
+ROUND = 0.01
+#: the states :func:`dynamical_state` returns
+STATES = ("stable", "swinging", "tumbling", "tank-treading", "rotating", "undecided")
+
+
+def _fit_rate(t: np.ndarray, angle: np.ndarray) -> float:
+    """Least-squares slope of ``angle(t)`` (rad per time unit of ``t``)."""
+    if len(t) < 2 or np.ptp(t) <= 0:
+        return 0.0
+    return float(np.polyfit(t - t.mean(), angle, 1)[0])
+
+
+def _oscillation(t: np.ndarray, theta: np.ndarray) -> tuple[float | None, float | None]:
+    """Period and amplitude of an oscillating ``theta(t)`` from its extrema (or None)."""
+    if len(t) < 5:
+        return None, None
+    d = np.diff(theta)
+    peaks = np.flatnonzero((d[:-1] > 0) & (d[1:] <= 0)) + 1
+    troughs = np.flatnonzero((d[:-1] < 0) & (d[1:] >= 0)) + 1
+    if len(peaks) < 2 or len(troughs) < 1:
+        return None, None
+    period = float(np.mean(np.diff(t[peaks])))
+    return period, 0.5 * float(np.mean(theta[peaks]) - np.mean(theta[troughs]))
+
+
+def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window: float,
+                    tolerance: float, omega, omega_floor: float) -> dict:
+    """Classify the dynamical state of a capsule from its time series (not collective).
+
+    Parameters
+    ----------
+    times, D, theta : array_like
+        The rows' time, Taylor deformation and inclination (continuous in time, as
+        ``timeseries.csv`` has it).
+    centroid, marker : array_like, (n, 2)
+        The centroid and one material point of the membrane (figure 12c-e).
+    circular : bool
+        Whether the rest shape is a circle (``capsule.aspect_ratio = 1``).
+    window, tolerance, omega, omega_floor
+        The steady-state test of :func:`steady` (``time.steady_window_s``,
+        ``time.steady_tolerance``, the ``omega_tt`` series and its floor).
+
+    Returns
+    -------
+    dict
+        ``state`` (one of :data:`STATES`), ``decided_at`` (the time of the last row, when
+        decided), ``period`` (time units of ``times``: one full turn of the body when
+        tumbling, one oscillation of theta when swinging, one revolution of the markers
+        around the contour when tank-treading or rotating; None when not periodic),
+        ``theta_amplitude_rad`` (half the peak-to-peak swing; 0 when settled) and
+        ``marker_circulation_rate`` (rad per time unit, counterclockwise positive: the
+        marker's turn relative to the long axis; in the lab frame for a round shape).
+
+    Notes
+    -----
+    The criteria, applied in this order (``chi`` is the marker's polar angle about the
+    centroid minus theta, i.e. its angle relative to the long axis; for a round shape,
+    ``D`` < :data:`ROUND`, the polar angle itself):
+
+    * **tumbling** -- theta has changed by at least :data:`TUMBLE_TURN` (= pi, one period
+      of the shape) since the start (the markers then turn with the body; their rate
+      relative to it is reported, not tested);
+    * settled -- :func:`steady` holds over the last ``window`` (for a round shape it is
+      enough that ``D`` has settled: the rate of a rotating circle may still creep); then
+      **stable** when the markers are at rest (``chi`` varies by at most
+      ``tolerance * pi`` over the window), else **tank-treading** (a deformed shape,
+      theta settled, membrane circulating) or, for a round shape, **rotating** (the
+      paper's pure rotation at phi = pi/2);
+    * **swinging** -- not settled, theta has not made a turn, and the markers have made
+      :data:`CIRCULATION_REVOLUTIONS` revolutions around the contour relative to the body;
+    * **undecided** otherwise (the run is too short to tell).
+
+    So an elliptical capsule that swings is decided after one membrane revolution (two
+    swings of theta), a tumbling one after half a turn of its body, and a stable or
+    tank-treading one when it is steady.  A circular rest shape that tank-treads is
+    ``tank-treading``; an elliptical one whose theta settles while its membrane circulates
+    is also ``tank-treading``.
+    """
+    t = np.asarray(times, float)
+    d = np.asarray(D, float)
+    th = np.unwrap(2.0 * np.asarray(theta, float)) / 2.0
+    rel = np.asarray(marker, float) - np.asarray(centroid, float)
+    polar = np.unwrap(np.arctan2(rel[:, 1], rel[:, 0]))
+    round_now = bool(len(d)) and float(np.mean(d[t >= t[-1] - window])) < ROUND
+    chi = polar if round_now else polar - th
+    out: dict = {"state": "undecided", "decided_at": None, "period": None,
+                 "theta_amplitude_rad": None, "marker_circulation_rate": None}
+    if len(t) < 3:
+        return out
+    recent = t >= t[-1] - window * (1 + 1e-9)
+    out["marker_circulation_rate"] = _fit_rate(t[recent], chi[recent])
+    turn = th - th[0]
+    if not round_now and np.max(np.abs(turn)) >= TUMBLE_TURN:
+        # the time of the last half turn (theta back by pi, interpolated): a full turn
+        # of the body takes twice that
+        gone = np.abs(turn - turn[-1])
+        back = np.flatnonzero(gone >= TUMBLE_TURN)
+        period = None
+        if len(back):
+            i = int(back[-1])
+            t_half = t[i] + (t[i + 1] - t[i]) * (gone[i] - TUMBLE_TURN) / (gone[i] - gone[i + 1])
+            period = 2.0 * float(t[-1] - t_half)
+        out.update(state="tumbling", period=period, theta_amplitude_rad=None)
+    elif steady(t, d, th, omega, window, tolerance, omega_floor) or (
+            round_now and t[-1] - t[0] >= window
+            and np.ptp(d[recent]) <= tolerance * max(float(np.mean(d[recent])), ROUND)):
+        moving = np.ptp(chi[recent]) > tolerance * np.pi
+        rate = out["marker_circulation_rate"]
+        if not moving:
+            out["state"] = "stable"
+        else:
+            out["state"] = "rotating" if (circular and round_now) else "tank-treading"
+            out["period"] = 2 * np.pi / abs(rate) if rate else None
+        out["theta_amplitude_rad"] = 0.0
+    elif not round_now and np.max(np.abs(chi - chi[0])) >= 2 * np.pi * CIRCULATION_REVOLUTIONS:
+        # theta's swings over the last membrane revolution
+        last = np.abs(chi - chi[-1]) <= 2 * np.pi
+        period, amplitude = _oscillation(t[last], th[last])
+        out.update(state="swinging", period=period, theta_amplitude_rad=amplitude)
+    if out["state"] != "undecided":
+        out["decided_at"] = float(t[-1])
+    return out

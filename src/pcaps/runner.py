@@ -56,7 +56,7 @@ from pcaps.timestepper import Stepper
 
 #: scene keys a resumed run may change (they do not change the state it continues)
 RESUMABLE = ("time.end_s", "mesh_motion.remesh", "output.fields", "output.plots",
-             "output.every", "time.until_steady", "time.steady_tolerance",
+             "output.every", "time.until_steady", "time.until_state", "time.steady_tolerance",
              "time.steady_window_s", "scene.name", "scene.description")
 
 
@@ -365,6 +365,8 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
                 stepper.stop()
         else:
             steady_at[0] = float("nan")
+        if scene["time.until_state"] and _state(scene, rows, scales)["state"] != "undecided":
+            stepper.stop()
         if problem.time >= marks["save"] - 1e-12 * t_end or stepper.stopped:
             checkpoint()
             marks["save"] += 0.1 * t_end
@@ -413,7 +415,8 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     keys = [c for c in OBSERVABLE_COLUMNS if c in final]
     summary = {"steps": pb.steps, "resumed": resume,
                "observables": {key: final[key] for key in keys}}
-    run_group = _run_group(scene, pb, stepper, rows, steps)
+    run_group = {**_run_group(scene, pb, stepper, rows, steps),
+                 **_state_group(_state(scene, rows, scales))}
     if pb.coupled:
         capsule: dict = {
             "steady": bool(np.isfinite(steady_at[0])),
@@ -454,6 +457,29 @@ def _is_steady(scene, rows: list, scales) -> bool:
                               [r["theta_rad"] for r in recent],
                               [r["omega_tt_rad_s"] for r in recent], window,
                               scene["time.steady_tolerance"], 1e-5 / scales.time_s)
+
+
+def _state(scene, rows: list, scales) -> dict:
+    """Return the dynamical state of the rows so far (:func:`pcaps.observables.dynamical_state`)."""
+    from pcaps import observables
+
+    def column(*names):
+        return np.array([[r[n] for n in names] for r in rows], float)
+
+    return observables.dynamical_state(
+        column("t_s")[:, 0], column("D")[:, 0], column("theta_rad")[:, 0],
+        column("centroid_x_m", "centroid_y_m"), column("marker1_x_m", "marker1_y_m"),
+        circular=scene["capsule.aspect_ratio"] >= 1.0, window=scene["time.steady_window_s"],
+        tolerance=scene["time.steady_tolerance"], omega=column("omega_tt_rad_s")[:, 0],
+        omega_floor=1e-5 / scales.time_s)
+
+
+def _state_group(state: dict) -> dict:
+    """Return the summary keys of a dynamical state, in SI units."""
+    return {"state": state["state"], "state_decided_at_s": state["decided_at"],
+            "state_period_s": state["period"],
+            "theta_amplitude_rad": state["theta_amplitude_rad"],
+            "marker_circulation_rad_s": state["marker_circulation_rate"]}
 
 
 def _fields_step(outdir: Path, pb: CapsuleProblem) -> None:

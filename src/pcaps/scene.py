@@ -429,6 +429,9 @@ SCHEMA: tuple[Key, ...] = (
     Key("time.until_steady", "bool", False, "",
         "end the run once D, theta and omega_tt have settled (time.steady_tolerance over "
         "time.steady_window_s), or at time.end_s"),
+    Key("time.until_state", "bool", False, "",
+        "end the run once its dynamical state (stable, swinging, tumbling, tank-treading, "
+        "rotating: pcaps.observables.dynamical_state) is decided, or at time.end_s"),
     Key("time.steady_tolerance", "float", 1e-3, "",
         "steady when D, theta and omega_tt vary by less than this (relative) over the "
         "window", gt=0),

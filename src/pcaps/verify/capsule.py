@@ -34,9 +34,10 @@ Cases
   ``phi = k pi / 64`` for ``k`` in 0, 15, 32, compared with the paper's statements of
   section 4.2 (elongation along the nodal line ``y = -x`` without rotation at
   ``phi = 0``; tank-treading at ``15 pi / 64``; clockwise rotation at ``pi / 2``, paper
-  0.45 rev/s).  At ``phi = 0`` also the steady balance of the membrane: its elastic +
-  bending load plus ``Delta f^a`` of the held membrane on the final shape, pointwise
-  (``summary.json``'s ``load_balance_rel``), and its speed.
+  0.45 rev/s), each with its dynamical state (``summary.json``'s ``capsule.state``:
+  ``stable``, ``tank-treading``, ``rotating``).  At ``phi = 0`` also the steady balance
+  of the membrane: its elastic + bending load plus ``Delta f^a`` of the held membrane on
+  the final shape, pointwise (``summary.json``'s ``load_balance_rel``), and its speed.
 """
 
 from __future__ import annotations
@@ -245,7 +246,8 @@ def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
                "omega_tt_rad_s": ob["omega_tt_rad_s"], "steady": cap["steady"],
                "t_steady_s": cap["t_steady_s"], "wall_s": wall,
                "steps": cap["accepted_steps"], "rejected_steps": cap["rejected_steps"],
-               "area_drift": cap["area_drift"]}
+               "area_drift": cap["area_drift"], "state": cap["state"],
+               "state_period_s": cap["state_period_s"]}
         if k == 0:
             # the steady balance: the membrane at rest, its load + Delta f^a = 0 pointwise
             # (CapsuleProblem.load_balance); what is left is the viscous traction of a
@@ -256,7 +258,8 @@ def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
             row.update(load_balance_rel=cap["load_balance_rel"], membrane_speed_rel=speed)
             ok = (abs(ob["theta_rad"] - 3 * np.pi / 4) < 0.05
                   and abs(ob["omega_tt_rad_s"]) < 0.05
-                  and cap["load_balance_rel"] < 3e-2 and speed < 3e-3)
+                  and cap["load_balance_rel"] < 3e-2 and speed < 3e-3
+                  and cap["state"] == "stable")
             statement = ("elongation along y = -x (theta -> 3 pi/4), no rotation; at rest: "
                          "membrane load + Delta f^a < 3e-2 max |Delta f^a| pointwise, "
                          "membrane speed < 3e-3 of the streaming's (coarse mesh)")
@@ -265,12 +268,13 @@ def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
             # mesh: -2.92 -> -3.03 rad/s over 0.14-0.3 s): the rate within 10 %, no
             # steady state asked
             rev_s = -ob["omega_tt_rad_s"] / (2 * np.pi)
-            ok = ob["D"] < 0.01 and abs(rev_s / 0.45 - 1) < 0.1
+            ok = ob["D"] < 0.01 and abs(rev_s / 0.45 - 1) < 0.1 and cap["state"] == "rotating"
             row["rev_s"] = rev_s
             statement = ("no visible deformation, clockwise rotation (paper 0.45 rev/s = "
                          f"{0.45 * 2 * np.pi:.2f} rad/s)")
         else:
-            ok = ob["omega_tt_rad_s"] < 0 and np.pi / 2 < ob["theta_rad"] < 3 * np.pi / 4
+            ok = (ob["omega_tt_rad_s"] < 0 and np.pi / 2 < ob["theta_rad"] < 3 * np.pi / 4
+                  and cap["state"] == "tank-treading")
             statement = "steady tank-treading, clockwise, theta between pi/2 and 3 pi/4"
         cases.append({"name": f"capsule_state_phi{k}", **row, "statement": statement,
                       "passed": bool(ok and (cap["steady"] or k == 32))})

@@ -1,0 +1,445 @@
+"""``pcaps sweep``: a grid of ordinary runs, N at a time, resumable.
+
+``pcaps sweep SCENE --vary KEY=V1,V2,... [--vary ...] [--set KEY=V ...] -o DIR -j N``
+runs every combination of the varied keys as an ordinary ``pcaps run`` of ``SCENE``
+(its own folder ``DIR/cases/NNN-key=value...`` with ``scene.resolved.toml``,
+``summary.json``, time series and plots), ``N`` cases at a time as separate processes
+(each case a serial run: one case per core), and writes after every finished case
+
+* ``DIR/sweep.json`` -- the definition and one row per case: the varied values, the
+  status (``done``, ``failed``, ``pending``), the dynamical state, steady ``D``, ``theta``,
+  ``omega_tt``, the wall time, the error of a failed case and every scalar of its
+  ``summary.json`` (as ``group.key``);
+* ``DIR/sweep.csv`` -- the same rows, the main columns only;
+* ``DIR/logs/NNN.log`` -- the output of each case's run.
+
+Running the same command again resumes: finished cases are skipped, a case that has a
+checkpoint but no summary continues with ``pcaps run --resume``, failed and missing
+cases run again.  A failed case is recorded with its error and does not stop the
+others.  A different definition (scene file contents, ``--vary``, ``--set``) in an
+existing ``DIR`` is refused with the differences named.
+
+``pcaps sweep DIR --plot X Y`` draws ``DIR/plots/Y-vs-X.png``: a phase diagram (one marker
+per state, as figures 12a, 15 and 16) when both are varied keys, else ``Y`` (a column of
+``sweep.csv`` or a ``group.key`` of the summaries) against the varied ``X``, one curve per
+value of the other varied keys.
+
+Values are TOML values as for ``--set``, separated by commas outside brackets and
+quotes; a number may be written as an arithmetic expression of numbers and ``pi``
+(``drive.phase_rad=0,5*pi/64,10*pi/64``).  Every case's scene is validated before
+anything is written.  Not collective: the sweep itself runs no MPI; run it without
+``mpirun``.
+"""
+
+from __future__ import annotations
+
+import ast
+import csv
+import hashlib
+import itertools
+import json
+import math
+import operator
+import os
+import re
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pcaps.scene import SceneError
+
+#: the environment before this process started MPI (the cases start their own)
+_ENVIRONMENT = dict(os.environ)
+
+#: the definition and the results of a sweep
+SWEEP_JSON = "sweep.json"
+SWEEP_CSV = "sweep.csv"
+#: the main columns of sweep.csv after the varied keys
+RESULT_COLUMNS = ("status", "state", "D", "theta_rad", "omega_tt_rad_s", "steady",
+                  "wall_time_s", "folder", "error")
+#: what sweep.csv's short names are in summary.json
+SUMMARY_NAMES = {"D": "observables.D", "theta_rad": "observables.theta_rad",
+                 "omega_tt_rad_s": "observables.omega_tt_rad_s"}
+_OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+        ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
+        ast.UAdd: operator.pos}
+
+
+def _arithmetic(text: str) -> float | None:
+    """Return the value of an arithmetic expression of numbers and ``pi`` (else None)."""
+    if "pi" not in text or not re.fullmatch(r"[0-9.eE+\-*/() pi]+", text):
+        return None
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError:
+        return None
+
+    def value(node: ast.AST) -> float:
+        if isinstance(node, ast.Expression):
+            return value(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+            return float(node.value)
+        if isinstance(node, ast.Name) and node.id == "pi":
+            return math.pi
+        if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](value(node.left), value(node.right))
+        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](value(node.operand))
+        raise ValueError(text)
+
+    try:
+        return value(tree)
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return None
+
+
+def split_values(text: str) -> list[str]:
+    """Split ``V1,V2,...`` at the commas outside brackets and quotes."""
+    items, depth, quote, start = [], 0, "", 0
+    for i, ch in enumerate(text):
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            items.append(text[start:i].strip())
+            start = i + 1
+    items.append(text[start:].strip())
+    return items
+
+
+def parse_vary(texts: list[str]) -> list[tuple[str, list[str]]]:
+    """Parse the ``--vary KEY=V1,V2`` options; SceneError naming the bad ones."""
+    from pcaps.scene import KEYS
+
+    out: list[tuple[str, list[str]]] = []
+    errors = []
+    for text in texts:
+        key, sep, raw = text.partition("=")
+        key = key.strip()
+        values = split_values(raw) if sep else []
+        if not sep or not key:
+            errors.append(f"malformed --vary {text!r}: expected section.key=V1,V2,..., e.g. "
+                          f"--vary drive.phase_rad=0,5*pi/64")
+        elif key not in KEYS:
+            errors.append(f"--vary {text!r}: unknown key '{key}'")
+        elif any(k == key for k, _ in out):
+            errors.append(f"--vary: the key '{key}' is varied twice")
+        elif not values or any(v == "" for v in values):
+            errors.append(f"--vary {text!r}: an empty value (values are separated by commas)")
+        elif len(set(values)) != len(values):
+            errors.append(f"--vary {text!r}: a value is given twice")
+        else:
+            numbers = [_arithmetic(v) for v in values]
+            out.append((key, [repr(n) if n is not None else v
+                              for n, v in zip(numbers, values, strict=True)]))
+    if not texts:
+        errors.append("pcaps sweep needs at least one --vary KEY=V1,V2,...")
+    if errors:
+        raise SceneError(errors)
+    return out
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.+\-=]+", "_", text)[:40]
+
+
+@dataclass
+class Case:
+    """One run of a sweep: its index, varied values (as given to ``--set``) and folder."""
+
+    index: int
+    values: dict[str, str]
+    folder: str
+    resolved: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def overrides(self) -> list[str]:
+        """The ``--set`` texts of the varied values."""
+        return [f"{k}={v}" for k, v in self.values.items()]
+
+
+@dataclass
+class Sweep:
+    """A validated sweep definition (not collective; nothing written until :meth:`run`)."""
+
+    scene_path: Path
+    vary: list[tuple[str, list[str]]]
+    sets: list[str]
+    outdir: Path
+    cases: list[Case]
+    scene_sha256: str
+
+    @classmethod
+    def define(cls, scene_path: Path, vary_texts: list[str], sets: list[str],
+               outdir: Path) -> Sweep:
+        """Parse and validate a sweep: every case's scene; SceneError with every problem."""
+        from pcaps.runner import check_scene
+        from pcaps.scene import load_scene
+
+        vary = parse_vary(vary_texts)
+        base = load_scene(scene_path, sets)          # the base scene itself must be valid
+        if "membrane" not in base.physics and any(k.startswith("time.") for k, _ in vary):
+            raise SceneError([f"--vary of a time.* key: scene.physics = {list(base.physics)}"
+                              f" is a single quasi-static solve"])
+        clash = sorted({k for k, _ in vary} & {s.partition("=")[0].strip() for s in sets})
+        if clash:
+            raise SceneError([f"the keys {clash} are both varied (--vary) and set (--set)"])
+        cases, errors = [], []
+        for i, combo in enumerate(itertools.product(*[vals for _, vals in vary])):
+            values = dict(zip([k for k, _ in vary], combo, strict=True))
+            name = "-".join(f"{k.rsplit('.', 1)[-1]}={_slug(v)}" for k, v in values.items())
+            case = Case(i, values, f"cases/{i:03d}-{name}")
+            try:
+                scene = load_scene(scene_path, [*sets, *case.overrides])
+                check_scene(scene)
+            except SceneError as err:
+                errors.append(f"case {i} ({', '.join(case.overrides)}): {err}")
+                continue
+            case.resolved = {k: scene[k] for k in values}
+            cases.append(case)
+        if errors:
+            raise SceneError(errors)
+        sha = hashlib.sha256(Path(scene_path).read_bytes()).hexdigest()
+        return cls(Path(scene_path), vary, list(sets), Path(outdir), cases, sha)
+
+    # -- the definition on disk --------------------------------------------------------
+    def definition(self) -> dict:
+        """Return what identifies the sweep (compared on resume)."""
+        return {"scene_file": str(self.scene_path), "scene_sha256": self.scene_sha256,
+                "vary": [[k, v] for k, v in self.vary], "set": self.sets}
+
+    def check_outdir(self) -> bool:
+        """Whether ``outdir`` holds this sweep (resume); SceneError if it holds another."""
+        path = self.outdir / SWEEP_JSON
+        if self.outdir.exists() and not self.outdir.is_dir():
+            raise SceneError([f"-o {self.outdir}: exists and is not a directory"])
+        if not path.is_file():
+            if self.outdir.is_dir() and any(self.outdir.iterdir()):
+                raise SceneError([f"-o {self.outdir}: the folder exists, is not empty and "
+                                  f"holds no {SWEEP_JSON}: choose another folder"])
+            return False
+        try:
+            saved = json.loads(path.read_text())["definition"]
+        except (ValueError, KeyError, TypeError) as err:
+            raise SceneError([f"{path}: not a pcaps sweep file ({err})"]) from None
+        mine = self.definition()
+        diff = [f"{k}: folder {saved.get(k)!r}, now {v!r}" for k, v in mine.items()
+                if k != "scene_file" and saved.get(k) != v]
+        if diff:
+            raise SceneError([f"-o {self.outdir} holds another sweep (resume needs the same "
+                              f"scene file contents, --vary and --set; or choose another "
+                              f"folder): " + "; ".join(diff)])
+        return True
+
+    # -- running -----------------------------------------------------------------------
+    def _row(self, case: Case, status: str, wall: float | None, error: str = "") -> dict:
+        row: dict[str, Any] = {"case": case.index, **case.resolved, "status": status,
+                               "state": None, "D": None, "theta_rad": None,
+                               "omega_tt_rad_s": None, "steady": None, "wall_time_s": wall,
+                               "folder": case.folder, "error": error}
+        summary_path = self.outdir / case.folder / "summary.json"
+        if status == "done" and summary_path.is_file():
+            summary = json.loads(summary_path.read_text())
+            flat = {f"{g}.{k}": v for g, group in summary.items() if isinstance(group, dict)
+                    for k, v in group.items() if isinstance(v, (int, float, str, bool))
+                    or v is None}
+            group = summary.get("capsule") or summary.get("shear") or {}
+            row.update({short: flat.get(full) for short, full in SUMMARY_NAMES.items()})
+            row.update(state=group.get("state"), steady=group.get("steady"),
+                       wall_time_s=summary.get("wall_time_s", wall), summary=flat)
+        return row
+
+    def _write_tables(self, rows: list[dict]) -> None:
+        tmp = self.outdir / (SWEEP_JSON + ".tmp")
+        tmp.write_text(json.dumps({"definition": self.definition(), "cases": rows},
+                                  indent=1, default=float))
+        os.replace(tmp, self.outdir / SWEEP_JSON)
+        columns = ["case", *[k for k, _ in self.vary], *RESULT_COLUMNS]
+        tmp = self.outdir / (SWEEP_CSV + ".tmp")
+        with open(tmp, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, columns, extrasaction="ignore")
+            writer.writeheader()
+            for row in rows:
+                writer.writerow({c: ("" if row.get(c) is None else row.get(c)) for c in columns})
+        os.replace(tmp, self.outdir / SWEEP_CSV)
+
+    def _command(self, case: Case) -> list[str]:
+        folder = self.outdir / case.folder
+        cmd = [sys.executable, "-m", "pcaps", "run", str(self.scene_path), "-o", str(folder)]
+        for text in [*self.sets, *case.overrides]:
+            cmd += ["--set", text]
+        if (folder / "checkpoint").is_dir() and not (folder / "summary.json").is_file():
+            cmd.append("--resume")
+        else:
+            cmd.append("--force")
+        return cmd
+
+    def run(self, jobs: int = 1, log=None) -> list[dict]:
+        """Run the cases not yet done, ``jobs`` at a time; return the rows (not collective).
+
+        Each case is ``python -m pcaps run`` in its own process with one thread per BLAS
+        and OpenMP; its output goes to ``logs/NNN.log``.  The tables are rewritten after
+        every finished case, so an interrupted sweep keeps what it finished.
+        """
+        log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        resumed = self.check_outdir()
+        (self.outdir / "logs").mkdir(parents=True, exist_ok=True)
+        old: dict[int, dict] = {}
+        if resumed:
+            for row in json.loads((self.outdir / SWEEP_JSON).read_text())["cases"]:
+                old[int(row["case"])] = row
+        rows = {}
+        todo = []
+        for case in self.cases:
+            prev = old.get(case.index)
+            if prev and prev["status"] == "done" and \
+                    (self.outdir / case.folder / "summary.json").is_file():
+                rows[case.index] = prev
+            else:
+                rows[case.index] = self._row(case, "pending", None)
+                todo.append(case)
+        self._write_tables([rows[i] for i in sorted(rows)])
+        log(f"sweep {self.outdir}: {len(self.cases)} cases, {len(self.cases) - len(todo)} "
+            f"done before, {len(todo)} to run, {jobs} at a time")
+        env = {**_ENVIRONMENT, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+        running: dict[int, tuple[subprocess.Popen, float, Any]] = {}
+        t0, finished, failed = time.perf_counter(), 0, 0
+        queue = list(todo)
+        try:
+            while queue or running:
+                while queue and len(running) < jobs:
+                    case = queue.pop(0)
+                    fh = open(self.outdir / "logs" / f"{case.index:03d}.log", "w")
+                    proc = subprocess.Popen(self._command(case), stdout=fh,
+                                            stderr=subprocess.STDOUT, env=env)
+                    running[case.index] = (proc, time.perf_counter(), fh)
+                time.sleep(0.2)
+                for index in [i for i, (p, _, _) in running.items() if p.poll() is not None]:
+                    proc, start, fh = running.pop(index)
+                    fh.close()
+                    case = self.cases[[c.index for c in self.cases].index(index)]
+                    wall = time.perf_counter() - start
+                    finished += 1
+                    if proc.returncode == 0:
+                        rows[index] = self._row(case, "done", wall)
+                        r = rows[index]
+                        what = (f"{r['state'] or '-'}, D {_fmt(r['D'])}, "
+                                f"theta {_fmt(r['theta_rad'])}")
+                    else:
+                        failed += 1
+                        error = _last_error(self.outdir / "logs" / f"{index:03d}.log",
+                                            proc.returncode)
+                        rows[index] = self._row(case, "failed", wall, error)
+                        what = f"FAILED: {error}"
+                    self._write_tables([rows[i] for i in sorted(rows)])
+                    elapsed = time.perf_counter() - t0
+                    eta = elapsed / finished * (len(todo) - finished)
+                    log(f"[{finished}/{len(todo)}] case {index} "
+                        f"({', '.join(case.overrides)}) in {wall:.0f} s: {what}; "
+                        f"{len(running)} running, {failed} failed, ETA {eta:.0f} s")
+        finally:
+            for proc, _, fh in running.values():       # interrupted: stop the cases
+                proc.terminate()
+                proc.wait()
+                fh.close()
+        return [rows[i] for i in sorted(rows)]
+
+
+def _fmt(value) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+def _last_error(path: Path, returncode: int) -> str:
+    """Return the error line of a failed case's log (its last 'pcaps: ' line, or last line)."""
+    lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
+    marked = [ln for ln in lines if ln.startswith("pcaps: ")] or lines[-1:]
+    text = marked[-1] if marked else "no output"
+    return f"exit status {returncode}: {text[:500]}"
+
+
+# -- plots -------------------------------------------------------------------------------
+#: marker and colour per state (figure 12a: green circles, blue rhombi, red squares)
+STATE_MARKERS = {"stable": ("o", "tab:green"), "swinging": ("D", "tab:blue"),
+                 "tumbling": ("s", "tab:red"), "tank-treading": ("^", "tab:orange"),
+                 "rotating": ("v", "tab:purple"), "undecided": ("x", "tab:gray"),
+                 "failed": ("X", "black")}
+
+
+def read_rows(outdir: Path) -> tuple[dict, list[dict]]:
+    """Return the definition and rows of a sweep folder (SceneError if it holds none)."""
+    path = Path(outdir) / SWEEP_JSON
+    if not path.is_file():
+        raise SceneError([f"{outdir}: no {SWEEP_JSON} (not a sweep folder)"])
+    data = json.loads(path.read_text())
+    return data["definition"], data["cases"]
+
+
+def _column(rows: list[dict], name: str, varied: list[str]) -> list:
+    def get(row):
+        if name in varied or name in row and name != "summary":
+            return row.get(name)
+        return (row.get("summary") or {}).get(name)
+    return [get(r) for r in rows]
+
+
+def plot(outdir: Path, x: str, y: str) -> Path:
+    """Draw ``y`` against ``x`` for a sweep folder; return the PNG's path (not collective)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    definition, rows = read_rows(outdir)
+    varied = [k for k, _ in definition["vary"]]
+    known = set(varied) | set(RESULT_COLUMNS) | {k for r in rows
+                                                 for k in (r.get("summary") or {})}
+    for name in (x, y):
+        if name not in known:
+            raise SceneError([f"--plot: '{name}' is neither a varied key ({', '.join(varied)})"
+                              f" nor a column of the sweep; e.g. D, theta_rad, "
+                              f"omega_tt_rad_s or a summary key such as capsule.state_period_s"])
+    if x not in varied:
+        raise SceneError([f"--plot X Y: X = '{x}' must be a varied key ({', '.join(varied)})"])
+    xs = _column(rows, x, varied)
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    if y in varied:                                         # a phase diagram
+        ys = _column(rows, y, varied)
+        for state, (marker, colour) in STATE_MARKERS.items():
+            pick = [i for i, r in enumerate(rows)
+                    if (r["state"] if r["status"] == "done" else r["status"]) == state]
+            if pick:
+                ax.scatter([xs[i] for i in pick], [ys[i] for i in pick], marker=marker,
+                           color=colour, s=60, label=state)
+        ax.set_title(f"Dynamical states ({len(rows)} runs)")
+        ax.legend(fontsize=8)
+    else:
+        others = [k for k in varied if k != x]
+        values = _column(rows, y, varied)
+        groups: dict[tuple, list[int]] = {}
+        for i, r in enumerate(rows):
+            groups.setdefault(tuple(r.get(k) for k in others), []).append(i)
+        for key, idx in groups.items():
+            pts = sorted((xs[i], values[i]) for i in idx
+                         if isinstance(values[i], (int, float)) and values[i] is not None)
+            if pts:
+                label = ", ".join(f"{k} = {v}" for k, v in zip(others, key, strict=True))
+                ax.plot(*zip(*pts, strict=True), "o-", label=label or None)
+        if others:
+            ax.legend(fontsize=8)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    ax.grid(alpha=0.3)
+    path = Path(outdir) / "plots" / f"{_slug(y)}-vs-{_slug(x)}.png"
+    path.parent.mkdir(exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,102 @@
+"""The dynamical-state classifier on synthetic signals (section 4.3, figure 12).
+
+Each state is built from its definition in the paper: theta(t), D(t) and one material
+point of the membrane; the classifier must name it and measure its period, amplitude and
+marker circulation.  Real runs of the states are in ``pcaps verify states``.
+"""
+
+import numpy as np
+import pytest
+
+from pcaps.observables import dynamical_state
+
+
+def classify(t, D, theta, chi, *, circular=False, window=0.1, omega=None):
+    """Classify a signal whose marker sits at angle ``chi`` from the long axis."""
+    t = np.asarray(t, float)
+    polar = (chi if circular and np.mean(D) < 0.01 else theta + chi)
+    marker = np.c_[2.0 + np.cos(polar), -1.0 + np.sin(polar)]
+    centroid = np.tile([2.0, -1.0], (len(t), 1))
+    omega = np.zeros_like(t) if omega is None else omega
+    return dynamical_state(t, D, theta, centroid, marker, circular=circular, window=window,
+                           tolerance=1e-3, omega=omega, omega_floor=1e-3)
+
+
+T = np.linspace(0.0, 2.0, 2001)
+
+
+def test_stable_orientation():
+    theta = 0.3 + (np.pi / 2 - 0.3) * np.exp(-T / 0.1)
+    out = classify(T, 0.05 + 0 * T, theta, 0.7 + 0 * T)
+    assert out["state"] == "stable"
+    assert out["theta_amplitude_rad"] == 0.0
+    assert out["decided_at"] == pytest.approx(2.0)
+
+
+def test_tank_treading_of_a_circular_rest_shape():
+    theta = 0.6 + 0.2 * np.exp(-T / 0.05)
+    out = classify(T, 0.05 + 0 * T, theta, -20.0 * T, circular=True, omega=-20 + 0 * T)
+    assert out["state"] == "tank-treading"
+    assert out["marker_circulation_rate"] == pytest.approx(-20.0, rel=1e-9)
+    assert out["period"] == pytest.approx(2 * np.pi / 20, rel=1e-9)
+
+
+def test_swinging_period_and_amplitude():
+    w = 10.0                                  # membrane revolution 2 pi / w
+    theta = 0.5 + 0.2 * np.sin(2 * w * T)
+    out = classify(T, 0.08 + 0.01 * np.sin(2 * w * T), theta, -w * T, omega=-w + 0 * T)
+    assert out["state"] == "swinging"
+    assert out["period"] == pytest.approx(np.pi / w, rel=2e-3)
+    assert out["theta_amplitude_rad"] == pytest.approx(0.2, rel=1e-3)
+    assert out["marker_circulation_rate"] == pytest.approx(-w, rel=1e-2)
+
+
+def test_tumbling_markers_turn_with_the_body():
+    theta = np.pi / 2 - 3.0 * T + 0.05 * np.sin(6.0 * T)
+    out = classify(T, 0.1 + 0.02 * np.cos(6.0 * T), theta, 0.4 + 0.01 * np.sin(6.0 * T))
+    assert out["state"] == "tumbling"
+    assert out["period"] == pytest.approx(2 * np.pi / 3.0, rel=2e-2)
+    assert abs(out["marker_circulation_rate"]) < 0.1
+
+
+def test_rotation_of_a_round_capsule():
+    out = classify(T, 1e-4 + 0 * T, np.pi / 2 + 0 * T, -5.0 * T, circular=True,
+                   omega=-5.0 + 0 * T)
+    assert out["state"] == "rotating"
+    assert out["period"] == pytest.approx(2 * np.pi / 5.0, rel=1e-9)
+
+
+def test_rotation_whose_rate_still_creeps():
+    """A rotating circle (phi = pi/2) is decided once D has settled, not its rate."""
+    out = classify(T, 1e-4 + 0 * T, np.pi / 2 + 0 * T, -5.0 * T - 0.5 * T**2, circular=True,
+                   omega=-5.0 - T)
+    assert out["state"] == "rotating"
+
+
+def test_a_capsule_starting_to_deform_is_not_rotating():
+    D = 0.05 * (1 - np.exp(-T / 0.5))
+    short = T <= 0.2
+    out = classify(T[short], D[short], 2.3 + 0 * T[short], -5.0 * T[short], circular=True,
+                   omega=-5.0 + 0 * T[short])
+    assert out["state"] == "undecided"
+
+
+def test_round_capsule_at_rest_is_stable():
+    out = classify(T, 1e-4 + 0 * T, np.pi / 2 + 0 * T, 0 * T, circular=True)
+    assert out["state"] == "stable"
+
+
+def test_too_short_to_tell():
+    short = T[T <= 0.3]
+    theta = 0.5 + 0.2 * np.sin(20.0 * short)
+    out = classify(short, 0.08 + 0 * short, theta, -10.0 * short, omega=-10 + 0 * short)
+    assert out["state"] == "undecided"
+    assert out["decided_at"] is None
+
+
+def test_theta_jumps_by_pi_are_no_turn():
+    """An inclination in (-pi/2, pi/2] jumping at the wrap is the same orientation, not a tumble."""
+    theta = 0.3 + (np.pi / 2 - 0.3) * np.exp(-T / 0.1)
+    wrapped = np.where(theta > np.pi / 2 - 0.05, theta - np.pi, theta)
+    out = classify(T, 0.05 + 0 * T, wrapped, 0.7 + 0 * T)
+    assert out["state"] == "stable"

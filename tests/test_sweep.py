@@ -1,0 +1,122 @@
+"""``pcaps sweep``: the grid, validation before anything is written, resume, failures, plots.
+
+The cases are small shear runs (a few seconds each); the failing case is a real one: a
+shear rate that folds a cell of the mesh with ``mesh_motion.remesh = false`` stops its run
+with exit status 3.  The sweep runs its cases as processes, so these tests run serially
+only (``pcaps sweep`` refuses ``mpirun``).
+"""
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+from mpi4py import MPI
+
+from pcaps.scene import SceneError
+from pcaps.sweep import Sweep, parse_vary, plot, split_values
+
+serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
+                                 reason="pcaps sweep starts its own processes")
+
+SMALL = ["time.end_s=1e-3", "time.dt_s=5e-4", "mesh.interface_size_m=0.5e-6",
+         "mesh.bulk_size_m=4e-6", "mesh.interface_layer_cells=1",
+         "mesh.wall_layer_thickness_m=4e-6", "output.plots=false", "output.fields=false",
+         "mesh_motion.remesh=false"]
+#: 100 1/s runs; 20000 1/s folds a cell in the second step (remesh off): a failed case
+RATES = "flow.shear_rate_1_s=100,20000"
+
+
+def test_values_split_outside_brackets_and_pi_expressions():
+    assert split_values("1, [2, 3], \"a,b\"") == ["1", "[2, 3]", "\"a,b\""]
+    (key, values), = parse_vary(["drive.phase_rad=0,5*pi/64, pi/2"])
+    assert key == "drive.phase_rad"
+    assert [float(v) for v in values] == [0.0, 5 * math.pi / 64, math.pi / 2]
+
+
+@pytest.mark.parametrize("vary, match", [
+    (["drive.phse_rad=0,1"], "unknown key 'drive.phse_rad'"),
+    (["drive.phase_rad"], "malformed --vary"),
+    (["drive.phase_rad=0,,1"], "empty value"),
+    (["drive.phase_rad=0,0"], "given twice"),
+    (["drive.phase_rad=0", "drive.phase_rad=1"], "varied twice"),
+    ([], "at least one --vary"),
+])
+def test_bad_vary_options_are_named(vary, match):
+    with pytest.raises(SceneError, match=match):
+        parse_vary(vary)
+
+
+def test_every_case_is_validated_before_anything_is_written(tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(SceneError) as err:
+        Sweep.define("scenes/shear.toml", [RATES, "membrane.law=hooke,bogus,stiff"], SMALL,
+                     out)
+    text = str(err.value)
+    assert "case 1 (flow.shear_rate_1_s=100, membrane.law=bogus)" in text
+    assert "membrane.law" in text and text.count("must be one of") == 4
+    with pytest.raises(SceneError, match="both varied"):
+        Sweep.define("scenes/shear.toml", [RATES], [*SMALL, "flow.shear_rate_1_s=5"], out)
+    assert not out.exists()
+
+
+@serial_only
+def test_sweep_runs_records_a_failure_and_resumes(tmp_path):
+    out = tmp_path / "sw"
+    sweep = Sweep.define("scenes/shear.toml", [RATES, "membrane.law=hooke,neo-hookean"],
+                         SMALL, out)
+    assert [c.folder for c in sweep.cases][:2] == [
+        "cases/000-shear_rate_1_s=100-law=hooke", "cases/001-shear_rate_1_s=100-law=neo-hookean"]
+    lines = []
+    rows = sweep.run(jobs=2, log=lines.append)
+    assert [r["status"] for r in rows] == ["done", "done", "failed", "failed"]
+    for r in rows[:2]:
+        summary = json.loads((out / r["folder"] / "summary.json").read_text())
+        assert r["D"] == summary["observables"]["D"] and 0.02 < r["D"] < 0.1
+        assert r["state"] == summary["shear"]["state"] == "undecided"   # 1 ms: too short
+        assert r["summary"]["shear.accepted_steps"] == summary["shear"]["accepted_steps"]
+    assert rows[0]["D"] != rows[1]["D"]                      # Hooke against neo-Hookean
+    assert "exit status 3" in rows[2]["error"] and "quality threshold" in rows[2]["error"]
+    table = (out / "sweep.csv").read_text().splitlines()
+    assert table[0].startswith("case,flow.shear_rate_1_s,membrane.law,status,state,D,")
+    assert len(table) == 5 and ",failed," in table[3]
+    assert any("[4/4]" in ln and "2 failed" in ln for ln in lines)
+
+    # the same sweep again: the done cases are kept as they are, the failed ones re-run
+    stamp = (out / rows[0]["folder"] / "summary.json").stat().st_mtime_ns
+    again = Sweep.define("scenes/shear.toml", [RATES, "membrane.law=hooke,neo-hookean"],
+                         SMALL, out).run(jobs=2, log=lines.append)
+    assert "2 done before, 2 to run" in lines[-3]
+    assert (out / rows[0]["folder"] / "summary.json").stat().st_mtime_ns == stamp
+    assert [r["status"] for r in again] == ["done", "done", "failed", "failed"]
+    assert again[0]["D"] == rows[0]["D"]
+
+    # another definition in the same folder is refused, naming what differs
+    with pytest.raises(SceneError, match="holds another sweep.*vary"):
+        Sweep.define("scenes/shear.toml", [RATES], SMALL, out).run(jobs=1)
+
+    diagram = plot(out, "flow.shear_rate_1_s", "membrane.law")
+    curve = plot(out, "flow.shear_rate_1_s", "D")
+    assert diagram.stat().st_size > 1000 and curve.name == "D-vs-flow.shear_rate_1_s.png"
+    with pytest.raises(SceneError, match="neither a varied key"):
+        plot(out, "flow.shear_rate_1_s", "Dee")
+
+
+@serial_only
+def test_sweep_command_line(tmp_path):
+    out = tmp_path / "cli"
+    sets = [a for s in SMALL for a in ("--set", s)]
+    res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml",
+                          "--vary", "flow.shear_rate_1_s=100", *sets, "-o", str(out)],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "[1/1] case 0 (flow.shear_rate_1_s=100)" in res.stderr
+    res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", str(out), "--plot",
+                          "flow.shear_rate_1_s", "theta_rad"], capture_output=True, text=True)
+    assert res.returncode == 0 and "theta_rad-vs-flow.shear_rate_1_s.png" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml",
+                          "--vary", "flow.shear_rate=1,2", "-o", str(tmp_path / "x")],
+                         capture_output=True, text=True)
+    assert res.returncode == 2 and "unknown key 'flow.shear_rate'" in res.stderr
+    assert not (tmp_path / "x").exists()
