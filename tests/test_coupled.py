@@ -165,30 +165,17 @@ def test_confined_mesh_motion_condenses_the_fixed_operators():
         solvers.destroy(ksp, b, x)
 
 
+@pytest.mark.slow
 def test_large_steps_keep_the_tank_treading_rate():
     """5 ms steps: implicit and extrapolated agree, and omega_tt relaxes as at small steps.
 
-    The forcing and the Stokes operator of a step share one mesh.  When they did not
-    (operator frozen on the extrapolated geometry, forcing on the iterate), |omega_tt|
-    grew from 1.95 rad/s at 10 ms to 2.25 at 30 ms and on without bound; with 1 ms steps
-    it falls to 1.60 (``docs/results/capsule_step_consistency.json``).
+    Slow (70 s, two coupled runs): ``pcaps verify capsule`` runs the same cases
+    (:func:`pcaps.verify.capsule.large_step_cases`).
     """
-    if MPI.COMM_WORLD.size > 1:
-        pytest.skip("serial: two coupled runs of 11 steps")
-    from pcaps.verify.capsule import coupled_run
+    from pcaps.verify.capsule import large_step_cases
 
-    omega = {}
-    for mode in ("implicit", "extrapolated"):
-        scene = coarse_scene(f"time.coupling={mode}", "time.dt_s=5e-3", "time.end_s=3e-2",
-                             "output.fields=false")
-        _, series, _ = coupled_run(scene, MPI.COMM_SELF)
-        rates = dict(zip(np.round(series["t_s"] * 1e3, 6), series["omega_tt_rad_s"],
-                         strict=True))
-        omega[mode] = {t: rates[t] for t in (10.0, 30.0)}
-    for mode, rates in omega.items():
-        assert -1.75 < rates[30.0] < -1.45, mode              # measured -1.61, -1.60
-        assert abs(rates[30.0]) < abs(rates[10.0]), mode
-    assert omega["implicit"][30.0] == pytest.approx(omega["extrapolated"][30.0], rel=1e-2)
+    cases = large_step_cases(MPI.COMM_SELF)
+    assert all(c["passed"] for c in cases), cases
 
 
 def test_runner_outputs(shared_outdir):

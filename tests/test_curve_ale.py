@@ -1,6 +1,7 @@
 """Curve ALE (issue 5): transport operators, slide, 10 revolutions, ALE shear run."""
 
 import numpy as np
+import pytest
 from petsc4py import PETSc
 
 from pcaps.physics.curve_ale import (
@@ -58,8 +59,12 @@ def test_slide_and_arclength():
     assert np.abs(shift + wobble + 0.05).max() < 1e-5
 
 
+@pytest.mark.slow
 def test_profile_survives_ten_revolutions():
-    """The issue's hard case: 10 revolutions within 1 % (measured 3e-6 and 7e-6)."""
+    """The issue's hard case: 10 revolutions within 1 % (measured 3e-6 and 7e-6).
+
+    Slow (30 s): ``pcaps verify membrane`` runs these cases (:func:`pcaps.verify.ale.cases`).
+    """
     cases = {c["name"]: c for c in ale.cases()}
     assert all(c["passed"] for c in cases.values()), cases
     assert cases["ale_profile_10_revolutions_fixed"]["value"] < 2e-5

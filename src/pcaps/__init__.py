@@ -19,6 +19,22 @@ class RunStopped(RuntimeError):
     """A run stopped before its end with its state saved (``pcaps run`` exits with 3)."""
 
 
+class RunInterrupted(RunStopped):
+    """A run ended by SIGINT or SIGTERM with its state saved (exit status 128 + signal).
+
+    Parameters
+    ----------
+    message : str
+        What happened and how to continue.
+    signum : int
+        The signal received.
+    """
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = int(signum)
+
+
 def __getattr__(name: str) -> Any:
     if name == "run":
         from pcaps.runner import run

@@ -252,7 +252,13 @@ def cmd_sweep(args) -> int:
     name = load_scene(args.target, args.set).name
     outdir = args.outdir if args.outdir is not None else Path("runs") / f"{name}-sweep"
     sw = sweep.Sweep.define(args.target, args.vary, args.set, outdir)
-    rows = sw.run(args.jobs)
+    try:
+        rows = sw.run(args.jobs)
+    except sweep.SweepInterrupted as err:
+        print(f"pcaps: interrupted: {err}: the finished cases are in {outdir / sweep.SWEEP_CSV}"
+              f", the running ones stopped with a checkpoint; the same command continues "
+              f"the sweep", file=sys.stderr)
+        return 128 + err.signum
     failed = [r for r in rows if r["status"] != "done"]
     print(f"sweep of {len(rows)} cases: wrote {outdir / sweep.SWEEP_CSV} and "
           f"{outdir / sweep.SWEEP_JSON}" + (f"; {len(failed)} failed (their errors are in "
@@ -354,41 +360,80 @@ def main(argv: list[str] | None = None) -> int:
     # first: the scene validation below imports modules that import PETSc
     _hand_petsc_args(petsc_args)
     # validate user input before PETSc/MPI start doing collective work
-    from pcaps import RunStopped
+    from pcaps import RunInterrupted, RunStopped, faults
     from pcaps.scene import SceneError
 
     try:
-        if getattr(args, "scene", None) is not None and args.command in ("mesh", "demo", "run"):
-            from pcaps.scene import load_scene
-
-            scene = load_scene(args.scene, args.set)
-            if args.command == "run":
-                from pcaps.runner import check_scene
-
-                check_scene(scene)
-                if args.resume:
-                    _resume_outdir(args, scene)
-        if args.command == "sweep":
-            return cmd_sweep(args)
-        PETSc = _init_petsc()
-        if args.command == "info":
-            return cmd_info(PETSc)
-        if args.command == "mesh":
-            return cmd_mesh(PETSc, args)
-        if args.command == "run":
-            return cmd_run(PETSc, args, argv)
-        if args.command == "verify":
-            return cmd_verify(PETSc, args)
-        if args.command == "bench":
-            return cmd_bench(PETSc, args)
-        if args.command == "demo":
-            return cmd_demo(PETSc, args, argv)
+        faults.spec()                       # a malformed PCAPS_FAULT: before any work
+    except faults.FaultSpecError as err:
+        print(f"pcaps: error: {err}", file=sys.stderr)
+        return 2
+    try:
+        return _dispatch(args, argv)
     except (SceneError, FileExistsError, FileNotFoundError) as err:
         print(f"pcaps: error: {err}", file=sys.stderr)
         return 2
+    except RunInterrupted as err:
+        print(f"pcaps: interrupted: {err}", file=sys.stderr)
+        return 128 + err.signum
     except RunStopped as err:
         print(f"pcaps: stopped: {err}", file=sys.stderr)
         return 3
+    except Exception:
+        _abort_others()
+        raise
+
+
+def _abort_others() -> None:
+    """After an unexpected error on this rank: print it and abort every rank (no hang).
+
+    The errors of bad input (before any collective) and of stopped runs are raised on
+    every rank alike and end the ranks normally; any other exception may be this rank's
+    alone while the others wait in a collective, so under MPI the traceback is printed
+    with the rank and ``MPI_Abort`` ends the job (exit status 1).
+    """
+    mpi = sys.modules.get("mpi4py.MPI")
+    if mpi is None or not mpi.Is_initialized() or mpi.Is_finalized() \
+            or mpi.COMM_WORLD.size == 1:
+        return
+    import traceback
+
+    rank = mpi.COMM_WORLD.rank
+    text = "".join(traceback.format_exc())
+    sys.stderr.write("".join(f"[rank {rank}] {line}\n" for line in text.splitlines()))
+    sys.stderr.write(f"pcaps: error on rank {rank} of {mpi.COMM_WORLD.size}: aborting all "
+                     f"ranks\n")
+    sys.stderr.flush()
+    mpi.COMM_WORLD.Abort(1)
+
+
+def _dispatch(args, argv) -> int:
+    """Validate the scene of a command, start PETSc and run the command."""
+    if getattr(args, "scene", None) is not None and args.command in ("mesh", "demo", "run"):
+        from pcaps.scene import load_scene
+
+        scene = load_scene(args.scene, args.set)
+        if args.command == "run":
+            from pcaps.runner import check_scene
+
+            check_scene(scene)
+            if args.resume:
+                _resume_outdir(args, scene)
+    if args.command == "sweep":
+        return cmd_sweep(args)
+    PETSc = _init_petsc()
+    if args.command == "info":
+        return cmd_info(PETSc)
+    if args.command == "mesh":
+        return cmd_mesh(PETSc, args)
+    if args.command == "run":
+        return cmd_run(PETSc, args, argv)
+    if args.command == "verify":
+        return cmd_verify(PETSc, args)
+    if args.command == "bench":
+        return cmd_bench(PETSc, args)
+    if args.command == "demo":
+        return cmd_demo(PETSc, args, argv)
     return 1
 
 

@@ -37,7 +37,9 @@ function is also ``pcaps.run``.)
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -45,7 +47,7 @@ import numpy as np
 from mpi4py import MPI
 
 import pcaps
-from pcaps import RunStopped, io, plot
+from pcaps import RunInterrupted, RunStopped, io, plot
 from pcaps.mesh import build
 from pcaps.physics.meshmotion import MeshQualityError
 from pcaps.physics.streaming import background_velocity, nodal_flow, traction_curve
@@ -319,6 +321,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
         rows = []
     scales = pb.scales
     ts_ = scales.time_s
+    interrupt = Interrupt()
     stepper = Stepper(pb, scene["time.dt_s"] / ts_, scheme=scene["time.scheme"],
                       adaptive=scene["time.adaptive"], tolerance=scene["time.tolerance"],
                       dt_max=scene["time.dt_max_s"] / ts_,
@@ -367,6 +370,8 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
             steady_at[0] = float("nan")
         if scene["time.until_state"] and _state(scene, rows, scales)["state"] != "undecided":
             stepper.stop()
+        if interrupt.received(mcomm):
+            stepper.stop()
         if problem.time >= marks["save"] - 1e-12 * t_end or stepper.stopped:
             checkpoint()
             marks["save"] += 0.1 * t_end
@@ -383,7 +388,8 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
 
     stepper.callback = record
     try:
-        records = stepper.solve(t_end)
+        with interrupt:
+            records = stepper.solve(t_end)
     except (MeshQualityError, ConvergenceError) as err:
         # stop before a cell degenerates / after repeated failures: keep what was computed
         log("\n")
@@ -399,6 +405,15 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     log("\n")
     checkpoint()
     io.write_timeseries(outdir, mcomm, rows)
+    if interrupt.signum is not None:
+        stepper.destroy()
+        pb.destroy()
+        name = signal.Signals(interrupt.signum).name
+        raise RunInterrupted(
+            f"{name} at t = {pb.time * ts_:.6g} s (step {pb.steps}): the state of that step "
+            f"is in {outdir / io.CHECKPOINT} and the rows so far in "
+            f"{outdir / 'timeseries.csv'}; continue with pcaps run SCENE -o {outdir} "
+            f"--resume", interrupt.signum)
     if write_fields and pb.steps % scene["output.every"] != 0:
         _fields_step(outdir, pb)
     if scene["output.plots"] and mcomm.rank == 0:
@@ -442,6 +457,47 @@ OBSERVABLE_COLUMNS = ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "per
                       "p1_max_Pa", "max_abs_J_minus_1")
 #: run-group keys that only describe an imposed shear
 SHEAR_ONLY = ("capillary_number",)
+
+
+class Interrupt:
+    """SIGINT and SIGTERM during a run: end it after the current step, with a checkpoint.
+
+    Within ``with interrupt:`` the first SIGINT or SIGTERM is recorded (``signum``) and the
+    default handlers come back, so that a second signal ends the process at once.
+    :meth:`received` (collective) tells every rank whether any rank got one, so all ranks
+    stop after the same step.  Outside the main thread no handler is installed.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = signum
+        self._restore()
+
+    def _restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+    def __enter__(self) -> Interrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._restore()
+
+    def received(self, comm) -> bool:
+        """Whether any rank of ``comm`` got a signal; then all agree on it (collective)."""
+        got = comm.allreduce(self.signum or 0, op=MPI.MAX)
+        if got and self.signum is None:
+            self.signum = got
+            self._restore()
+        return bool(got)
 
 
 def _is_steady(scene, rows: list, scales) -> bool:

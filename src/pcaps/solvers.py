@@ -94,6 +94,10 @@ class ConvergenceError(RuntimeError):
 
 def reason_name(kind: str, reason: int) -> str:
     """Name of a KSP (``kind="linear"``) or SNES converged reason."""
+    from pcaps.faults import INJECTED_REASON
+
+    if int(reason) == INJECTED_REASON:
+        return "INJECTED_FAILURE (PCAPS_FAULT)"
     enum = PETSc.KSP.ConvergedReason if kind == "linear" else PETSc.SNES.ConvergedReason
     names = {v: k for k, v in vars(enum).items() if isinstance(v, int) and not k.startswith("_")}
     return names.get(int(reason), str(reason))

@@ -42,6 +42,7 @@ import math
 import operator
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -51,7 +52,9 @@ from typing import Any
 
 from pcaps.scene import SceneError
 
-#: the environment before this process started MPI (the cases start their own)
+#: the environment of the cases, given explicitly: once this process has started MPI
+#: (the scene checks import PETSc), OpenMPI's singleton variables are in the C
+#: environment that a child would otherwise inherit, and they break an ``mpirun`` in it
 _ENVIRONMENT = dict(os.environ)
 
 #: the definition and the results of a sweep
@@ -313,6 +316,11 @@ class Sweep:
         running: dict[int, tuple[subprocess.Popen, float, Any]] = {}
         t0, finished, failed = time.perf_counter(), 0, 0
         queue = list(todo)
+
+        def terminate(signum, frame):
+            raise SweepInterrupted(signum)
+
+        previous = signal.signal(signal.SIGTERM, terminate)
         try:
             while queue or running:
                 while queue and len(running) < jobs:
@@ -345,12 +353,25 @@ class Sweep:
                     log(f"[{finished}/{len(todo)}] case {index} "
                         f"({', '.join(case.overrides)}) in {wall:.0f} s: {what}; "
                         f"{len(running)} running, {failed} failed, ETA {eta:.0f} s")
+        except KeyboardInterrupt:
+            raise SweepInterrupted(signal.SIGINT) from None
         finally:
-            for proc, _, fh in running.values():       # interrupted: stop the cases
+            signal.signal(signal.SIGTERM, previous)
+            # interrupted: the running cases get SIGTERM, write their checkpoints and end
+            # (a later sweep continues them with --resume)
+            for proc, _, fh in running.values():
                 proc.terminate()
                 proc.wait()
                 fh.close()
         return [rows[i] for i in sorted(rows)]
+
+
+class SweepInterrupted(Exception):
+    """SIGINT or SIGTERM ended a sweep; its running cases were stopped with checkpoints."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"{signal.Signals(signum).name}")
+        self.signum = int(signum)
 
 
 def _fmt(value) -> str:

@@ -74,7 +74,7 @@ from collections.abc import Callable
 import numpy as np
 from petsc4py import PETSc
 
-from pcaps import solvers
+from pcaps import faults, solvers
 from pcaps.solvers import ConvergenceError, OptionsManager
 
 #: nonlinear solvers of a step (``solver.nonlinear``; module docstring)
@@ -250,6 +250,7 @@ class Stepper:
         x = PETSc.Vec().createSeq(self.n, comm=PETSc.COMM_SELF)
         self._fill(x, guess)
         try:
+            faults.step_attempt(self.snes.getOptionsPrefix() or "")
             self.snes.solve(None, x)
             reason = self.snes.getConvergedReason()
             if reason < 0:

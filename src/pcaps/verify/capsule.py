@@ -222,6 +222,35 @@ def nonlinear_cases(comm=None, dt: float = 2e-3, at_s: float = 6e-3) -> list[dic
     return cases
 
 
+def large_step_cases(comm=None, dt_s: float = 5e-3, end_s: float = 3e-2) -> list[dict]:
+    """5 ms steps: implicit and extrapolated agree, omega_tt relaxes as at small steps.
+
+    The forcing and the Stokes operator of a step share one mesh.  When they did not
+    (operator frozen on the extrapolated geometry, forcing on the iterate), |omega_tt|
+    grew from 1.95 rad/s at 10 ms to 2.25 at 30 ms and on without bound; with 1 ms steps
+    it falls to 1.60 (``docs/results/capsule_step_consistency.json``).  Collective.
+    """
+    omega = {}
+    for mode in ("implicit", "extrapolated"):
+        scene = capsule_scene(f"time.coupling={mode}", f"time.dt_s={dt_s!r}",
+                              f"time.end_s={end_s!r}", f"drive.phase_rad={PHI_FIG8!r}")
+        _, series, _ = coupled_run(scene, comm)
+        rates = dict(zip(np.round(series["t_s"] * 1e3, 6), series["omega_tt_rad_s"],
+                         strict=True))
+        omega[mode] = {t: rates[t] for t in (10.0, 30.0)}
+    cases = [{"name": f"capsule_large_steps_{mode}", "omega_tt_10ms_rad_s": r[10.0],
+              "omega_tt_30ms_rad_s": r[30.0],
+              "statement": "|omega_tt| relaxes from 10 to 30 ms and ends in [1.45, 1.75] "
+                           "rad/s (1 ms steps: 1.60)",
+              "passed": bool(-1.75 < r[30.0] < -1.45 and abs(r[30.0]) < abs(r[10.0]))}
+             for mode, r in omega.items()]
+    rel = abs(omega["implicit"][30.0] / omega["extrapolated"][30.0] - 1)
+    cases.append({"name": "capsule_large_steps_couplings_agree", "value": rel,
+                  "reference": 0.0, "rel_error": rel, "tolerance": 1e-2,
+                  "passed": bool(rel < 1e-2)})
+    return cases
+
+
 def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
                 tolerance: float = 1e-4, dt_max_s: float | None = None) -> list[dict]:
     """Run to steady state at ``phi = k pi / 64``; the paper's statements (collective).
@@ -285,4 +314,5 @@ def run(comm=None, quick: bool = False) -> list[dict]:
     """All cases (collective on ``comm``, default ``COMM_WORLD``)."""
     if quick:
         return coupling_cases(comm, dts=(1e-3, 5e-4), at_s=4e-3) + nonlinear_cases(comm)
-    return coupling_cases(comm) + nonlinear_cases(comm) + state_cases(comm)
+    return (coupling_cases(comm) + nonlinear_cases(comm) + large_step_cases(comm)
+            + state_cases(comm))

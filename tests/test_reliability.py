@@ -1,0 +1,141 @@
+"""Runs that survive: injected solver failures, a failing rank, SIGTERM/SIGINT, resume.
+
+Every test drives the real command line (``python -m pcaps``) on a small shear run of a
+few seconds; failures are injected with ``PCAPS_FAULT`` (:mod:`pcaps.faults`).  The
+tests start their own processes (``mpirun -n 2`` for the parallel ones), so they run
+from the serial suite only.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from pcaps.io import read_timeseries
+
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
+                                reason="starts its own processes (and mpirun)")
+
+SMALL = ["time.dt_s=5e-4", "mesh.interface_size_m=0.5e-6", "mesh.bulk_size_m=4e-6",
+         "mesh.interface_layer_cells=1", "mesh.wall_layer_thickness_m=4e-6",
+         "output.plots=false", "output.fields=false"]
+MPIRUN = ["mpirun", "-n", "2", "--oversubscribe"]
+#: the environment of the processes started here, given explicitly: with MPI initialized
+#: in this process, OpenMPI has put singleton variables into the C environment that a
+#: child inheriting it unchanged sees, and an ``mpirun`` started with them fails silently
+ENV = {k: v for k, v in os.environ.items() if k != "PCAPS_FAULT"}
+
+
+def command(out, end_s, *extra, resume=False):
+    sets = [a for s in [*SMALL, f"time.end_s={end_s!r}"] for a in ("--set", s)]
+    return [sys.executable, "-m", "pcaps", "run", "scenes/shear.toml", "-o", str(out), *sets,
+            "--resume" if resume else "--force", *extra]
+
+
+def run(cmd, fault=None, timeout=300):
+    env = dict(ENV)
+    if fault:
+        env["PCAPS_FAULT"] = fault
+    return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+
+
+def test_an_injected_solver_failure_is_retried_smaller(tmp_path):
+    res = run(command(tmp_path / "r", 2e-3), fault="attempt=3")
+    assert res.returncode == 0, res.stderr
+    assert "INJECTED_FAILURE" in res.stderr and "retried with" in res.stderr
+    shear = json.loads((tmp_path / "r" / "summary.json").read_text())["shear"]
+    assert shear["newton_failures"] == 1 and shear["rejected_steps"] >= 1
+
+
+def test_repeated_failures_stop_with_a_checkpoint_and_advice(tmp_path):
+    out = tmp_path / "s"
+    res = run(command(out, 2e-3), fault="attempt=3-")
+    assert res.returncode == 3, res.stderr
+    err = res.stderr.splitlines()[-1]
+    assert err.startswith("pcaps: stopped: stopped at t = ")
+    assert "failed 9 times" in err and "try a smaller time.dt_s or a finer mesh" in err
+    assert (out / "checkpoint" / "state.npz").is_file()
+    assert len(read_timeseries(out / "timeseries.csv")["t_s"]) >= 2
+
+
+def test_malformed_fault_spec_is_refused(tmp_path):
+    res = run(command(tmp_path / "m", 2e-3), fault="attempt=three")
+    assert res.returncode == 2 and "PCAPS_FAULT" in res.stderr
+    assert not (tmp_path / "m").exists()
+
+
+def test_an_exception_on_one_rank_aborts_every_rank(tmp_path):
+    t0 = time.perf_counter()
+    res = run([*MPIRUN, "-x", "PCAPS_FAULT", *command(tmp_path / "a", 2e-3)],
+              fault="attempt=3,kind=exception,rank=1", timeout=120)
+    assert res.returncode != 0
+    assert time.perf_counter() - t0 < 120
+    out = res.stdout + res.stderr
+    assert "[rank 1] RuntimeError: injected failure" in out
+    assert "pcaps: error on rank 1 of 2: aborting all ranks" in out
+
+
+def _signal_after_steps(cmd, log, steps, signum):
+    """Start ``cmd``, send ``signum`` once its progress line shows ``steps`` steps."""
+    with open(log, "w") as fh:
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=ENV)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        if log.read_text().count("  t = ") >= steps:
+            proc.send_signal(signum)
+            break
+        time.sleep(0.1)
+    return proc.wait(timeout=240)
+
+
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_sigterm_checkpoints_and_resume_finishes(tmp_path, ranks):
+    out, end = tmp_path / "i", 8e-3
+    cmd = command(out, end)
+    rc = _signal_after_steps(MPIRUN + cmd if ranks == 2 else cmd, tmp_path / "log", 6,
+                             signal.SIGTERM)
+    text = (tmp_path / "log").read_text()
+    assert "pcaps: interrupted: SIGTERM at t = " in text
+    assert rc == (143 if ranks == 1 else 1) or rc != 0          # mpirun answers 1 itself
+    rows = read_timeseries(out / "timeseries.csv")
+    assert 0 < rows["t_s"][-1] < end
+    # continued serially (from 2 ranks' checkpoint too) to the end
+    res = run(command(out, end, resume=True))
+    assert res.returncode == 0, res.stderr
+    done = read_timeseries(out / "timeseries.csv")
+    assert done["t_s"][-1] == pytest.approx(end, rel=1e-12)
+    assert np.all(np.diff(done["t_s"]) > 0)
+    assert np.array_equal(done["t_s"][:len(rows["t_s"])], rows["t_s"])
+
+
+def test_an_interrupted_sweep_continues(tmp_path):
+    out = tmp_path / "sw"
+    sets = [a for s in [*SMALL, "time.end_s=8e-3"] for a in ("--set", s)]
+    cmd = [sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml", "--vary",
+           "flow.shear_rate_1_s=100,120", *sets, "-o", str(out), "-j", "2"]
+    with open(tmp_path / "log", "w") as fh:
+        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=ENV)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        logs = list((out / "logs").glob("*.log")) if (out / "logs").is_dir() else []
+        if len(logs) == 2 and all(p.read_text().count("  t = ") >= 4 for p in logs):
+            proc.send_signal(signal.SIGTERM)
+            break
+        time.sleep(0.1)
+    assert proc.wait(timeout=240) == 143
+    assert "pcaps: interrupted: SIGTERM" in (tmp_path / "log").read_text()
+    rows = json.loads((out / "sweep.json").read_text())["cases"]
+    assert [r["status"] for r in rows] == ["pending", "pending"]
+    assert all((out / r["folder"] / "checkpoint" / "state.npz").is_file() for r in rows)
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ENV)
+    assert res.returncode == 0, res.stderr
+    rows = json.loads((out / "sweep.json").read_text())["cases"]
+    assert [r["status"] for r in rows] == ["done", "done"]
+    for r in rows:
+        assert json.loads((out / r["folder"] / "summary.json").read_text())["resumed"]
