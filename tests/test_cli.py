@@ -37,7 +37,7 @@ def test_help_lists_implemented_commands():
         assert cmd in out
     # nothing that is not implemented is advertised
     listed = re.findall(r"^    (\w+)  ", out, flags=re.M)
-    assert listed == ["info", "mesh", "run", "verify", "bench", "demo"]
+    assert listed == ["info", "mesh", "run", "sweep", "verify", "bench", "demo"]
 
 
 def test_info():

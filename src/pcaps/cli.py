@@ -361,6 +361,7 @@ def main(argv: list[str] | None = None) -> int:
     _hand_petsc_args(petsc_args)
     # validate user input before PETSc/MPI start doing collective work
     from pcaps import RunInterrupted, RunStopped, faults
+    from pcaps.io.run_files import OutputDirError
     from pcaps.scene import SceneError
 
     try:
@@ -370,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return _dispatch(args, argv)
-    except (SceneError, FileExistsError, FileNotFoundError) as err:
+    except (SceneError, FileExistsError, FileNotFoundError, OutputDirError) as err:
         print(f"pcaps: error: {err}", file=sys.stderr)
         return 2
     except RunInterrupted as err:
@@ -414,9 +415,12 @@ def _dispatch(args, argv) -> int:
 
         scene = load_scene(args.scene, args.set)
         if args.command == "run":
-            from pcaps.runner import check_scene
+            from pcaps.runner import check_scene, scene_warnings
 
             check_scene(scene)
+            if os.environ.get("OMPI_COMM_WORLD_RANK", "0") == "0":
+                for text in scene_warnings(scene):
+                    print(f"pcaps: warning: {text}", file=sys.stderr)
             if args.resume:
                 _resume_outdir(args, scene)
     if args.command == "sweep":

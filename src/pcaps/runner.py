@@ -82,6 +82,31 @@ def check_scene(scene) -> None:
         raise SceneError(errors)
 
 
+def scene_warnings(scene) -> list[str]:
+    """Return what is allowed in ``scene`` but likely not what the user wants (not collective).
+
+    Today: a wall mesh that does not resolve the acoustic boundary (Stokes) layer
+    ``delta_out`` of the cavity walls, where the first-order field's shear and the
+    streaming's slip velocity are made -- a wall cell thicker than ``delta_out``, or a
+    graded wall layer thinner than it.
+    """
+    if "acoustics" not in scene.physics:
+        return []
+    delta = scene.derived["delta_outer_m"]
+    thick, cells = scene["mesh.wall_layer_thickness_m"], scene["mesh.wall_layer_cells"]
+    out = []
+    if thick / cells > 1.001 * delta:
+        out.append(f"mesh.wall_layer_thickness_m / mesh.wall_layer_cells = {thick:.3g} m / "
+                   f"{cells} = {thick / cells:.3g} m is thicker than the Stokes layer "
+                   f"delta_out = {delta:.3g} m: the acoustic boundary layer at the walls is "
+                   f"not resolved; use mesh.wall_layer_cells >= {int(np.ceil(thick / delta))}")
+    if thick < 0.999 * delta:
+        out.append(f"mesh.wall_layer_thickness_m = {thick:.3g} m is thinner than the Stokes "
+                   f"layer delta_out = {delta:.3g} m: the layer's decay is left to the bulk "
+                   f"cells; use at least {delta:.3g} m (the default is 2 delta_out)")
+    return out
+
+
 def run(scene, outdir, comm=None, *, resume: bool = False, command_line=()) -> dict:
     """Run ``scene`` and write its outputs into ``outdir`` (collective on ``comm``).
 

@@ -57,8 +57,18 @@ def _prepare_outdir_root(path: Path, force: bool) -> Path:
                 entry.unlink()
             else:
                 shutil.rmtree(entry)
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise PermissionError(13, "not writable")
+    except OSError as err:
+        raise OutputDirError(f"cannot use {str(path)!r} as the output directory: "
+                             f"{err.strerror or err}; choose another with -o") from None
     return path
+
+
+class OutputDirError(OSError):
+    """An output directory that cannot be created or written (``pcaps`` exits with 2)."""
 
 
 def prepare_outdir(path: str | os.PathLike[str], force: bool, comm: Any = None) -> Path:
