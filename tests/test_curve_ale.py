@@ -73,8 +73,13 @@ def test_profile_survives_ten_revolutions():
     assert cases["ale_material_angle_one_revolution_sliding"]["value"] < 5e-5
 
 
+@pytest.mark.slow
 def test_ale_shear_matches_lagrangian_without_remeshing():
-    """Ca = 0.05, W = 8 to k t = 3: ALE and Lagrangian agree; ALE nodes stay equidistant."""
+    """Ca = 0.05, W = 8 to k t = 3: ALE and Lagrangian agree; ALE nodes stay equidistant.
+
+    Slow (45 s on each rank): ``pcaps verify shear`` compares the two to steady state
+    (``shear_ale_*`` cases, W = 16).
+    """
     out = {}
     for motion in ("lagrangian", "ale"):
         pb = CapsuleProblem(shear_scene(0.05, 8.0, interface_cells=32,

@@ -13,7 +13,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 from mpi4py import MPI
 
@@ -79,39 +78,6 @@ def test_an_exception_on_one_rank_aborts_every_rank(tmp_path):
     out = res.stdout + res.stderr
     assert "[rank 1] RuntimeError: injected failure" in out
     assert "pcaps: error on rank 1 of 2: aborting all ranks" in out
-
-
-def _signal_after_steps(cmd, log, steps, signum):
-    """Start ``cmd``, send ``signum`` once its progress line shows ``steps`` steps."""
-    with open(log, "w") as fh:
-        proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=ENV)
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        if log.read_text().count("  t = ") >= steps:
-            proc.send_signal(signum)
-            break
-        time.sleep(0.1)
-    return proc.wait(timeout=240)
-
-
-@pytest.mark.parametrize("ranks", [1, 2])
-def test_sigterm_checkpoints_and_resume_finishes(tmp_path, ranks):
-    out, end = tmp_path / "i", 8e-3
-    cmd = command(out, end)
-    rc = _signal_after_steps(MPIRUN + cmd if ranks == 2 else cmd, tmp_path / "log", 6,
-                             signal.SIGTERM)
-    text = (tmp_path / "log").read_text()
-    assert "pcaps: interrupted: SIGTERM at t = " in text
-    assert rc == (143 if ranks == 1 else 1) or rc != 0          # mpirun answers 1 itself
-    rows = read_timeseries(out / "timeseries.csv")
-    assert 0 < rows["t_s"][-1] < end
-    # continued serially (from 2 ranks' checkpoint too) to the end
-    res = run(command(out, end, resume=True))
-    assert res.returncode == 0, res.stderr
-    done = read_timeseries(out / "timeseries.csv")
-    assert done["t_s"][-1] == pytest.approx(end, rel=1e-12)
-    assert np.all(np.diff(done["t_s"]) > 0)
-    assert np.array_equal(done["t_s"][:len(rows["t_s"])], rows["t_s"])
 
 
 def test_an_interrupted_sweep_continues(tmp_path):

@@ -231,9 +231,13 @@ class CapsuleProblem:
                                              / self.scales.bending_J)
         self.shear_rate = float(scene["flow.shear_rate_1_s"])
         self.mesh_stats = None
+        #: whether the mesh is the scene's own (not a remesh around the membrane), and the
+        #: membrane node positions it was made with: what a checkpoint needs to rebuild it
+        self._scene_mesh = mesh is None
         if mesh is None:
             mesh, self.mesh_stats = build.scene_mesh(scene, self.comm)
         self._attach(mesh, positions)
+        self._mesh_positions = self.state.positions() if self.time_dependent else None
         if self.time_dependent and positions is None:
             self.membrane.rest_shape(self.state, self.curve, scene["membrane.prestretch"])
         if "acoustics" in physics and self.frequency_Hz is None \
@@ -349,6 +353,7 @@ class CapsuleProblem:
         self._detach()
         solvers.collect_garbage(self.comm)
         self._attach(mesh, positions)
+        self._scene_mesh, self._mesh_positions = False, positions
         self.remeshes += 1
         return self.motion.last_quality
 
@@ -719,8 +724,26 @@ class CapsuleProblem:
                    remeshes=self.remeshes,
                    theta=self._theta if self._theta is not None else np.nan,
                    frequency_Hz=self.frequency_Hz if self.frequency_Hz is not None
-                   else np.nan)
+                   else np.nan,
+                   # the mesh as it was made (scene mesh or remesh) and the state of the
+                   # step operator's membrane tangent: an exact restart rebuilds both
+                   scene_mesh=self._scene_mesh, mesh_positions=self._mesh_positions,
+                   mesh_elements=self.state.elements(self._mesh_positions),
+                   tangent=self._kmat if self._kmat is not None else np.zeros((0, 0)),
+                   tangent_age=self._kmat_age,
+                   residual_evaluations=self.residual_evaluations,
+                   evaluations_at_freeze=self._evaluations_at_freeze)
         return out
+
+    def refresh_solvers(self) -> int:
+        """Make every lagged factorization refactorize at its next solve (not collective).
+
+        Called at a checkpoint, so that the run continued from it (which starts with
+        fresh factors) and the uninterrupted run take the same path.  Returns the number
+        of factorizations marked.
+        """
+        return solvers.invalidate_factorizations(
+            *(self.__dict__.get(name) for name in ("acoustics", "stokes", "held")))
 
     @classmethod
     def restore(cls, scene, saved: dict, comm=None, **options) -> CapsuleProblem:
@@ -730,10 +753,28 @@ class CapsuleProblem:
         of the checkpoint.
         """
         comm = build.petsc_comm(comm)
-        mesh = cls._mesh_around(scene, np.asarray(saved["elements"], float), comm)
         frequency = float(saved.get("frequency_Hz", np.nan))
-        pb = cls(scene, comm, mesh=mesh, positions=np.asarray(saved["positions"], float),
+        positions = np.asarray(saved["positions"], float)
+        if "mesh_positions" in saved:
+            # the mesh as the run made it, moved to the checkpoint's membrane
+            if bool(saved["scene_mesh"]):
+                mesh, _ = build.scene_mesh(scene, comm)
+            else:
+                mesh = cls._mesh_around(scene, np.asarray(saved["mesh_elements"], float), comm)
+            made = np.asarray(saved["mesh_positions"], float)
+        else:                                  # an older checkpoint: a mesh around it
+            mesh = cls._mesh_around(scene, np.asarray(saved["elements"], float), comm)
+            made = positions
+        pb = cls(scene, comm, mesh=mesh, positions=made,
                  frequency_Hz=frequency if np.isfinite(frequency) else None, **options)
+        pb._scene_mesh = bool(saved.get("scene_mesh", False))
+        if made is not positions:
+            pb.motion.move(pb.state.local_slots(positions), check=False)
+        if saved.get("tangent") is not None and np.size(saved["tangent"]):
+            pb._kmat = np.asarray(saved["tangent"], float)
+            pb._kmat_age = int(saved["tangent_age"])
+        pb.residual_evaluations = int(saved.get("residual_evaluations", 0))
+        pb._evaluations_at_freeze = int(saved.get("evaluations_at_freeze", 0))
         theta = float(saved.get("theta", np.nan))
         pb._theta = theta if np.isfinite(theta) else None
         pb.state.restore_fields(saved)

@@ -374,6 +374,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
             "row_int_columns": [c for c in columns if isinstance(rows[0][c], int)],
             "start": {**start_meta, "t_steady_s": steady_at[0]},
             "pcaps_version": pcaps.__version__})
+        pb.refresh_solvers()            # as a run continued from here starts: exact restart
 
     def log(text: str) -> None:
         if mcomm.rank == 0:

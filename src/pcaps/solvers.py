@@ -67,6 +67,28 @@ def prefix(root: str, *names: str) -> str:
     return root + "".join(f"{n}_" for n in names)
 
 
+def invalidate_factorizations(*owners) -> int:
+    """Call ``invalidate`` on every LaggedLU / CondensedLU held by ``owners``; return how many.
+
+    Looks at the owners' attributes and one level into their dicts, lists and tuples (the
+    systems of a :class:`~pcaps.physics.stokes.StokesProblem`).  Not collective.
+    """
+    found = []
+    for owner in owners:
+        if owner is None:
+            continue
+        for value in vars(owner).values():
+            items = (list(value.values()) if isinstance(value, dict)
+                     else list(value) if isinstance(value, (list, tuple)) else [value])
+            for item in items:
+                inner = list(item) if isinstance(item, tuple) else [item]
+                found += [x for x in inner if isinstance(x, (LaggedLU, CondensedLU))]
+    unique = {id(x): x for x in found}
+    for lu in unique.values():
+        lu.invalidate()
+    return len(unique)
+
+
 class ConvergenceError(RuntimeError):
     """A linear or nonlinear solve that did not converge.
 
@@ -257,6 +279,16 @@ class LaggedLU:
     def changed(self, everything: bool = True) -> None:
         """Record that the matrix values changed (not collective; ``everything``: unused)."""
         self._state += 1
+
+    def invalidate(self) -> None:
+        """Make the next solve refactorize, with the lag policy as new (not collective).
+
+        At a checkpoint: a run continued from it starts with fresh factors, so the
+        uninterrupted run does too and the two take the same path (exact restart).
+        """
+        self._factored = None
+        self._jump = self._jump_failed = False
+        self._jumps_skipped, self._retry_after = 0, JUMP_RETRY
 
     @property
     def current(self) -> bool:
@@ -500,6 +532,13 @@ class CondensedLU:
             self._s.changed()
             self._filled = self._state
         self.timings["factorization_s"] += time.perf_counter() - t0
+
+    def invalidate(self) -> None:
+        """Make the next solve refactorize ``S`` (:meth:`LaggedLU.invalidate`; not collective).
+
+        The condensed fixed block is exact and never changes: it is kept.
+        """
+        self._s.invalidate()
 
     def factor(self) -> None:
         """Condense (when the fixed block changed) and factor ``S`` (collective)."""

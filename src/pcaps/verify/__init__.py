@@ -47,7 +47,8 @@ def comparison_case(name: str, value: float, reference: float, tolerance: float,
 STUDIES = {"fem": "pcaps.verify.fem", "acoustics": "pcaps.verify.acoustics",
            "streaming": "pcaps.verify.streaming", "rigid": "pcaps.verify.streaming_scene",
            "rayleigh": "pcaps.verify.rayleigh", "membrane": "pcaps.verify.membrane",
-           "shear": "pcaps.verify.shear", "capsule": "pcaps.verify.capsule"}
+           "shear": "pcaps.verify.shear", "capsule": "pcaps.verify.capsule",
+           "reliability": "pcaps.verify.reliability"}
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:

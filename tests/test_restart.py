@@ -1,0 +1,42 @@
+"""Exact restart: SIGTERM, checkpoint, --resume equals the uninterrupted run.
+
+The shear scene on a small mesh with adaptive steps and two remeshes
+(:data:`pcaps.verify.reliability.SHEAR`), interrupted by SIGTERM after 4 steps: resumed on
+the same rank count it is the uninterrupted run to 1e-12 (bit for bit, measured), resumed
+from 1 rank on 2 and from 2 on 1 it agrees to 1e-8.  ``pcaps verify reliability`` adds
+2 -> 2 ranks and the coupled scene.  The runs are processes of their own (and mpirun),
+so this module runs from the serial suite only.
+"""
+
+import pytest
+from mpi4py import MPI
+
+from pcaps.verify import reliability
+
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="starts its own processes")
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    import subprocess
+
+    out = tmp_path_factory.mktemp("whole") / "run"
+    scene, sets = reliability.SHEAR
+    subprocess.run(reliability._command(scene, sets, out, 1, False), check=True,
+                   capture_output=True, env=reliability._environment(),
+                   cwd=reliability._root())
+    return out
+
+
+@pytest.mark.parametrize("ranks, resume_ranks, tolerance",
+                         [(1, 1, 1e-12), (1, 2, 1e-8), (2, 1, 1e-8)])
+def test_resumed_run_equals_the_uninterrupted_one(ranks, resume_ranks, tolerance,
+                                                   uninterrupted, tmp_path):
+    case = reliability.restart_case(f"restart_{ranks}_to_{resume_ranks}", reliability.SHEAR,
+                                    4, ranks, resume_ranks, tolerance,
+                                    reference=uninterrupted, workdir=tmp_path)
+    print(case["name"], case["worst_column"], case["value"])
+    assert case["interrupt_status"] in (143, 1)       # 143 = 128 + SIGTERM; mpirun says 1
+    assert case["passed"], case
+    if (ranks, resume_ranks) == (1, 1):
+        assert case["value"] == 0.0                   # bit for bit
