@@ -100,3 +100,20 @@ def test_theta_jumps_by_pi_are_no_turn():
     wrapped = np.where(theta > np.pi / 2 - 0.05, theta - np.pi, theta)
     out = classify(T, 0.05 + 0 * T, wrapped, 0.7 + 0 * T)
     assert out["state"] == "stable"
+
+
+def test_swing_after_a_transient_with_step_noise():
+    """A real run's swing (alpha0 = 0.9, phi = 15 pi/64): period and amplitude.
+
+    A transient from pi/2, then a slow swing of 0.026 rad with wiggles of the steps.
+    """
+    w = 1.2                                           # membrane revolution 5.2 s
+    t = np.linspace(0.0, 6.0, 301)
+    wiggle = 2e-4 * np.sin(2 * np.pi * t / 0.06)     # step-to-step noise
+    theta = (2.316 - (2.316 - np.pi / 2) * np.exp(-t / 0.03)
+             + 0.026 * np.sin(2 * w * t) * (1 - np.exp(-t / 0.3)) + wiggle)
+    out = classify(t, 0.18 + 0 * t, theta, -w * t, omega=-w + 0 * t)
+    assert out["state"] == "swinging"
+    assert out["period"] == pytest.approx(np.pi / w, rel=0.05)
+    assert out["theta_amplitude_rad"] == pytest.approx(0.026, rel=0.1)
+    assert out["marker_circulation_rate"] == pytest.approx(-w, rel=1e-6)

@@ -185,16 +185,33 @@ def _fit_rate(t: np.ndarray, angle: np.ndarray) -> float:
 
 
 def _oscillation(t: np.ndarray, theta: np.ndarray) -> tuple[float | None, float | None]:
-    """Period and amplitude of an oscillating ``theta(t)`` from its extrema (or None)."""
+    """Period and amplitude of an oscillating ``theta(t)`` (None where it cannot tell).
+
+    The upward crossings of the mid-range value, with a hysteresis of a quarter of the
+    half range (the signal must fall below ``mid - h`` before the next crossing counts),
+    so that the step-to-step noise of a slow swing does not count as oscillations; the
+    period is the mean spacing of the crossings, the amplitude half the range over the
+    whole periods between them.
+    """
     if len(t) < 5:
         return None, None
-    d = np.diff(theta)
-    peaks = np.flatnonzero((d[:-1] > 0) & (d[1:] <= 0)) + 1
-    troughs = np.flatnonzero((d[:-1] < 0) & (d[1:] >= 0)) + 1
-    if len(peaks) < 2 or len(troughs) < 1:
+    mid = 0.5 * (theta.max() + theta.min())
+    h = 0.25 * 0.5 * (theta.max() - theta.min())
+    if h <= 0:
         return None, None
-    period = float(np.mean(np.diff(t[peaks])))
-    return period, 0.5 * float(np.mean(theta[peaks]) - np.mean(theta[troughs]))
+    crossings, armed = [], theta[0] < mid - h
+    for i in range(1, len(t)):
+        if armed and theta[i - 1] < mid <= theta[i]:
+            frac = (mid - theta[i - 1]) / (theta[i] - theta[i - 1])
+            crossings.append(t[i - 1] + frac * (t[i] - t[i - 1]))
+            armed = False
+        elif theta[i] < mid - h:
+            armed = True
+    if len(crossings) < 2:
+        return None, 0.5 * float(theta.max() - theta.min())
+    whole = (t >= crossings[0]) & (t <= crossings[-1])
+    return (float(np.mean(np.diff(crossings))),
+            0.5 * float(theta[whole].max() - theta[whole].min()))
 
 
 def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window: float,
@@ -223,7 +240,9 @@ def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window
         around the contour when tank-treading or rotating; None when not periodic),
         ``theta_amplitude_rad`` (half the peak-to-peak swing; 0 when settled) and
         ``marker_circulation_rate`` (rad per time unit, counterclockwise positive: the
-        marker's turn relative to the long axis; in the lab frame for a round shape).
+        marker's turn relative to the long axis, in the lab frame for a round shape; the
+        slope over the last ``window``, for a swinging capsule the mean over its last
+        membrane revolution).
 
     Notes
     -----
@@ -234,14 +253,17 @@ def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window
     * **tumbling** -- theta has changed by at least :data:`TUMBLE_TURN` (= pi, one period
       of the shape) since the start (the markers then turn with the body; their rate
       relative to it is reported, not tested);
+    * **swinging** -- an elliptical rest shape, theta has not made a turn, the markers
+      have made :data:`CIRCULATION_REVOLUTIONS` revolutions around the contour relative
+      to the body, and theta varies by more than ``tolerance * pi`` over their last half
+      revolution (one swing).  Tested before the settled state: at its turning points a
+      slow swing looks settled over a short window;
     * settled -- :func:`steady` holds over the last ``window`` (for a round shape it is
       enough that ``D`` has settled: the rate of a rotating circle may still creep); then
       **stable** when the markers are at rest (``chi`` varies by at most
       ``tolerance * pi`` over the window), else **tank-treading** (a deformed shape,
       theta settled, membrane circulating) or, for a round shape, **rotating** (the
       paper's pure rotation at phi = pi/2);
-    * **swinging** -- not settled, theta has not made a turn, and the markers have made
-      :data:`CIRCULATION_REVOLUTIONS` revolutions around the contour relative to the body;
     * **undecided** otherwise (the run is too short to tell).
 
     So an elliptical capsule that swings is decided after one membrane revolution (two
@@ -264,6 +286,10 @@ def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window
     recent = t >= t[-1] - window * (1 + 1e-9)
     out["marker_circulation_rate"] = _fit_rate(t[recent], chi[recent])
     turn = th - th[0]
+    last_half = np.abs(chi - chi[-1]) <= np.pi     # the last half revolution: one swing
+    swinging = (not circular and not round_now
+                and np.max(np.abs(chi - chi[0])) >= 2 * np.pi * CIRCULATION_REVOLUTIONS
+                and np.ptp(th[last_half]) > tolerance * np.pi)
     if not round_now and np.max(np.abs(turn)) >= TUMBLE_TURN:
         # the time of the last half turn (theta back by pi, interpolated): a full turn
         # of the body takes twice that
@@ -275,6 +301,17 @@ def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window
             t_half = t[i] + (t[i + 1] - t[i]) * (gone[i] - TUMBLE_TURN) / (gone[i] - gone[i + 1])
             period = 2.0 * float(t[-1] - t_half)
         out.update(state="tumbling", period=period, theta_amplitude_rad=None)
+    elif swinging:
+        # theta's swings after the transient: from the first time theta is within the
+        # band it swings in over the last half revolution (one swing)
+        lo, hi = th[last_half].min(), th[last_half].max()
+        start = int(np.flatnonzero((th >= lo) & (th <= hi))[0])
+        period, amplitude = _oscillation(t[start:], th[start:])
+        # the membrane's mean rate over its last revolution (it varies along a swing)
+        rev = int(np.flatnonzero(np.abs(chi - chi[-1]) <= 2 * np.pi)[0])
+        rate = float((chi[-1] - chi[rev]) / (t[-1] - t[rev])) if t[-1] > t[rev] else None
+        out.update(state="swinging", period=period, theta_amplitude_rad=amplitude,
+                   marker_circulation_rate=rate)
     elif steady(t, d, th, omega, window, tolerance, omega_floor) or (
             round_now and t[-1] - t[0] >= window
             and np.ptp(d[recent]) <= tolerance * max(float(np.mean(d[recent])), ROUND)):
@@ -286,11 +323,6 @@ def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window
             out["state"] = "rotating" if (circular and round_now) else "tank-treading"
             out["period"] = 2 * np.pi / abs(rate) if rate else None
         out["theta_amplitude_rad"] = 0.0
-    elif not round_now and np.max(np.abs(chi - chi[0])) >= 2 * np.pi * CIRCULATION_REVOLUTIONS:
-        # theta's swings over the last membrane revolution
-        last = np.abs(chi - chi[-1]) <= 2 * np.pi
-        period, amplitude = _oscillation(t[last], th[last])
-        out.update(state="swinging", period=period, theta_amplitude_rad=amplitude)
     if out["state"] != "undecided":
         out["decided_at"] = float(t[-1])
     return out

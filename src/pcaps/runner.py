@@ -322,6 +322,15 @@ def _scene_values(scene) -> dict:
     return {k: scene[k] for k in scene}
 
 
+def _scene_hash(scene) -> str:
+    """SHA-256 of the scene's resolved values (recorded in checkpoints)."""
+    import hashlib
+    import json
+
+    text = json.dumps(_scene_values(scene), sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     """Integrate the membrane of a scene and write the time series (collective)."""
     from pcaps.scene import SceneError
@@ -373,7 +382,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
             "scene": _scene_values(scene), "row_columns": columns,
             "row_int_columns": [c for c in columns if isinstance(rows[0][c], int)],
             "start": {**start_meta, "t_steady_s": steady_at[0]},
-            "pcaps_version": pcaps.__version__})
+            "scene_sha256": _scene_hash(scene), "pcaps_version": pcaps.__version__})
         pb.refresh_solvers()            # as a run continued from here starts: exact restart
 
     def log(text: str) -> None:

@@ -181,8 +181,8 @@ class Sweep:
     scene_sha256: str
 
     @classmethod
-    def define(cls, scene_path: Path, vary_texts: list[str], sets: list[str],
-               outdir: Path) -> Sweep:
+    def define(cls, scene_path: str | os.PathLike[str], vary_texts: list[str],
+               sets: list[str], outdir: str | os.PathLike[str]) -> Sweep:
         """Parse and validate a sweep: every case's scene; SceneError with every problem."""
         from pcaps.runner import check_scene
         from pcaps.scene import load_scene

@@ -49,4 +49,5 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
             options.setdefault("t_end", 0.5)
     if name == "capsule":
         options.setdefault("whole_run", True)
+        options.setdefault("sweep_phases", 4 if quick else 16)
     return mod.run(comm, **options)

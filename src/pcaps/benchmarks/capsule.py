@@ -121,8 +121,37 @@ def run_cost(scene: Scene, comm) -> dict:
             "timings": cap["timings"]}
 
 
+def sweep_cost(scene_path: str, phases: int, workdir, sets=()) -> dict:
+    """Time ``phases`` phase differences in [0, pi/2] one after the other and 2 at a time.
+
+    Not collective (each case is a process of its own, :mod:`pcaps.sweep`); ``workdir``
+    receives the two sweep folders.  ``single_runs_s`` is the wall time of the sweep with
+    one case at a time (the sum of the single runs), ``wall_s`` that of ``-j 2``;
+    ``speedup`` their ratio (issue 13's target: >= 1.8 for 16 phases on 2 cores).  Every
+    case builds its own factorizations: the processes share none.
+    """
+    from pathlib import Path
+
+    from pcaps.sweep import Sweep
+
+    values = ",".join(repr(float(v)) for v in np.linspace(0, np.pi / 2, phases))
+    sets = [*sets, "output.fields=false", "output.plots=false"]
+    out: dict = {"phases": phases, "scene": scene_path}
+    for jobs, key in ((1, "single_runs_s"), (2, "wall_s")):
+        sw = Sweep.define(Path(scene_path), [f"drive.phase_rad={values}"], sets,
+                          Path(workdir) / f"j{jobs}")
+        t0 = time.perf_counter()
+        rows = sw.run(jobs, log=lambda text: None)
+        out[key] = time.perf_counter() - t0
+        out[f"failed_j{jobs}"] = sum(r["status"] != "done" for r in rows)
+        if jobs == 1:
+            out["case_wall_s"] = [r["wall_time_s"] for r in rows]
+    out["speedup"] = out["single_runs_s"] / out["wall_s"]
+    return out
+
+
 def run(comm=None, scene: Scene | str = DEFAULT_SCENE, steps: int = 3, repeats: int = 5,
-        whole_run: bool = False, sizes=None) -> dict:
+        whole_run: bool = False, sizes=None, sweep_phases: int = 0) -> dict:
     """Floor and step cost of ``scene``, and with ``whole_run`` a whole run (collective).
 
     ``scene`` is a :class:`~pcaps.scene.Scene` or a scene file (default the paper's
@@ -131,12 +160,15 @@ def run(comm=None, scene: Scene | str = DEFAULT_SCENE, steps: int = 3, repeats: 
 
     ``cases`` lists them in the benchmark contract of the fast-runs issue:
     ``{"name": "floor", "floor_s"}``, ``{"name": "step", "step_s", "ratio_to_floor"}``,
-    ``{"name": "run", "wall_s", "floors", "ranks"}``.
+    ``{"name": "run", "wall_s", "floors", "ranks"}`` and, with ``sweep_phases`` (serial
+    only), ``{"name": "sweep", "wall_s", "single_runs_s", "speedup"}``
+    (:func:`sweep_cost`).
     """
     comm = comm if comm is not None else MPI.COMM_WORLD
     comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
     if sizes == QUICK_SIZES:
         scene = QUICK_SCENE
+    scene_path = scene if isinstance(scene, str) else None
     if isinstance(scene, str):
         scene = Scene.load(scene)
     floor = floor_parts(scene, comm, repeats)
@@ -160,6 +192,18 @@ def run(comm=None, scene: Scene | str = DEFAULT_SCENE, steps: int = 3, repeats: 
         out["cases"].append({"name": "run", "wall_s": out["run"]["wall_s"],
                              "floors": out["run"]["wall_s"] / floor["floor_s"],
                              "ranks": comm.size, **mesh})
+    if sweep_phases and comm.size == 1:
+        import tempfile
+
+        if scene_path is None:
+            raise ValueError("sweep_phases needs the scene as a file name")
+        path = scene_path
+        with tempfile.TemporaryDirectory(prefix="pcaps-bench-sweep-") as tmp:
+            out["sweep"] = sweep_cost(path, sweep_phases, tmp)
+        out["cases"].append({"name": "sweep", "wall_s": out["sweep"]["wall_s"],
+                             "single_runs_s": out["sweep"]["single_runs_s"],
+                             "speedup": out["sweep"]["speedup"],
+                             "phases": sweep_phases, "jobs": 2, **mesh})
     machine = f"{out['machine']['cpu']}, {out['machine']['cores']} cores"
     for case in out["cases"]:
         case["machine"] = machine
@@ -191,4 +235,9 @@ def table(result: dict) -> str:
                 lines.append(f"| **run / floor** | {case['floors']:.0f} |")
             if "speedup" in case:
                 lines.append(f"| **speedup of {case['ranks']} ranks** | {case['speedup']:.2f} |")
+        if case["name"] == "sweep":
+            lines.append(f"| sweep of {case['phases']} phases, one at a time | "
+                         f"{case['single_runs_s']:.1f} |")
+            lines.append(f"| the same, 2 at a time (`pcaps sweep -j 2`) | {case['wall_s']:.1f} |")
+            lines.append(f"| **sweep speedup** | {case['speedup']:.2f} |")
     return "\n".join(lines)

@@ -38,6 +38,12 @@ Cases
   ``stable``, ``tank-treading``, ``rotating``).  At ``phi = 0`` also the steady balance
   of the membrane: its elastic + bending load plus ``Delta f^a`` of the held membrane on
   the final shape, pointwise (``summary.json``'s ``load_balance_rel``), and its speed.
+* slow: ``capsule_state_ellipse_phi<k>_alpha<a>``: elliptical capsules (figure 12) run
+  until their dynamical state is decided: stable at phi = 0 and 15 pi/64 (alpha0 = 0.8),
+  tumbling at pi/2 (period within 15 % of a circle's rotation), swinging at 15 pi/64
+  for alpha0 = 0.9 (:func:`elliptical_state_cases`).
+* ``capsule_large_steps_*``: 5 ms steps keep the tank-treading rate
+  (:func:`large_step_cases`).
 """
 
 from __future__ import annotations
@@ -310,9 +316,48 @@ def state_cases(comm=None, phases=(0, 15, 32), end_s: float = 0.3,
     return cases
 
 
+#: the elliptical capsule of figure 12 (alpha0 = 0.8, theta0 = pi/2, u0 = 1e-11 m) and
+#: the state each run must end in (phi / (pi/64), alpha0): measured on the coarse mesh,
+#: docs/results/capsule_states_elliptical.json
+ELLIPTICAL_STATES = {(0, 0.8): "stable", (15, 0.8): "stable", (32, 0.8): "tumbling",
+                     (15, 0.9): "swinging"}
+
+
+def elliptical_state_cases(comm=None, cases=None, end_s: float = 8.0) -> list[dict]:
+    """Run elliptical capsules until their state is decided (``time.until_state``).
+
+    Collective.  The paper (figure 12a, u0 = 1e-11 m) has stable orientation at small
+    phi and tumbling at phi = pi/2; at 15 pi/64 it has swinging for alpha0 = 0.8 where
+    this model, on the coarse and the default mesh alike, settles (stable) and swings
+    only from alpha0 = 0.9 on: the border of figure 15a lies between 0.8 and 0.9 here.
+    A tumble takes about as long as the rotation of a circle at pi/2 (0.45 rev/s).
+    """
+    cases = ELLIPTICAL_STATES if cases is None else cases
+    out = []
+    for (k, alpha), expected in cases.items():
+        scene = capsule_scene(f"drive.phase_rad={k * np.pi / 64!r}",
+                              f"capsule.aspect_ratio={alpha!r}", "time.until_state=true",
+                              f"time.end_s={end_s!r}", "time.adaptive=true",
+                              "time.dt_max_s=0.02", "time.steady_window_s=0.8")
+        summary, _, wall = coupled_run(scene, comm)
+        cap = summary["capsule"]
+        ok = cap["state"] == expected
+        if expected == "tumbling":
+            ok = ok and abs(cap["state_period_s"] / (1 / 0.45) - 1) < 0.15
+        out.append({"name": f"capsule_state_ellipse_phi{k}_alpha{alpha}", "state": cap["state"],
+                    "expected": expected, "state_period_s": cap["state_period_s"],
+                    "state_decided_at_s": cap["state_decided_at_s"],
+                    "theta_amplitude_rad": cap["theta_amplitude_rad"],
+                    "marker_circulation_rad_s": cap["marker_circulation_rad_s"],
+                    "D": summary["observables"]["D"],
+                    "theta_rad": summary["observables"]["theta_rad"], "wall_s": wall,
+                    "steps": cap["accepted_steps"], "passed": bool(ok)})
+    return out
+
+
 def run(comm=None, quick: bool = False) -> list[dict]:
     """All cases (collective on ``comm``, default ``COMM_WORLD``)."""
     if quick:
         return coupling_cases(comm, dts=(1e-3, 5e-4), at_s=4e-3) + nonlinear_cases(comm)
     return (coupling_cases(comm) + nonlinear_cases(comm) + large_step_cases(comm)
-            + state_cases(comm))
+            + state_cases(comm) + elliptical_state_cases(comm))

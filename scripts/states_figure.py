@@ -1,0 +1,56 @@
+"""Figure 12b-like: theta(t) and D(t) of the runs of a sweep folder, one curve per case.
+
+    python scripts/states_figure.py SWEEP_DIR OUT.png OUT.json
+
+Writes the plot and a JSON with each case's varied values, state, period and the
+decision time (from the cases' summaries), for docs/results.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from pcaps.io import read_timeseries  # noqa: E402
+from pcaps.sweep import read_rows  # noqa: E402
+
+
+def main(folder: str, png: str, out_json: str) -> None:
+    """Plot theta(t), D(t) of every finished case of ``folder``; write the table."""
+    definition, rows = read_rows(Path(folder))
+    varied = [k for k, _ in definition["vary"]]
+    fig, (ax_t, ax_d) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    table = []
+    for r in rows:
+        if r["status"] != "done":
+            continue
+        ts = read_timeseries(Path(folder) / r["folder"] / "timeseries.csv")
+        label = ", ".join(f"{k.rsplit('.', 1)[-1]} = {r[k]:.4g}" for k in varied)
+        label += f": {r['state']}"
+        ax_t.plot(ts["t_s"], ts["theta_rad"] / 3.141592653589793, label=label)
+        ax_d.plot(ts["t_s"], ts["D"])
+        s = r["summary"]
+        table.append({**{k: r[k] for k in varied}, "state": r["state"], "D": r["D"],
+                      "theta_rad": r["theta_rad"],
+                      "state_period_s": s.get("capsule.state_period_s"),
+                      "state_decided_at_s": s.get("capsule.state_decided_at_s"),
+                      "marker_circulation_rad_s": s.get("capsule.marker_circulation_rad_s"),
+                      "accepted_steps": s.get("capsule.accepted_steps"),
+                      "wall_time_s": r["wall_time_s"]})
+    ax_t.set_ylabel("theta / pi")
+    ax_d.set_ylabel("D")
+    ax_d.set_xlabel("t (s)")
+    ax_t.legend(fontsize=8)
+    for ax in (ax_t, ax_d):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    Path(out_json).write_text(json.dumps({"sweep": definition, "cases": table}, indent=1))
+
+
+if __name__ == "__main__":
+    main(*sys.argv[1:4])
