@@ -14,10 +14,14 @@ Cases (``pcaps verify reliability``; the serial ones also in ``tests/test_restar
 
 * ``restart_shear_<R>_to_<M>``: the shear scene on a small mesh, adaptive steps with two
   remeshes, interrupted after 4 steps; 1 -> 1 rank must agree to 1e-12 (measured: bit for
-  bit), 2 -> 2 to 1e-10 (2-rank runs are not bitwise repeatable: measured 6e-12), 1 <-> 2
-  ranks to 1e-8 (measured 4e-11).
+  bit), 2 -> 2 to 1e-10 (2-rank runs are not bitwise repeatable: measured 1.6e-11),
+  1 <-> 2 ranks to 1e-8 (measured 2.4e-13 and 1.6e-11).
 * ``restart_coupled_1_to_1``: the coupled demo scene, fixed 1 ms steps, interrupted after
-  6 steps: to 1e-12 (measured: bit for bit but for 7e-13 in the acoustic moment).
+  6 steps: to 1e-11 (measured: bit for bit but for 0.7-1.8e-12 in the acoustic moment).
+  The acoustic operator's factorization lags behind the moving mesh
+  (:class:`pcaps.solvers.LaggedLU`: GMRES to ``rtol`` 1e-12 on the old factors); a run
+  resumed between two periodic checkpoints starts from fresh factors where the
+  uninterrupted one still iterates, so they differ at that tolerance.
 
 What makes it exact: the checkpoint holds the stepper's history, step size and counters,
 the membrane state, the membrane tangent of the step operator and its age, and the mesh
@@ -155,7 +159,7 @@ def run(comm=None, quick: bool = False) -> list[dict]:
         cases += [restart_case("restart_shear_2_to_2", SHEAR, 4, 2, 2, 1e-10),
                   restart_case("restart_shear_1_to_2", SHEAR, 4, 1, 2, 1e-8),
                   restart_case("restart_shear_2_to_1", SHEAR, 4, 2, 1, 1e-8),
-                  restart_case("restart_coupled_1_to_1", COUPLED, 6, 1, 1, 1e-12)]
+                  restart_case("restart_coupled_1_to_1", COUPLED, 6, 1, 1, 1e-11)]
     for c in cases:
         c.pop("differences")
     return cases
