@@ -10,20 +10,33 @@ import json
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 from pcaps.cli import main
 from pcaps.io import CHECKPOINT_VERSION
 from pcaps.scene import KEYS
 
+#: cases that create folders or start a sweep run serially (the sweep refuses mpirun;
+#: each rank of a parallel pytest has its own temporary folder)
+serial_only = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial: folders, sweeps")
+
 SHEAR = "scenes/shear.toml"
 CAPSULE = "scenes/capsule.toml"
 
 
+class WouldRun(BaseException):
+    """The input passed validation: the command would have started PETSc and run.
+
+    A BaseException, so that ``pcaps.cli.main`` does not take it for an error of one rank
+    (which aborts every rank under mpirun).
+    """
+
+
 @pytest.fixture
 def no_petsc(monkeypatch):
-    """Fail at once where validation lets a case through to PETSc (instead of running it)."""
+    """Stop at once where validation lets a case through to PETSc (instead of running it)."""
     def refuse():
-        raise AssertionError("the input passed validation: the command would have run")
+        raise WouldRun()
     monkeypatch.setattr("pcaps.cli._init_petsc", refuse)
 
 
@@ -133,6 +146,7 @@ def test_bad_run_input(args, words, tmp_path, capsys, no_petsc):
     assert not out.exists()
 
 
+@serial_only
 def test_existing_folders_and_files_are_left_as_they_were(tmp_path, capsys):
     """A non-empty folder without --force, a file as the folder, an uncreatable one."""
     mine = tmp_path / "mine"
@@ -152,6 +166,7 @@ def test_existing_folders_and_files_are_left_as_they_were(tmp_path, capsys):
     assert sorted(p.name for p in mine.iterdir()) == ["notes.txt", "summary.json"]
 
 
+@serial_only
 def test_bad_checkpoints_are_refused_before_any_work(tmp_path, capsys):
     from pcaps.scene import load_scene
 
@@ -183,6 +198,7 @@ def test_bad_checkpoints_are_refused_before_any_work(tmp_path, capsys):
         assert word in capsys.readouterr().err
 
 
+@serial_only
 @pytest.mark.parametrize("argv, word", [
     (["--vary", "flow.shear_rat=1,2"], "unknown key 'flow.shear_rat'"),
     (["--vary", "flow.shear_rate_1_s=1,1"], "given twice"),
@@ -198,6 +214,7 @@ def test_bad_sweeps(argv, word, tmp_path, capsys, no_petsc):
     assert not out.exists()
 
 
+@serial_only
 def test_plot_of_a_folder_that_is_no_sweep(tmp_path, capsys, no_petsc):
     assert main(["sweep", str(tmp_path), "--plot", "a", "b"]) == 2
     assert "not a sweep folder" in capsys.readouterr().err
@@ -239,7 +256,7 @@ def test_random_wrong_values_for_every_key(tmp_path, capsys, no_petsc):
         out = tmp_path / f"k{tried}"
         try:
             code = main(["run", CAPSULE, S, f"{name}={value}", "-o", str(out)])
-        except AssertionError:                 # accepted (e.g. a str key given a number)
+        except WouldRun:                       # accepted (e.g. a str key given a number)
             code = None
         err = capsys.readouterr().err
         if code == 2:
