@@ -234,6 +234,57 @@ def _g(x, fmt=".3g"):
     return "-" if x is None else format(x, fmt)
 
 
+#: the coupled-capsule records (``pcaps bench capsule --json`` / bench/capsule.py) shown in
+#: RESULTS.md, newest measurement of each scene
+CAPSULE_RECORDS = ("capsule-default.json", "capsule-disc.json", "capsule-sweep-quick.json")
+
+
+def capsule_section(results: Path) -> list[str]:
+    """Markdown lines of the coupled-capsule records in ``results`` against issue 13's targets."""
+    rows = []
+    for name in CAPSULE_RECORDS:
+        path = results / name
+        if not path.exists():
+            continue
+        rec = json.loads(path.read_text())
+        cases = {c["name"]: c for c in rec.get("cases", [])}
+        floor = cases.get("floor", {})
+        where = (f"{rec.get('scene', '?')}, {floor.get('cells', '?')} cells, "
+                 f"{floor.get('machine', rec.get('machine', {}).get('cpu', '?'))}")
+        if "step" in cases:
+            rows.append(f"| {name} | step / floor (accepted, dt = {cases['step']['dt_s']:g} s) "
+                        f"| {cases['step']['ratio_to_floor']:.1f} | <= 3 | "
+                        f"{'met' if cases['step']['ratio_to_floor'] <= 3 else 'not met'} | "
+                        f"{where} |")
+        if "run" in cases:
+            r = cases["run"]
+            rows.append(f"| {name} | run / floor ({r['wall_s']:.0f} s, serial) | "
+                        f"{r['floors']:.0f} | <= 300 | "
+                        f"{'met' if r['floors'] <= 300 else 'not met'} | {where} |")
+        for key, c in cases.items():
+            if key.startswith("run-") and "speedup" in c:
+                rows.append(f"| {name} | {c['ranks']} ranks / 1 ({c['wall_s']:.0f} s) | "
+                            f"{c['speedup']:.2f} | >= 1.6 | "
+                            f"{'met' if c['speedup'] >= 1.6 else 'not met'} | {where} |")
+        if "sweep" in cases:
+            c = cases["sweep"]
+            rows.append(f"| {name} | sweep of {c['phases']} phases, -j 2 ({c['wall_s']:.0f} s "
+                        f"against {c['single_runs_s']:.0f} s one at a time) | "
+                        f"{c['speedup']:.2f} | >= 1.8 | "
+                        f"{'met' if c['speedup'] >= 1.8 else 'not met'} | {where} |")
+    if not rows:
+        return []
+    return ["", "## Coupled capsule (issue 13: pcaps bench capsule, bench/capsule.py)", "",
+            "Floor = one acoustic + one Stokes substitution + one residual assembly of the "
+            "scene (median); step = mean wall time of the accepted full steps; run = the "
+            "scene from rest to steady state as `pcaps run` runs it; sweep = `pcaps sweep "
+            "-j 2` against the same cases one at a time (separate processes: no "
+            "factorization is shared between phases). Records as committed in "
+            "bench/results/.", "",
+            "| record | measure | value | target | | scene, machine |",
+            "|---|---|---|---|---|---|", *rows]
+
+
 def write_markdown(path: Path, cfg, asm: dict, sol: dict, scaling: dict, prof: list,
                    wall: float, acoustics: dict | None = None) -> None:
     m = cfg.machine
@@ -379,6 +430,7 @@ def write_markdown(path: Path, cfg, asm: dict, sol: dict, scaling: dict, prof: l
                  f"{_g(c.get('kernel_speedup'), '.2f')} | {_g(c.get('insert_speedup'), '.2f')} "
                  f"| {_g(c.get('cpu_fraction_1'), '.2f')} / {_g(c.get('cpu_fraction_n'), '.2f')} "
                  "|")
+    L += capsule_section(path.parent / "results")
     L += ["", "## Targets", "",
           f"Load average at the end of the run: {asm.get('load_average_end', 0.0):.2f} "
           f"({m['cores']} cores).", ""]
