@@ -15,10 +15,15 @@ Serial (COMM_SELF).  Measured on the 2-core dev VM:
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps.problem import CapsuleProblem
 from pcaps.verify.shear import shear_records, shear_scene
+
+#: serial computations (COMM_SELF): under mpirun each rank would repeat them alone;
+#: the parallel path of the membrane runs is tests/test_shear_parallel.py
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial (COMM_SELF) tests")
 
 EB = 0.05
 

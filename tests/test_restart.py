@@ -3,7 +3,7 @@
 The shear scene on a small mesh with adaptive steps and two remeshes
 (:data:`pcaps.verify.reliability.SHEAR`), interrupted by SIGTERM after 4 steps: resumed on
 the same rank count it is the uninterrupted run to 1e-12 (bit for bit, measured), resumed
-from 1 rank on 2 and from 2 on 1 it agrees to 1e-8.  ``pcaps verify reliability`` adds
+from 1 rank on 2 (and, slow, from 2 on 1) it agrees to 1e-8.  ``pcaps verify reliability`` adds
 2 -> 2 ranks and the coupled scene.  The runs are processes of their own (and mpirun),
 so this module runs from the serial suite only.
 """
@@ -29,7 +29,9 @@ def uninterrupted(tmp_path_factory):
 
 
 @pytest.mark.parametrize("ranks, resume_ranks, tolerance",
-                         [(1, 1, 1e-12), (1, 2, 1e-8), (2, 1, 1e-8)])
+                         [(1, 1, 1e-12), (1, 2, 1e-8),
+                          # slow: pcaps verify reliability runs it (restart_shear_2_to_1)
+                          pytest.param(2, 1, 1e-8, marks=pytest.mark.slow)])
 def test_resumed_run_equals_the_uninterrupted_one(ranks, resume_ranks, tolerance,
                                                    uninterrupted, tmp_path):
     case = reliability.restart_case(f"restart_{ranks}_to_{resume_ranks}", reliability.SHEAR,

@@ -17,12 +17,17 @@ said, k dt = 0.05, Lagrangian membrane nodes):
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps.physics.meshmotion import MeshQualityError
 from pcaps.problem import CapsuleProblem
 from pcaps.reference.bim import simulate_shear
 from pcaps.verify.shear import shear_records, shear_scene
+
+#: serial computations (COMM_SELF): under mpirun each rank would repeat them alone;
+#: the parallel path of the membrane runs is tests/test_shear_parallel.py
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial (COMM_SELF) tests")
 
 DT = 0.05
 
