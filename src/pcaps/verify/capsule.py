@@ -330,7 +330,9 @@ def elliptical_state_cases(comm=None, cases=None, end_s: float = 8.0) -> list[di
     phi and tumbling at phi = pi/2; at 15 pi/64 it has swinging for alpha0 = 0.8 where
     this model, on the coarse and the default mesh alike, settles (stable) and swings
     only from alpha0 = 0.9 on: the border of figure 15a lies between 0.8 and 0.9 here.
-    A tumble takes about as long as the rotation of a circle at pi/2 (0.45 rev/s).
+    A tumble takes about as long as the rotation of a circle at pi/2 (0.45 rev/s); a
+    stable orientation is a zero of the acoustic moment on the final shape (the held
+    membrane's, :meth:`pcaps.problem.CapsuleProblem.load_balance`).
     """
     cases = ELLIPTICAL_STATES if cases is None else cases
     out = []
@@ -344,6 +346,11 @@ def elliptical_state_cases(comm=None, cases=None, end_s: float = 8.0) -> list[di
         ok = cap["state"] == expected
         if expected == "tumbling":
             ok = ok and abs(cap["state_period_s"] / (1 / 0.45) - 1) < 0.15
+        # a stable orientation is an equilibrium of the acoustic moment on the final,
+        # deformed shape (figure 18's M^a = 0); measured 2e-5 and 1.3e-4 of the start moment
+        moment_ratio = abs(cap["moment_acoustic_held_N"] / cap["moment_acoustic_start_N"])
+        if expected == "stable":
+            ok = ok and moment_ratio < 1e-3
         out.append({"name": f"capsule_state_ellipse_phi{k}_alpha{alpha}", "state": cap["state"],
                     "expected": expected, "state_period_s": cap["state_period_s"],
                     "state_decided_at_s": cap["state_decided_at_s"],
@@ -351,7 +358,8 @@ def elliptical_state_cases(comm=None, cases=None, end_s: float = 8.0) -> list[di
                     "marker_circulation_rad_s": cap["marker_circulation_rad_s"],
                     "D": summary["observables"]["D"],
                     "theta_rad": summary["observables"]["theta_rad"], "wall_s": wall,
-                    "steps": cap["accepted_steps"], "passed": bool(ok)})
+                    "steps": cap["accepted_steps"], "moment_held_over_start": moment_ratio,
+                    "passed": bool(ok)})
     return out
 
 
