@@ -3,11 +3,15 @@
 import json
 
 import numpy as np
+import pytest
 from mpi4py import MPI
 
 from pcaps import io
 from pcaps.demo import run_demo
 from pcaps.scene import load_scene
+
+#: serial computations (COMM_SELF): under mpirun each rank would repeat them alone
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial (COMM_SELF) tests")
 
 
 def test_demo_small(tmp_path):

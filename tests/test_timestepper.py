@@ -17,12 +17,16 @@ import re
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from pcaps.problem import CapsuleProblem
 from pcaps.timestepper import Stepper
 from pcaps.verify import fitted_rate
 from pcaps.verify.shear import shear_scene
+
+#: serial computations (COMM_SELF): under mpirun each rank would repeat them alone
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial (COMM_SELF) tests")
 
 CA = 0.05                       #: the stepper's time is t_slow = Ca / k
 ADAPT_END = 0.5
