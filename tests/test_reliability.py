@@ -105,3 +105,22 @@ def test_an_interrupted_sweep_continues(tmp_path):
     assert [r["status"] for r in rows] == ["done", "done"]
     for r in rows:
         assert json.loads((out / r["folder"] / "summary.json").read_text())["resumed"]
+
+
+def test_a_crash_while_writing_a_checkpoint_leaves_the_previous_one(tmp_path):
+    """Killed between writing the 3rd checkpoint and renaming it: the 2nd stays valid."""
+    from pcaps.io import read_checkpoint
+
+    out = tmp_path / "c"
+    res = run(command(out, 8e-3), fault="checkpoint=3")
+    assert res.returncode == 137, res.stderr[-500:]
+    stray = list((out / "checkpoint").glob(".state.*.tmp.npz"))
+    assert len(stray) == 1                                # the unfinished write
+    arrays, _ = read_checkpoint(out)                     # the previous one, intact
+    saved_rows = len(arrays["rows"])
+    assert float(arrays["time"]) > 0 and saved_rows >= 2
+    res = run(command(out, 8e-3, resume=True))
+    assert res.returncode == 0, res.stderr[-500:]
+    done = read_timeseries(out / "timeseries.csv")
+    assert done["t_s"][-1] == pytest.approx(8e-3, rel=1e-12)
+    assert len(done["t_s"]) > saved_rows

@@ -12,7 +12,10 @@ reason ``-99`` as a diverged nonlinear solve would, so the stepper's retry and s
 runs as for a real failure; ``kind = exception`` raises a plain ``RuntimeError``, an
 unexpected error (a bug, a lost node) that ``pcaps`` answers by aborting every rank.
 ``rank = R`` restricts the fault to one rank of ``COMM_WORLD``.  Attempts are counted per
-process from 1.  Unset (the normal case), nothing happens.
+process from 1.  ``PCAPS_FAULT="checkpoint=K"`` instead ends the process abruptly
+(``os._exit(137)``, as a SIGKILL would) while it writes its K-th checkpoint: after the
+temporary file is written, before it replaces the previous checkpoint.  Unset (the normal
+case), nothing happens.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ class FaultSpec:
     last: int | None          # None: every attempt from ``first`` on
     kind: str = "convergence"
     rank: int | None = None
+    checkpoint: int | None = None   # the checkpoint write that kills the process
 
     def hits(self, attempt: int, rank: int) -> bool:
         """Whether the attempt number ``attempt`` (from 1) on ``rank`` fails."""
@@ -53,12 +57,17 @@ def parse(text: str) -> FaultSpec | None:
     fields: dict[str, str] = {}
     for item in text.split(","):
         key, sep, value = item.partition("=")
-        if not sep or key.strip() not in ("attempt", "kind", "rank"):
+        if not sep or key.strip() not in ("attempt", "kind", "rank", "checkpoint"):
             raise FaultSpecError(f"{ENV}={text!r}: expected attempt=K[-[L]][,kind=convergence|"
-                                 f"exception][,rank=R]; got {item!r}")
+                                 f"exception][,rank=R] or checkpoint=K; got {item!r}")
         fields[key.strip()] = value.strip()
+    if "checkpoint" in fields:
+        if set(fields) != {"checkpoint"} or not fields["checkpoint"].isdigit() \
+                or int(fields["checkpoint"]) < 1:
+            raise FaultSpecError(f"{ENV}={text!r}: checkpoint=K (K >= 1) stands alone")
+        return FaultSpec(0, 0, "checkpoint", None, int(fields["checkpoint"]))
     if "attempt" not in fields:
-        raise FaultSpecError(f"{ENV}={text!r}: needs attempt=K")
+        raise FaultSpecError(f"{ENV}={text!r}: needs attempt=K or checkpoint=K")
     first, dash, last = fields["attempt"].partition("-")
     kind = fields.get("kind", "convergence")
     try:
@@ -78,6 +87,7 @@ def parse(text: str) -> FaultSpec | None:
 _SPEC: FaultSpec | None = None
 _READ = False
 _ATTEMPTS = 0
+_CHECKPOINTS = 0
 
 
 def spec() -> FaultSpec | None:
@@ -94,6 +104,8 @@ def step_attempt(prefix: str = "") -> None:
     s = spec()
     if s is None:
         return
+    if s.kind == "checkpoint":
+        return
     _ATTEMPTS += 1
     from mpi4py import MPI
 
@@ -106,3 +118,14 @@ def step_attempt(prefix: str = "") -> None:
 
     raise ConvergenceError("nonlinear", prefix, INJECTED_REASON,
                            f"injected ({ENV}, attempt {_ATTEMPTS})")
+
+
+def checkpoint_written() -> None:
+    """Count a checkpoint write; end the process abruptly at the injected one."""
+    global _CHECKPOINTS
+    s = spec()
+    if s is None or s.checkpoint is None:
+        return
+    _CHECKPOINTS += 1
+    if _CHECKPOINTS == s.checkpoint:
+        os._exit(137)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from pcaps import faults
 from pcaps.io.parallel import _as_comm, _atomic_write_text, _on_root
 
 #: Files (glob patterns, relative to OUTDIR) that pcaps writes and that
@@ -267,6 +268,7 @@ def write_checkpoint(outdir: str | os.PathLike[str], comm: Any, arrays: Mapping[
                 np.savez(fh, meta=np.array(text), **{k: np.asarray(v) for k, v in arrays.items()})
                 fh.flush()
                 os.fsync(fh.fileno())
+            faults.checkpoint_written()      # an injected crash between write and rename
             os.replace(tmp, path)
         finally:
             if tmp.exists():

@@ -76,6 +76,9 @@ def _environment() -> dict:
     # its C environment, which an inherited environment would pass on to mpirun
     env = dict(os.environ)
     env.pop("PCAPS_FAULT", None)
+    if hasattr(os, "geteuid") and os.geteuid() == 0:     # OpenMPI refuses root otherwise
+        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
     return env
 
 
