@@ -251,27 +251,28 @@ def capsule_section(results: Path) -> list[str]:
         floor = cases.get("floor", {})
         where = (f"{rec.get('scene', '?')}, {floor.get('cells', '?')} cells, "
                  f"{floor.get('machine', rec.get('machine', {}).get('cpu', '?'))}")
+        def row(measure: str, value: float, fmt: str, target: str, met: bool,
+                name: str = name, where: str = where) -> None:
+            rows.append(f"| {name} | {measure} | {value:{fmt}} | {target} | "
+                        f"{'met' if met else 'not met'} | {where} |")
+
         if "step" in cases:
-            rows.append(f"| {name} | step / floor (accepted, dt = {cases['step']['dt_s']:g} s) "
-                        f"| {cases['step']['ratio_to_floor']:.1f} | <= 3 | "
-                        f"{'met' if cases['step']['ratio_to_floor'] <= 3 else 'not met'} | "
-                        f"{where} |")
+            c = cases["step"]
+            row(f"step / floor (accepted, dt = {c['dt_s']:g} s)", c["ratio_to_floor"], ".1f",
+                "<= 3", c["ratio_to_floor"] <= 3)
         if "run" in cases:
-            r = cases["run"]
-            rows.append(f"| {name} | run / floor ({r['wall_s']:.0f} s, serial) | "
-                        f"{r['floors']:.0f} | <= 300 | "
-                        f"{'met' if r['floors'] <= 300 else 'not met'} | {where} |")
+            c = cases["run"]
+            row(f"run / floor ({c['wall_s']:.0f} s, serial)", c["floors"], ".0f", "<= 300",
+                c["floors"] <= 300)
         for key, c in cases.items():
             if key.startswith("run-") and "speedup" in c:
-                rows.append(f"| {name} | {c['ranks']} ranks / 1 ({c['wall_s']:.0f} s) | "
-                            f"{c['speedup']:.2f} | >= 1.6 | "
-                            f"{'met' if c['speedup'] >= 1.6 else 'not met'} | {where} |")
+                row(f"{c['ranks']} ranks / 1 ({c['wall_s']:.0f} s)", c["speedup"], ".2f",
+                    ">= 1.6", c["speedup"] >= 1.6)
         if "sweep" in cases:
             c = cases["sweep"]
-            rows.append(f"| {name} | sweep of {c['phases']} phases, -j 2 ({c['wall_s']:.0f} s "
-                        f"against {c['single_runs_s']:.0f} s one at a time) | "
-                        f"{c['speedup']:.2f} | >= 1.8 | "
-                        f"{'met' if c['speedup'] >= 1.8 else 'not met'} | {where} |")
+            row(f"sweep of {c['phases']} phases, -j 2 ({c['wall_s']:.0f} s against "
+                f"{c['single_runs_s']:.0f} s one at a time)", c["speedup"], ".2f", ">= 1.8",
+                c["speedup"] >= 1.8)
     if not rows:
         return []
     return ["", "## Coupled capsule (issue 13: pcaps bench capsule, bench/capsule.py)", "",

@@ -316,6 +316,7 @@ class Sweep:
         running: dict[int, tuple[subprocess.Popen, float, Any]] = {}
         t0, finished, failed = time.perf_counter(), 0, 0
         queue = list(todo)
+        by_index = {c.index: c for c in self.cases}
 
         def terminate(signum, frame):
             raise SweepInterrupted(signum)
@@ -333,7 +334,7 @@ class Sweep:
                 for index in [i for i, (p, _, _) in running.items() if p.poll() is not None]:
                     proc, start, fh = running.pop(index)
                     fh.close()
-                    case = self.cases[[c.index for c in self.cases].index(index)]
+                    case = by_index[index]
                     wall = time.perf_counter() - start
                     finished += 1
                     if proc.returncode == 0:
