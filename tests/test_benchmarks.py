@@ -102,3 +102,17 @@ def test_capsule_floor_shape():
     assert out["cases"][1]["ratio_to_floor"] == out["step_over_floor"]
     json.dumps(out, default=float)
     assert "| **step / floor** |" in capsule.table(out)
+
+
+def test_pareto_front_and_reference():
+    """A case is on the front unless another is both faster and more accurate."""
+    from pcaps.benchmarks import pareto
+
+    cases = [{"name": "fast rough", "wall_s": 1.0, "error_D_theta": 1e-2},
+             {"name": "slow exact", "wall_s": 10.0, "error_D_theta": 1e-5},
+             {"name": "dominated", "wall_s": 5.0, "error_D_theta": 2e-2},
+             {"name": "middle", "wall_s": 3.0, "error_D_theta": 1e-3}]
+    assert pareto.front(cases) == ["fast rough", "slow exact", "middle"]
+    ref = pareto.reference()
+    assert ref["cells"] > 15000 and 0.17 < ref["D"] < 0.18
+    assert {mesh for _, mesh, _ in pareto.CASES} == set(pareto.MESHES)

@@ -185,7 +185,8 @@ def test_runner_outputs(shared_outdir):
     cap = summary["capsule"]
     for key in ("steady", "t_steady_s", "p1_wall_mid_left_Pa", "frequency_Hz", "coupling",
                 "timings", "moment_acoustic_held_N", "traction_jump_normal_max_Pa",
-                "load_balance_rel", "membrane_speed_max_m_s", "flow_speed_max_m_s"):
+                "load_balance_rel", "membrane_speed_max_m_s", "flow_speed_max_m_s",
+                "energy_balance_max_rel", "area_correction_total"):
         assert key in cap, key
     assert 1e5 < cap["p1_wall_mid_left_Pa"] < 1e6
     ob = summary["observables"]
@@ -208,8 +209,12 @@ def test_runner_outputs(shared_outdir):
             "balance_tangential_clockwise_Pa"]
         assert json.load(open(f"{out}/summary.json"))["capsule"]["coupling"] == "partitioned"
         # the energy balance P_a = Phi + dE/dt of every step (pcaps verify capsule)
-        t, r = energy_residual(read_timeseries(f"{out}/timeseries.csv"))
+        series = read_timeseries(f"{out}/timeseries.csv")
+        t, r = energy_residual(series)
         assert np.abs(r[t >= 5e-4]).max() < 1e-3
+        # ... which the run reports each step (energy_balance_rel; NaN on the first two)
+        assert np.isnan(series["energy_balance_rel"][:2]).all()
+        assert np.allclose(series["energy_balance_rel"][2:], r, rtol=1e-9, atol=0)
 
 
 def test_peak_frequency_maximizes_the_energy():

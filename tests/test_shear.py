@@ -151,3 +151,68 @@ def test_stress_free_elliptical_rest_shape():
     assert abs(ob["D"] - (a1 - a2) / (a1 + a2)) < 1e-5
     assert abs(ob["theta"] - np.pi / 4) < 1e-5
     assert abs(ob["area"] / np.pi - 1) < 1e-5
+
+
+def test_enclosed_area_of_the_nodes_is_that_of_the_mesh():
+    """MembraneState.enclosed_area (Green's theorem on the P3 curve) = the inner cells' area."""
+    with _problem(0.05, 8.0, aspect_ratio=0.7, orientation=0.4, interface_cells=32) as pb:
+        area, centroid = pb.state.enclosed_area(pb.positions())
+        ob = pb.observables()
+        assert area == pytest.approx(ob["area"], rel=1e-13)
+        assert np.allclose(centroid, ob["centroid"], rtol=0, atol=1e-12)
+
+
+def test_conserve_area_keeps_the_area_and_the_shape():
+    """time.conserve_area: the area stays exact, D and theta change by less than the time error.
+
+    Ca = 0.05 to k t = 1 at k dt = 0.1, 32 elements (measured: area drift 1.8e-4 without the
+    correction, -4e-15 with); D 0.374799 without, 0.374844 with, 0.375009 at dt/2: the
+    dilation moves D towards the converged value (by a fifth of the step's error), theta by
+    8e-6 against 2.8e-4 for halving the step.
+    """
+    runs = {}
+    for conserve, dt in ((False, 0.1), (True, 0.1), (False, 0.05)):
+        with _problem(0.05, 8.0, interface_cells=32, conserve_area=conserve) as pb:
+            recs = shear_records(pb, dt, 1.0)
+            runs[conserve, dt] = (recs, pb.area_correction_total)
+    plain, _ = runs[False, 0.1]
+    kept, total = runs[True, 0.1]
+    half, _ = runs[False, 0.05]
+    drift = abs(plain[-1]["area"] / plain[0]["area"] - 1)
+    print(f"area drift {drift:.3g} without, {kept[-1]['area'] / kept[0]['area'] - 1:.3g} with "
+          f"(corrections {total:.3g}); D {plain[-1]['D']:.6f} / {kept[-1]['D']:.6f} / "
+          f"{half[-1]['D']:.6f} (dt/2); theta {plain[-1]['theta']:.6f} / "
+          f"{kept[-1]['theta']:.6f} / {half[-1]['theta']:.6f}")
+    assert drift > 1e-5                                   # there is something to correct
+    assert max(abs(r["area"] / kept[0]["area"] - 1) for r in kept) < 1e-12
+    assert 0.5 * drift < total < 2 * drift               # it put back about the drift
+    # D: between the uncorrected run and the one at half the step (closer to the first)
+    step_change = half[-1]["D"] - plain[-1]["D"]
+    assert 0 < (kept[-1]["D"] - plain[-1]["D"]) / step_change < 0.5
+    assert abs(kept[-1]["theta"] - plain[-1]["theta"]) \
+        < 0.1 * abs(half[-1]["theta"] - plain[-1]["theta"])
+
+
+def test_step_flow_conserves_the_area_of_its_own_geometry():
+    """Where the area goes: the flow of a step has oint v.n = 0 on the geometry it was
+    solved on (the inner fluid is discretely incompressible), but the nodes move on a
+    curve that differs from it by the extrapolation error (``freeze``): there the flux,
+    and the step's area change, are not zero (measured 1e-16 against 1e-4 and 2e-5)."""
+    with _problem(0.05, 8.0, interface_cells=32) as pb:
+        original, seen = pb.accept, []
+
+        def accept(positions, dt, history):
+            solved_on = pb.state.positions()          # the mesh of the step's last solve
+            velocity = pb._trace(pb.last_flow)
+            area = pb.state.enclosed_area(solved_on)[0]
+            seen.append((abs(pb.state.area_rate(solved_on, velocity)) * dt / area,
+                         abs(pb.state.area_rate(positions, velocity)) * dt / area,
+                         abs(pb.state.enclosed_area(positions)[0]
+                             / pb.state.enclosed_area(history[0])[0] - 1) if history else 0))
+            return original(positions, dt, history)
+
+        pb.accept = accept
+        shear_records(pb, 0.1, 0.6)
+    for on_solve, on_nodes, change in seen[3:]:
+        assert on_solve < 1e-13
+        assert on_nodes > 1e-7 and change > 1e-8

@@ -66,6 +66,22 @@ def elastic_energy(curve_integrator: fa.CurveIntegrator, stretch_q: np.ndarray,
     return curve_integrator.integrate(strain_energy(law, j, shear_modulus) / j)
 
 
+def energy_balance(t: np.ndarray, energy: np.ndarray, power: float,
+                   dissipation: float) -> float:
+    """Relative residual ``(P - Phi - dE/dt) / P`` of the power balance at ``t[-1]``.
+
+    Not collective.  ``t``, ``energy``: the last three accepted times and membrane
+    energies (elastic + bending); ``dE/dt`` is the derivative at ``t[-1]`` of the
+    quadratic through them (that of the variable-step BDF2); ``power`` the power the
+    acoustic force puts into the flow, ``dissipation`` the viscous dissipation of the
+    step's flow.  In Stokes flow the difference is the power the membrane takes up.
+    """
+    h1, h2 = t[-1] - t[-2], t[-2] - t[-3]
+    dedt = (energy[-1] * (2 * h1 + h2) / (h1 * (h1 + h2))
+            - energy[-2] * (h1 + h2) / (h1 * h2) + energy[-3] * h1 / (h2 * (h1 + h2)))
+    return float((power - dissipation - dedt) / power)
+
+
 def tank_treading_rate(state, velocity: np.ndarray | None, centroid,
                        transport=None) -> float:
     """Mean angular velocity of the membrane material about ``centroid`` (markers).

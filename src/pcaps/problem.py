@@ -238,6 +238,12 @@ class CapsuleProblem:
             mesh, self.mesh_stats = build.scene_mesh(scene, self.comm)
         self._attach(mesh, positions)
         self._mesh_positions = self.state.positions() if self.time_dependent else None
+        #: time.conserve_area: the enclosed area of the start, restored after every step
+        #: (:meth:`_conserve_area`), and the relative corrections made (last step, sum)
+        self.conserve_area = bool(scene["time.conserve_area"]) and self.time_dependent
+        self.area_start = (self.state.enclosed_area(self.state.positions())[0]
+                           if self.time_dependent else float("nan"))
+        self.area_correction, self.area_correction_total = 0.0, 0.0
         if self.time_dependent and positions is None:
             self.membrane.rest_shape(self.state, self.curve, scene["membrane.prestretch"])
         if "acoustics" in physics and self.frequency_Hz is None \
@@ -564,6 +570,8 @@ class CapsuleProblem:
                 "dissipation": self.stokes.dissipation(
                     self.stokes.layout.global_to_local(self.last_flow))}
         start = history[0] if history else positions
+        self.area_correction = 0.0
+        positions = self._conserve_area(positions)
         with self._timed("mesh_s"):
             remeshed = self._move(positions, start)
         if self.coupled:
@@ -582,6 +590,7 @@ class CapsuleProblem:
                 if name in new:
                     state.nodal[name] = new[name]
             history = [new[f"history{k}"] for k in range(len(history))]
+            positions = self._conserve_area(positions)
             remeshed += self._move(positions, start)
         quality = self.motion.last_quality
         if self.allow_remesh and quality["min_scaled_jacobian"] < self.remesh_below:
@@ -598,10 +607,35 @@ class CapsuleProblem:
         self.time += dt
         self.steps += 1
         jc = self.membrane.stretch(state)
+        self.area_correction_total += abs(self.area_correction)
         return positions, history, {
+            "area_correction": self.area_correction,
             "max_velocity": float(np.abs(state.nodal["velocity"]).max()),
             "max_abs_J_minus_1": state.allmax(np.abs(jc - 1)), "remeshed": remeshed,
             **{k: v for k, v in quality.items() if k != "worst_cell"}}
+
+    def _conserve_area(self, positions: np.ndarray) -> np.ndarray:
+        """With ``time.conserve_area``: ``positions`` dilated to the area of the start.
+
+        Not collective.  The interior is incompressible, so the enclosed area is an
+        invariant of the model, but not of the time step: on the shear scene (Ca = 0.05,
+        tolerance 1e-4) the area grows by 3.2e-5 per step of k dt = 0.12 (about dt^3 per
+        step: a second-order error of its rate), 2.7e-3 over 12 shear times.  It is not
+        BDF2's damping of the revolution of the material points (amplification
+        ``1 - (w dt)^4 / 4`` in modulus: -1.8e-4, the wrong sign and 15x smaller); most
+        likely it is the step's flow, divergence-free on the geometry extrapolated to the
+        end of the step (:meth:`freeze`), not on the curve the nodes move to (issue 15's
+        note).  The correction dilates the curve about its centroid by
+        ``sqrt(A_start / A)``: the shape (D, theta) and the centroid are unchanged, the area
+        is exact; about 1 ms a step.  The relative change ``A_start / A - 1`` is added to
+        :attr:`area_correction`.
+        """
+        if not self.conserve_area:
+            return positions
+        area, centroid = self.state.enclosed_area(positions)
+        ratio = self.area_start / area
+        self.area_correction += ratio - 1.0
+        return centroid + np.sqrt(ratio) * (positions - centroid)
 
     def _move(self, positions: np.ndarray, start: np.ndarray) -> int:
         """Move the mesh to ``positions``, remeshing first if the move would degrade it.
@@ -721,7 +755,8 @@ class CapsuleProblem:
         out: dict = dict(self.state.state())
         out.update(elements=self.state.elements(out["positions"]),
                    a_ref=self.membrane.a_ref, time=self.time, steps=self.steps,
-                   remeshes=self.remeshes,
+                   remeshes=self.remeshes, area_start=self.area_start,
+                   area_correction_total=self.area_correction_total,
                    theta=self._theta if self._theta is not None else np.nan,
                    frequency_Hz=self.frequency_Hz if self.frequency_Hz is not None
                    else np.nan,
@@ -781,4 +816,7 @@ class CapsuleProblem:
         pb.membrane.a_ref = float(saved["a_ref"])
         pb.time, pb.steps = float(saved["time"]), int(saved["steps"])
         pb.remeshes = int(saved["remeshes"])
+        if "area_start" in saved:
+            pb.area_start = float(saved["area_start"])
+            pb.area_correction_total = float(saved["area_correction_total"])
         return pb

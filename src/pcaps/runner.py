@@ -392,6 +392,8 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
 
     def record(problem, info) -> None:
         rows.append(_row(problem, info, info["step_s"]))
+        if problem.coupled and len(rows) >= 3:
+            rows[-1]["energy_balance_rel"] = _energy_balance(rows[-3:])
         for note in info["rejections"]:
             log(f"\n  step rejected at t = {(problem.time - info['dt']) * ts_:.6g} s: {note}\n")
         if write_fields and problem.steps % scene["output.every"] == 0:
@@ -695,6 +697,10 @@ def _run_group(scene, pb: CapsuleProblem, stepper: Stepper, rows: list, steps) -
             "min_dt_s": float(steps.min()) if len(steps) else None,
             "max_dt_s": float(steps.max()) if len(steps) else None,
             "area_drift": rows[-1]["area_m2"] / rows[0]["area_m2"] - 1.0,
+            "conserve_area": pb.conserve_area,
+            # what time.conserve_area put back: the drift the steps would have had
+            "area_correction_total": pb.area_correction_total,
+            **_energy_balance_summary(rows),
             "mean_step_s": float(np.mean([r["step_s"] for r in rows[1:]])) if len(rows) > 1
             else 0.0}
 
@@ -703,6 +709,28 @@ def _rows_from(values: np.ndarray, columns: list[str], ints: list[str]) -> list[
     """Return the time-series rows of a checkpoint (floats exact; integer columns as int)."""
     return [{c: (int(v) if c in ints else float(v)) for c, v in zip(columns, row, strict=True)}
             for row in np.asarray(values, float)]
+
+
+def _energy_balance_summary(rows: list[dict]) -> dict:
+    """Largest and last ``energy_balance_rel`` of a coupled run (empty otherwise)."""
+    values = np.array([r.get("energy_balance_rel", np.nan) for r in rows], float)
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return {}
+    return {"energy_balance_max_rel": float(np.abs(values).max()),
+            "energy_balance_end_rel": float(values[-1])}
+
+
+def _energy_balance(rows: list[dict]) -> float:
+    """``(P_a - Phi - dE/dt) / P_a`` at the last of three rows (eq. of the power balance)."""
+    from pcaps import observables
+
+    col = {c: np.array([r[c] for r in rows]) for c in
+           ("t_s", "energy_elastic_J", "energy_bending_J")}
+    return observables.energy_balance(col["t_s"], col["energy_elastic_J"]
+                                      + col["energy_bending_J"],
+                                      rows[-1]["power_acoustic_W_m"],
+                                      rows[-1]["dissipation_W_m"])
 
 
 def _row(pb: CapsuleProblem, info: dict, step_s: float) -> dict:
@@ -721,7 +749,9 @@ def _row(pb: CapsuleProblem, info: dict, step_s: float) -> dict:
         row.update({"moment_acoustic_N": ob["moment_acoustic"],
                     "power_acoustic_W_m": ob["power_acoustic"] * watts,
                     "dissipation_W_m": ob["dissipation"] * watts,
-                    "p1_max_Pa": ob["p1_max"]})
+                    "p1_max_Pa": ob["p1_max"],
+                    # filled in by the run once three steps are known (_energy_balance)
+                    "energy_balance_rel": float("nan")})
     row.update({
         "energy_elastic_J": ob["energy_elastic"] * sc.energy_J_m,
         "energy_bending_J": ob["energy_bending"] * sc.energy_J_m,
@@ -733,6 +763,7 @@ def _row(pb: CapsuleProblem, info: dict, step_s: float) -> dict:
     row["residual_stokes"] = res.get("stokes", 0.0)
     if pb.coupled:
         row["residual_acoustics"] = res.get("acoustics", 0.0)
+    row["area_correction"] = info.get("area_correction", 0.0)
     row.update({"remeshed": int(info.get("remeshed", 0)),
                 "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
                 "dt_s": info.get("dt", 0.0) * ts_, "step_s": step_s})

@@ -426,6 +426,10 @@ SCHEMA: tuple[Key, ...] = (
         "solved once on the step's extrapolated mesh (extrapolated), or the start-of-step "
         "field carried with the mesh (partitioned)",
         choices=("implicit", "extrapolated", "partitioned")),
+    Key("time.conserve_area", "bool", False, "",
+        "after each step, dilate the membrane about its centroid to the area it enclosed "
+        "at the start (the interior is incompressible; BDF2 steps lose area in "
+        "proportion to time.tolerance): D, theta and the centroid are unchanged"),
     Key("time.until_steady", "bool", False, "",
         "end the run once D, theta and omega_tt have settled (time.steady_tolerance over "
         "time.steady_window_s), or at time.end_s"),

@@ -448,14 +448,23 @@ def plot(outdir: Path, x: str, y: str) -> Path:
         groups: dict[tuple, list[int]] = {}
         for i, r in enumerate(rows):
             groups.setdefault(tuple(r.get(k) for k in others), []).append(i)
+        shown: set[str] = set()
         for key, idx in groups.items():
-            pts = sorted((xs[i], values[i]) for i in idx
+            pts = sorted((xs[i], values[i], rows[i].get("state") or "") for i in idx
                          if isinstance(values[i], (int, float)) and values[i] is not None)
-            if pts:
-                label = ", ".join(f"{k} = {v}" for k, v in zip(others, key, strict=True))
-                ax.plot(*zip(*pts, strict=True), "o-", label=label or None)
-        if others:
-            ax.legend(fontsize=8)
+            if not pts:
+                continue
+            label = ", ".join(f"{k} = {v}" for k, v in zip(others, key, strict=True))
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "-", color="0.6",
+                    label=label or None)
+            # each point with the marker of its state: the value of a swinging, tumbling
+            # or undecided run is the last one of an unsteady motion, not a steady value
+            for px, py, state in pts:
+                marker, colour = STATE_MARKERS.get(state, ("s", "k"))
+                ax.scatter([px], [py], marker=marker, color=colour, s=40, zorder=3,
+                           label=state if state not in shown else None)
+                shown.add(state)
+        ax.legend(fontsize=8)
     ax.set_xlabel(x)
     ax.set_ylabel(y)
     ax.grid(alpha=0.3)

@@ -236,7 +236,7 @@ def write_timeseries(
 #: the checkpoint of a time-dependent run, relative to its output directory
 CHECKPOINT = Path("checkpoint") / "state.npz"
 #: version of the checkpoint layout (arrays and the ``meta`` JSON)
-CHECKPOINT_VERSION = 2
+CHECKPOINT_VERSION = 3
 
 
 def read_timeseries(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

@@ -115,18 +115,13 @@ def energy_residual(series: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarr
     ``dE/dt`` at ``t_n`` is the derivative of the quadratic through the last three
     accepted steps, the derivative of the variable-step BDF2.
     """
+    from pcaps.observables import energy_balance
+
     t = series["t_s"]
     e = series["energy_elastic_J"] + series["energy_bending_J"]
-    out_t, out_r = [], []
-    for n in range(2, len(t)):
-        h1, h2 = t[n] - t[n - 1], t[n - 1] - t[n - 2]
-        # d/dt at t_n of the interpolant through (t_{n-2}, t_{n-1}, t_n)
-        dedt = (e[n] * (2 * h1 + h2) / (h1 * (h1 + h2)) - e[n - 1] * (h1 + h2) / (h1 * h2)
-                + e[n - 2] * h1 / (h2 * (h1 + h2)))
-        pa, phi = series["power_acoustic_W_m"][n], series["dissipation_W_m"][n]
-        out_t.append(t[n])
-        out_r.append((pa - phi - dedt) / pa)
-    return np.array(out_t), np.array(out_r)
+    r = [energy_balance(t[n - 2:n + 1], e[n - 2:n + 1], series["power_acoustic_W_m"][n],
+                        series["dissipation_W_m"][n]) for n in range(2, len(t))]
+    return t[2:], np.array(r)
 
 
 def coupling_cases(comm=None, dts=(2e-3, 1e-3, 5e-4, 2.5e-4), at_s: float = 1e-2

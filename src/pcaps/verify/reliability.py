@@ -46,12 +46,13 @@ import numpy as np
 
 from pcaps.io import read_timeseries
 
-#: the small shear run of the cases (adaptive steps, two remeshes by 15 ms)
+#: the small shear run of the cases (adaptive steps, two remeshes by 15 ms, area kept)
 SHEAR = ("scenes/shear.toml", ["time.dt_s=5e-4", "time.adaptive=true", "time.tolerance=1e-3",
                                "mesh.interface_size_m=0.5e-6", "mesh.bulk_size_m=4e-6",
                                "mesh.interface_layer_cells=1",
                                "mesh.wall_layer_thickness_m=4e-6", "output.plots=false",
-                               "output.fields=false", "time.end_s=1.5e-2"])
+                               "output.fields=false", "time.end_s=1.5e-2",
+                               "time.conserve_area=true"])
 #: the coupled demo scene, fixed steps, 12 ms
 COUPLED = ("scenes/demo.toml", ["time.adaptive=false", "time.until_steady=false",
                                 "time.end_s=1.2e-2", "output.plots=false",

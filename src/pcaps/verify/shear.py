@@ -69,7 +69,7 @@ def shear_scene(capillary: float = 0.05, box: float = 8.0, *, shear: bool = True
                 interface_nodes: str = "lagrangian", remesh: bool = True, dt: float = 0.05,
                 t_end: float = 8.0, scheme: str = "bdf2", prestretch: float = 1.0,
                 adaptive: bool = False, tolerance: float = 1e-4, plots: bool = False,
-                name: str = "shear-verify"):
+                conserve_area: bool = False, name: str = "shear-verify"):
     """Return the scene of a capsule in shear from the study's scaled parameters.
 
     Lengths (``box``, ``layer``, ``bulk_size``) in ``a0``; ``dt``, ``t_end`` in ``1/k``;
@@ -94,7 +94,8 @@ def shear_scene(capillary: float = 0.05, box: float = 8.0, *, shear: bool = True
         "drive": {"amplitude_m": 0.0},
         "flow": {"shear_rate_1_s": k},
         "time": {"end_s": t_end * unit, "dt_s": dt * unit, "scheme": scheme,
-                 "adaptive": adaptive, "tolerance": tolerance},
+                 "adaptive": adaptive, "tolerance": tolerance,
+                 "conserve_area": conserve_area},
         "mesh": {"order": 3, "interface_size_m": h * A0, "interface_layer_m": layer * A0,
                  "interface_layer_cells": max(1, int(round(layer / h))),
                  "wall_layer_thickness_m": bulk_size * A0, "wall_layer_cells": 1,
