@@ -23,7 +23,7 @@ from pcaps.sweep import STATE_MARKERS, read_rows  # noqa: E402
 
 
 def cases(folder: Path) -> list[dict]:
-    """The finished cases of a sweep folder with their phase and amplitude."""
+    """Return the finished cases of a sweep folder with their phase and amplitude."""
     _, rows = read_rows(folder)
     out = []
     for r in rows:

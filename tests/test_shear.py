@@ -194,10 +194,13 @@ def test_conserve_area_keeps_the_area_and_the_shape():
 
 
 def test_step_flow_conserves_the_area_of_its_own_geometry():
-    """Where the area goes: the flow of a step has oint v.n = 0 on the geometry it was
-    solved on (the inner fluid is discretely incompressible), but the nodes move on a
-    curve that differs from it by the extrapolation error (``freeze``): there the flux,
-    and the step's area change, are not zero (measured 1e-16 against 1e-4 and 2e-5)."""
+    """Where the area goes: the flow conserves the area of its own geometry, not the nodes'.
+
+    The flow of a step has oint v.n = 0 on the geometry it was solved on (the inner fluid
+    is discretely incompressible), but the nodes move on a curve that differs from it by
+    the extrapolation error (``freeze``): there the flux, and the step's area change, are
+    not zero (measured 1e-16 against 1e-4 and 2e-5).
+    """
     with _problem(0.05, 8.0, interface_cells=32) as pb:
         original, seen = pb.accept, []
 

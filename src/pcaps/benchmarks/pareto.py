@@ -31,7 +31,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 from mpi4py import MPI
 
 from pcaps.benchmarks.common import machine_info
@@ -64,7 +63,7 @@ REFERENCE = ("docs/results/capsule_mesh_convergence.json", "fine")
 
 
 def reference(root: Path | None = None) -> dict:
-    """The reference D, theta, omega_tt (the finest run of the convergence study)."""
+    """Return the reference D, theta, omega_tt (the finest run of the convergence study)."""
     root = root or Path(__file__).resolve().parents[3]
     path = root / REFERENCE[0]
     if not path.exists():
