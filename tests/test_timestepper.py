@@ -189,3 +189,39 @@ def test_stepper_defaults_do_not_leak_into_the_options():
         Stepper(pb, 0.1, adaptive=True, tolerance=0.0)
     st.destroy()
     pb.destroy()
+
+
+@pytest.mark.parametrize("remesh", [True, False])
+def test_a_mesh_that_cannot_follow_the_step_retries_it_smaller(remesh):
+    """A move that even a fresh mesh cannot follow retries the step with a quarter of it.
+
+    Without remeshing the mesh itself is worn out and the run stops at once.
+    """
+    from pcaps.physics.meshmotion import MeshQualityError
+
+    pb = CapsuleProblem(shear_scene(CA, 8.0, bulk_size=1.0, interface_cells=32,
+                                    remesh=remesh), PETSc.COMM_SELF)
+    original, calls = pb.accept, []
+
+    def accept(positions, dt, history):
+        calls.append(dt)
+        if len(calls) == 2:
+            raise MeshQualityError("mesh motion would degrade a cell (injected)")
+        return original(positions, dt, history)
+
+    pb.accept = accept
+    st = Stepper(pb, 0.1 / CA)
+    try:
+        if not remesh:
+            with pytest.raises(MeshQualityError, match="injected"):
+                st.solve(0.2 / CA)
+            assert len(calls) == 2
+            return
+        recs = st.solve(0.2 / CA)
+        assert calls[2] == pytest.approx(0.25 * calls[1])
+        assert st.rejected == 1
+        assert any("injected" in note and "retried" in note for note in recs[1]["rejections"])
+        assert pb.time == pytest.approx(0.2 / CA)
+    finally:
+        st.destroy()
+        pb.destroy()

@@ -572,26 +572,30 @@ class CapsuleProblem:
         start = history[0] if history else positions
         self.area_correction = 0.0
         positions = self._conserve_area(positions)
+        transported: dict[str, np.ndarray] = {}
+        if self.ale:
+            # the nodes slide back to equal arc length from their Lagrangian positions
+            # (no mesh needed for that); the fields are kept until the mesh has followed,
+            # so that a move that fails leaves the state of the start of the step
+            fields = {"labels": state.nodal["labels"], "velocity": state.nodal["velocity"]}
+            if "h0" in state.nodal:
+                fields["h0"] = state.nodal["h0"]
+            fields.update({f"history{k}": h for k, h in enumerate(history)})
+            positions, transported = equal_arclength_remap(
+                state, self.transport, fields, positions - start, positions=positions)
+            positions = self._conserve_area(positions)
         with self._timed("mesh_s"):
             remeshed = self._move(positions, start)
+        if self.ale:
+            for name in ("labels", "velocity", "h0"):
+                if name in transported:
+                    state.nodal[name] = transported[name]
+            history = [transported[f"history{k}"] for k in range(len(history))]
         if self.coupled:
             self.load.geometry_changed()
             if self.implicit and not remeshed:
                 # F^a of the converged iterate is that of this geometry
                 self.flow_measures["moment_acoustic"] = self.load.moment()
-        if self.ale:
-            fields = {"labels": state.nodal["labels"], "velocity": state.nodal["velocity"]}
-            if "h0" in state.nodal:
-                fields["h0"] = state.nodal["h0"]
-            fields.update({f"history{k}": h for k, h in enumerate(history)})
-            positions, new = equal_arclength_remap(state, self.transport, fields,
-                                                   positions - start)
-            for name in ("labels", "velocity", "h0"):
-                if name in new:
-                    state.nodal[name] = new[name]
-            history = [new[f"history{k}"] for k in range(len(history))]
-            positions = self._conserve_area(positions)
-            remeshed += self._move(positions, start)
         quality = self.motion.last_quality
         if self.allow_remesh and quality["min_scaled_jacobian"] < self.remesh_below:
             with self._timed("remesh_s"):

@@ -63,7 +63,10 @@ weighted error is <= 1, next step ``dt min(2, max(0.1, 0.9 err^(-1/3)))`` (0.45 
 rejection), within ``[dt_min, dt_max]``; a step at ``dt_min`` is accepted whatever its
 error.  A failed Newton or linear solve (:class:`pcaps.solvers.ConvergenceError`) retries
 the step with a quarter of it; after ``max_failures`` failures in one step the stepper
-raises :class:`ConvergenceError` naming the time and what to try.
+raises :class:`ConvergenceError` naming the time and what to try.  A step whose move
+even a fresh mesh cannot follow (:class:`~pcaps.physics.meshmotion.MeshQualityError` from
+:meth:`CapsuleProblem.accept`, which leaves the state of the start of the step) is
+retried the same way when remeshing is on; without remeshing it ends the run.
 """
 
 from __future__ import annotations
@@ -75,6 +78,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from pcaps import faults, solvers
+from pcaps.physics.meshmotion import MeshQualityError
 from pcaps.solvers import ConvergenceError, OptionsManager
 
 #: nonlinear solvers of a step (``solver.nonlinear``; module docstring)
@@ -308,25 +312,42 @@ class Stepper:
                              f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")
                 dt *= FAILED_SOLVE_SCALE
                 continue
-            if not self.adaptive:
-                break
-            wlte, order = self._error(t + dt, x_new)
-            if order == 0 or wlte <= 1.0 or dt <= self.dt_min * (1 + 1e-9):
-                self._choose(dt, wlte, order, SAFETY)
-                break
-            self.rejected += 1
-            new_dt = self._choose(dt, wlte, order, SAFETY * REJECT_SAFETY)
-            notes.append(f"local error {wlte:.3g} x tolerance at dt = "
-                         f"{self._time_text(dt)}; retried with {self._time_text(new_dt)}")
-            dt = new_dt
-        snes = self.snes
-        info = {"newton_iterations": snes.getIterationNumber(),
-                "linear_iterations": snes.getLinearSolveIterations(),
-                "residual_norm": snes.getFunctionNorm(),
-                "residuals": dict(getattr(self.problem, "residuals", {})),
-                "dt": dt, "rejections": notes, "failures": failures}
-        previous = [h[1] for h in self.history]
-        x_new, previous, accepted = self.problem.accept(x_new, dt, previous)
+            if self.adaptive:
+                wlte, order = self._error(t + dt, x_new)
+                if order == 0 or wlte <= 1.0 or dt <= self.dt_min * (1 + 1e-9):
+                    self._choose(dt, wlte, order, SAFETY)
+                else:
+                    self.rejected += 1
+                    new_dt = self._choose(dt, wlte, order, SAFETY * REJECT_SAFETY)
+                    notes.append(f"local error {wlte:.3g} x tolerance at dt = "
+                                 f"{self._time_text(dt)}; retried with "
+                                 f"{self._time_text(new_dt)}")
+                    dt = new_dt
+                    continue
+            snes = self.snes
+            info = {"newton_iterations": snes.getIterationNumber(),
+                    "linear_iterations": snes.getLinearSolveIterations(),
+                    "residual_norm": snes.getFunctionNorm(),
+                    "residuals": dict(getattr(self.problem, "residuals", {})),
+                    "dt": dt, "rejections": notes, "failures": failures}
+            previous = [h[1] for h in self.history]
+            try:
+                x_new, previous, accepted = self.problem.accept(x_new, dt, previous)
+            except MeshQualityError as err:
+                # even a fresh mesh cannot follow this step's move (the problem is left at
+                # the start of the step): a smaller step moves less.  Without remeshing the
+                # mesh itself is worn out and a smaller step would not help: stop.
+                failures += 1
+                self.rejected += 1
+                if not getattr(self.problem, "allow_remesh", False) \
+                        or failures > self.max_failures:
+                    raise
+                notes.append(f"{err} at dt = {self._time_text(dt)}; retried with "
+                             f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")
+                dt *= FAILED_SOLVE_SCALE
+                continue
+            info["failures"] = failures
+            break
         self.history = [(t + dt, x_new)] + [(h[0], p) for h, p in
                                            zip(self.history, previous, strict=True)]
         self.history = self.history[:3]

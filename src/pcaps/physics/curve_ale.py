@@ -234,12 +234,32 @@ def _partial_arcs(positions: np.ndarray, degree: int = 12) -> np.ndarray:
 
 def enclosed_area(positions: np.ndarray, degree: int = 12) -> float:
     """Area enclosed by the closed P3 curve ``positions`` (ne, 4, 2), counter-clockwise."""
+    return curve_moments(positions, degree)[0]
+
+
+def curve_moments(positions: np.ndarray, degree: int = 12,
+                  velocity: np.ndarray | None = None) -> np.ndarray:
+    """Area, centroid and area rate of the closed P3 curve ``positions`` (ne, 4, 2).
+
+    Green's theorem on each element: ``A = 1/2 oint (x dy - y dx)``, the centroid
+    ``1/(2A) oint (x^2 dy, -y^2 dx)``; with ``velocity`` (ne, 4, 2) at the nodes (P3 along
+    the elements) also ``dA/dt = oint (v_x dy - v_y dx)``.  The default rule (degree 12)
+    is exact for the polynomial curve.  Returns ``[A, cx, cy]`` (and ``dA/dt``).
+    """
     pts, wts = line_rule(degree)
     line = LagrangeLine(3)
     x = np.einsum("qa,ead->eqd", line.tabulate(pts), positions)
     dx = np.einsum("qa,ead->eqd", line.tabulate_derivatives(pts), positions)
-    return 0.5 * float(np.einsum("q,eq->", wts, x[..., 0] * dx[..., 1]
+    area = 0.5 * float(np.einsum("q,eq->", wts, x[..., 0] * dx[..., 1]
                                  - x[..., 1] * dx[..., 0]))
+    cx = 0.5 * float(np.einsum("q,eq->", wts, x[..., 0] ** 2 * dx[..., 1])) / area
+    cy = -0.5 * float(np.einsum("q,eq->", wts, x[..., 1] ** 2 * dx[..., 0])) / area
+    out = [area, cx, cy]
+    if velocity is not None:
+        v = np.einsum("qa,ead->eqd", line.tabulate(pts), velocity)
+        out.append(float(np.einsum("q,eq->", wts, v[..., 0] * dx[..., 1]
+                                   - v[..., 1] * dx[..., 0])))
+    return np.array(out)
 
 
 def slide(positions: np.ndarray, order: np.ndarray, target: np.ndarray,
@@ -288,7 +308,8 @@ def equidistribute(arclength: np.ndarray, length: float, traversal: np.ndarray,
 
 
 def equal_arclength_remap(state, transport: CurveTransport, fields: dict[str, np.ndarray],
-                          displacement: np.ndarray, lifted: str = "labels"
+                          displacement: np.ndarray, lifted: str = "labels",
+                          positions: np.ndarray | None = None
                           ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Return the remap of a Lagrange-remap ALE step: the nodes back to equal arc length.
 
@@ -301,11 +322,13 @@ def equal_arclength_remap(state, transport: CurveTransport, fields: dict[str, np
     (the labels ``Theta``) is transported as ``Theta - alpha`` with the winding lift
     ``alpha``.  The slide is a reparametrization: re-interpolating the curve through the
     slid nodes changes it by O(h^4), and its (systematic) area change is undone by a
-    uniform normal offset, the only geometric correction.  Returns the new positions
-    (nn, 2) and the transported fields (not collective: the membrane is replicated).
+    uniform normal offset, the only geometric correction.  ``positions`` (nn, 2): the
+    nodes' new positions (default: those of the state's mesh, collective).  Returns the new
+    positions (nn, 2) and the transported fields (not collective: the membrane is
+    replicated).
     """
     edges, nn = state.edge_nodes, state.nn
-    x = state.positions()
+    x = state.positions() if positions is None else positions
     tangent, normal = state.frame(x)
     moved_t = np.einsum("nd,nd->n", displacement, tangent)
     s, length = node_arclength(x[edges], state.order, edges, nn)

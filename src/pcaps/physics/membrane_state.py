@@ -192,36 +192,25 @@ class MembraneState:
     def enclosed_area(self, positions: np.ndarray) -> tuple[float, np.ndarray]:
         """Area enclosed by the P3 curve through ``positions`` and its centroid.
 
-        Not collective (the membrane is replicated).  Green's theorem on each curve
-        element, ``A = 1/2 oint (x dy - y dx)``, ``A c = 1/2 oint (x^2 dy, -y^2 dx)``,
-        with 5-point Gauss quadrature: exact for the polynomial curve (integrands of
-        degree <= 8), so this is the area the mesh's inner cells have once the mesh
-        follows the nodes.  Positive for the counter-clockwise curve.
+        Not collective (the membrane is replicated); exact for the polynomial curve
+        (:func:`pcaps.physics.curve_ale.curve_moments`), so this is the area the mesh's
+        inner cells have once the mesh follows the nodes.
         """
-        line = LagrangeLine(3)
-        s, w = np.polynomial.legendre.leggauss(5)
-        s, w = (s + 1) / 2, w / 2
-        pos_e = positions[self.edge_nodes]                             # (ne, 4, 2)
-        x = np.einsum("qa,ead->eqd", line.tabulate(s), pos_e)
-        dx = np.einsum("qa,ead->eqd", line.tabulate_derivatives(s), pos_e)
-        area = 0.5 * float(np.sum(w * (x[..., 0] * dx[..., 1] - x[..., 1] * dx[..., 0])))
-        cx = 0.5 * float(np.sum(w * x[..., 0] ** 2 * dx[..., 1])) / area
-        cy = -0.5 * float(np.sum(w * x[..., 1] ** 2 * dx[..., 0])) / area
-        return area, np.array([cx, cy])
+        from pcaps.physics.curve_ale import curve_moments
+
+        area, cx, cy = curve_moments(positions[self.edge_nodes])
+        return float(area), np.array([cx, cy])
 
     def area_rate(self, positions: np.ndarray, velocity: np.ndarray) -> float:
         """``dA/dt = oint V . n ds`` of the curve through ``positions`` moving with ``velocity``.
 
         Not collective.  ``velocity`` (nn, 2) at the nodes, interpolated along the
-        elements as the positions are (P3); the derivative of :meth:`enclosed_area`
-        (exact, 5-point Gauss).
+        elements as the positions are (P3).
         """
-        line = LagrangeLine(3)
-        s, w = np.polynomial.legendre.leggauss(5)
-        s, w = (s + 1) / 2, w / 2
-        dx = np.einsum("qa,ead->eqd", line.tabulate_derivatives(s), positions[self.edge_nodes])
-        v = np.einsum("qa,ead->eqd", line.tabulate(s), velocity[self.edge_nodes])
-        return float(np.sum(w * (v[..., 0] * dx[..., 1] - v[..., 1] * dx[..., 0])))
+        from pcaps.physics.curve_ale import curve_moments
+
+        return float(curve_moments(positions[self.edge_nodes],
+                                   velocity=velocity[self.edge_nodes])[3])
 
     def element_labels(self, labels: np.ndarray, nodes: np.ndarray | None = None
                        ) -> np.ndarray:
