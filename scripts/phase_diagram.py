@@ -1,10 +1,12 @@
 """Figure 12a-like: the dynamical states of several sweep folders in one (phi, u0) diagram.
 
-    python scripts/phase_diagram.py OUT.png OUT.json SWEEP_DIR [SWEEP_DIR ...]
+    python scripts/phase_diagram.py OUT.png OUT.json SOURCE [SOURCE ...]
 
-Every finished case of the folders is placed at (phi / (pi/64), u0) from its own
+A SOURCE is a sweep folder or ``TABLE.json@U0``, a docs/results table of earlier runs
+(``cases`` with ``phi_over_pi_64``, ``alpha0``, ``state``) made at the amplitude ``U0`` (m).
+Every finished case of a folder is placed at (phi / (pi/64), u0) from its own
 ``scene.resolved.toml`` (so a folder may vary either, or set one with ``--set``), with the
-marker of its state (:data:`pcaps.sweep.STATE_MARKERS`).  The JSON lists each case with its
+marker of its state (:data:`pcaps.sweep.STATE_MARKERS`); only alpha0 = 0.8 is drawn.  The JSON lists each case with its
 state, steady D and theta, period, decision time, wall time and the folder's command.
 """
 
@@ -44,9 +46,18 @@ def cases(folder: Path) -> list[dict]:
     return out
 
 
+def table_cases(source: str) -> list[dict]:
+    """Return the cases of ``TABLE.json@U0`` with their amplitude."""
+    path, u0 = source.rsplit("@", 1)
+    rows = json.loads(Path(path).read_text())["cases"]
+    return [{**r, "u0_m": float(u0), "folder": path} for r in rows]
+
+
 def main(png: str, out_json: str, folders: list[str]) -> None:
     """Draw the diagram of ``folders`` into ``png``; write the table to ``out_json``."""
-    table = [c for f in folders for c in cases(Path(f))]
+    table = [c for f in folders
+             for c in (table_cases(f) if "@" in f else cases(Path(f)))]
+    table = [c for c in table if abs(c["alpha0"] - 0.8) < 1e-12]
     fig, ax = plt.subplots(figsize=(6.5, 3.2))
     for state, (marker, colour) in STATE_MARKERS.items():
         pick = [c for c in table if c["state"] == state]
@@ -66,8 +77,10 @@ def main(png: str, out_json: str, folders: list[str]) -> None:
     fig.savefig(png, dpi=130)
     commands = []
     for f in folders:
-        definition, _ = read_rows(Path(f))
-        commands.append(definition)
+        if "@" in f:
+            commands.append({"table": f})
+        else:
+            commands.append(read_rows(Path(f))[0])
     Path(out_json).write_text(json.dumps({"sweeps": commands, "cases": table}, indent=1))
 
 
