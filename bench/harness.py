@@ -286,6 +286,25 @@ def capsule_section(results: Path) -> list[str]:
             "|---|---|---|---|---|---|", *rows]
 
 
+def pareto_section(results: Path) -> list[str]:
+    """Markdown lines of ``capsule-pareto.json`` (speed against error, issue 13)."""
+    path = results / "capsule-pareto.json"
+    if not path.exists():
+        return []
+    from pcaps.benchmarks.pareto import table
+
+    rec = json.loads(path.read_text())
+    ref = rec["reference"]
+    machine = rec["cases"][0]["machine"] if rec["cases"] else "?"
+    return ["", "## Coupled capsule: speed against error (issue 13: "
+            "`python -m pcaps.benchmarks.pareto`)", "",
+            f"phi = 15 pi/64 from rest to steady state, serial, {machine}; relative errors "
+            f"of the steady D, theta, omega_tt against {ref['source']} ({ref['cells']} "
+            f"cells, {ref['wall_s']:.0f} s); front = no other case both faster and more "
+            "accurate in max(error D, error theta). Plot: bench/results/capsule-pareto.png.",
+            "", table(rec)]
+
+
 def write_markdown(path: Path, cfg, asm: dict, sol: dict, scaling: dict, prof: list,
                    wall: float, acoustics: dict | None = None) -> None:
     m = cfg.machine
@@ -432,6 +451,7 @@ def write_markdown(path: Path, cfg, asm: dict, sol: dict, scaling: dict, prof: l
                  f"| {_g(c.get('cpu_fraction_1'), '.2f')} / {_g(c.get('cpu_fraction_n'), '.2f')} "
                  "|")
     L += capsule_section(path.parent / "results")
+    L += pareto_section(path.parent / "results")
     L += ["", "## Targets", "",
           f"Load average at the end of the run: {asm.get('load_average_end', 0.0):.2f} "
           f"({m['cores']} cores).", ""]
