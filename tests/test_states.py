@@ -117,3 +117,19 @@ def test_swing_after_a_transient_with_step_noise():
     assert out["period"] == pytest.approx(np.pi / w, rel=0.05)
     assert out["theta_amplitude_rad"] == pytest.approx(0.026, rel=0.1)
     assert out["marker_circulation_rate"] == pytest.approx(-w, rel=1e-6)
+
+
+def test_bending_barrier_of_tank_treading():
+    """W_b (A1): zero for a circle, 18 pi Eb eps^2 / a0 for a nearly round ellipse, a
+    maximum at a quarter cycle, growing as the rest shape gets more elongated."""
+    from pcaps.observables import bending_barrier
+
+    assert bending_barrier(1.0)["barrier"] < 1e-12
+    alpha = 0.99
+    eps = (1 - alpha) / (1 + alpha)
+    near = bending_barrier(alpha)
+    assert near["barrier"] == pytest.approx(18 * np.pi * eps**2, rel=0.02)
+    out = bending_barrier(0.8, shifts=16)
+    assert out["shift"][int(np.argmax(out["energy"]))] == pytest.approx(0.25)
+    barriers = [bending_barrier(a)["barrier"] for a in (0.95, 0.9, 0.8, 0.7)]
+    assert np.all(np.diff(barriers) > 0)

@@ -342,3 +342,35 @@ def dynamical_state(times, D, theta, centroid, marker, *, circular: bool, window
     if out["state"] != "undecided":
         out["decided_at"] = float(t[-1])
     return out
+
+
+def bending_barrier(aspect_ratio: float, radius: float = 1.0, bending_modulus: float = 1.0,
+                    shifts: int = 64, points: int = 4096) -> dict:
+    """Energy barrier W_b (A1) of tank-treading on an elliptical rest shape (not collective).
+
+    The membrane keeps the elliptical shape of aspect ratio ``aspect_ratio`` (equal-area
+    radius ``radius``) while its material slides along the contour by ``Delta`` (a
+    fraction of the perimeter): the element at arc length ``l`` then has the reference
+    curvature of the one that was at ``l - Delta``, and ``W_b(Delta) = E_b/2 int_C
+    (h(l) - h_0(l - Delta))^2 dl`` (appendix A).  Returns ``shift`` (fractions of the
+    perimeter, ``shifts`` of them over one cycle), ``energy`` at each and ``barrier``, the
+    largest (a quarter cycle: the tips' material on the flanks); units of
+    ``bending_modulus / radius``.  Spectral accuracy (``points`` equal arc-length samples).
+    For ``aspect_ratio -> 1``: ``18 pi E_b eps^2 / a0``, ``eps = (1 - alpha) / (1 + alpha)``.
+    """
+    a = radius / np.sqrt(aspect_ratio)               # semi-axes a, b = alpha a, pi a b = pi r^2
+    b = aspect_ratio * a
+    t = np.linspace(0.0, 2 * np.pi, 16 * points, endpoint=False)
+    speed = np.hypot(a * np.sin(t), b * np.cos(t))
+    curvature = a * b / speed**3
+    arc = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * (t[1] - t[0]))])
+    perimeter = arc[-1] + 0.5 * (speed[-1] + speed[0]) * (t[1] - t[0])
+    s = np.linspace(0.0, perimeter, points, endpoint=False)
+    h = np.interp(s, arc, curvature, period=perimeter)
+    ds = perimeter / points
+    fractions = np.arange(shifts) / shifts
+    energy = np.array([0.5 * bending_modulus * np.sum(
+        (h - np.interp(s - f * perimeter, s, h, period=perimeter)) ** 2) * ds
+        for f in fractions])
+    return {"shift": fractions, "energy": energy, "barrier": float(energy.max()),
+            "perimeter": float(perimeter)}
