@@ -120,8 +120,10 @@ def test_swing_after_a_transient_with_step_noise():
 
 
 def test_bending_barrier_of_tank_treading():
-    """W_b (A1): zero for a circle, 18 pi Eb eps^2 / a0 for a nearly round ellipse, a
-    maximum at a quarter cycle, growing as the rest shape gets more elongated."""
+    """W_b (A1): zero for a circle, 18 pi Eb eps^2 / a0 for a nearly round ellipse.
+
+    Its maximum is at a quarter cycle; it grows as the rest shape gets more elongated.
+    """
     from pcaps.observables import bending_barrier
 
     assert bending_barrier(1.0)["barrier"] < 1e-12
