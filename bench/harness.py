@@ -302,7 +302,7 @@ def pareto_section(results: Path) -> list[str]:
             f"of the steady D, theta, omega_tt against {ref['source']} ({ref['cells']} "
             f"cells, {ref['wall_s']:.0f} s); front = no other case both faster and more "
             "accurate in max(error D, error theta). Plot: bench/results/capsule-pareto.png.",
-            "", table(rec)]
+            "", rec.get("note", ""), "", table(rec)]
 
 
 def write_markdown(path: Path, cfg, asm: dict, sol: dict, scaling: dict, prof: list,

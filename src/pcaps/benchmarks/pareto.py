@@ -117,8 +117,9 @@ def run(comm=None, sizes=None, **_) -> dict:
                       "error_D_theta": max(errors["D"], errors["theta_rad"]),
                       "passed": bool(cap["steady"]),
                       "elapsed_s": time.perf_counter() - t0})
-    on_front = front(cases)
-    on_front_omega = front(cases, "error_omega")
+    settled = [c for c in cases if c["steady"]]       # a transient is not on the front
+    on_front = front(settled)
+    on_front_omega = front(settled, "error_omega")
     for c in cases:
         c["on_front"] = c["name"] in on_front
         c["on_front_omega"] = c["name"] in on_front_omega
@@ -176,7 +177,8 @@ def table(result: dict) -> str:
                      f"{c['wall_s']:.1f} | {c['D']:.5f} | {c['theta_rad']:.5f} | "
                      f"{c['omega_tt_rad_s']:.4f} | {c['error_D']:.1e} | "
                      f"{c['error_theta']:.1e} | {c['error_omega']:.1e} | "
-                     f"{'yes' if c['on_front'] else ''} |")
+                     f"{'yes' if c['on_front'] else ''}"
+                     f"{'' if c['steady'] else ' (not steady at the end)'} |")
     return "\n".join(lines)
 
 
