@@ -6,8 +6,9 @@ A SOURCE is a sweep folder or ``TABLE.json@U0``, a docs/results table of earlier
 (``cases`` with ``phi_over_pi_64``, ``alpha0``, ``state``) made at the amplitude ``U0`` (m).
 Every finished case of a folder is placed at (phi / (pi/64), u0) from its own
 ``scene.resolved.toml`` (so a folder may vary either, or set one with ``--set``), with the
-marker of its state (:data:`pcaps.sweep.STATE_MARKERS`); only alpha0 = 0.8 is drawn.  The JSON lists each case with its
-state, steady D and theta, period, decision time, wall time and the folder's command.
+marker of its state (:data:`pcaps.sweep.STATE_MARKERS`); only alpha0 = 0.8 is drawn.  The
+JSON lists each case with its state, steady D and theta, period, decision time, wall time
+and the folder's command.
 """
 
 import json
