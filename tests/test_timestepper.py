@@ -225,3 +225,36 @@ def test_a_mesh_that_cannot_follow_the_step_retries_it_smaller(remesh):
     finally:
         st.destroy()
         pb.destroy()
+
+
+def test_a_mesh_that_cannot_be_made_stops_the_run():
+    """A remesh the mesh spec refuses (the capsule at a wall) is CannotRemesh: no retry."""
+    from pcaps.physics.meshmotion import CannotRemesh
+
+    pb = CapsuleProblem(shear_scene(CA, 8.0, bulk_size=1.0, interface_cells=32),
+                        PETSc.COMM_SELF)
+    try:
+        def refuse(*args, **kwargs):
+            raise ValueError("the capsule must stay at least one interface cell inside "
+                             "the walls (injected)")
+
+        pb._mesh_around = refuse
+        with pytest.raises(CannotRemesh, match="cannot remesh .* inside the walls"):
+            pb.remesh()
+        calls = []
+        original = pb.accept
+
+        def accept(positions, dt, history):
+            calls.append(dt)
+            if len(calls) == 2:
+                raise CannotRemesh("cannot remesh (injected)")
+            return original(positions, dt, history)
+
+        pb.accept = accept
+        st = Stepper(pb, 0.1 / CA)
+        with pytest.raises(CannotRemesh):
+            st.solve(0.2 / CA)
+        assert len(calls) == 2
+        st.destroy()
+    finally:
+        pb.destroy()

@@ -115,7 +115,7 @@ from pcaps.physics.acoustics import AcousticProblem, problem_from_scene
 from pcaps.physics.coupling import AcousticLoad, peak_frequency
 from pcaps.physics.curve_ale import CurveTransport, equal_arclength_remap
 from pcaps.physics.membrane_state import MembraneState
-from pcaps.physics.meshmotion import MeshMotion, MeshQualityError
+from pcaps.physics.meshmotion import CannotRemesh, MeshMotion, MeshQualityError
 from pcaps.physics.stokes import StokesProblem
 from pcaps.physics.streaming import StreamingResult, fixed_capsule_stokes, solve_streaming
 
@@ -355,7 +355,11 @@ class CapsuleProblem:
         by node, exactly.  Returns the quality of the new mesh.
         """
         positions = self.state.positions()
-        mesh = self._mesh_around(self.scene, self.state.elements(positions), self.comm)
+        try:
+            mesh = self._mesh_around(self.scene, self.state.elements(positions), self.comm)
+        except ValueError as err:             # the spec refuses the membrane's place
+            raise CannotRemesh(f"cannot remesh around the membrane at t = "
+                               f"{self.time * self.scales.time_s:.6g} s: {err}") from err
         self._detach()
         solvers.collect_garbage(self.comm)
         self._attach(mesh, positions)

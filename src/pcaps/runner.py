@@ -49,7 +49,7 @@ from mpi4py import MPI
 import pcaps
 from pcaps import RunInterrupted, RunStopped, io, plot
 from pcaps.mesh import build
-from pcaps.physics.meshmotion import MeshQualityError
+from pcaps.physics.meshmotion import CannotRemesh, MeshQualityError
 from pcaps.physics.streaming import background_velocity, nodal_flow, traction_curve
 from pcaps.problem import ORIENTED, SUPPORTED, CapsuleProblem
 from pcaps.provenance import write_resolved_scene
@@ -432,8 +432,12 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
         log("\n")
         checkpoint()
         io.write_timeseries(outdir, mcomm, rows)
-        what = ("--resume and --set mesh_motion.remesh=true" if isinstance(err, MeshQualityError)
-                else "--resume after changing what the message suggests")
+        if isinstance(err, CannotRemesh):
+            what = "a larger domain (the capsule cannot be meshed where it is)"
+        elif isinstance(err, MeshQualityError):
+            what = "--resume and --set mesh_motion.remesh=true"
+        else:
+            what = "--resume after changing what the message suggests"
         stepper.destroy()
         pb.destroy()
         raise RunStopped(f"stopped at t = {pb.time * ts_:.6g} s: {err}. The state of the last "

@@ -78,7 +78,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from pcaps import faults, solvers
-from pcaps.physics.meshmotion import MeshQualityError
+from pcaps.physics.meshmotion import CannotRemesh, MeshQualityError
 from pcaps.solvers import ConvergenceError, OptionsManager
 
 #: nonlinear solvers of a step (``solver.nonlinear``; module docstring)
@@ -339,8 +339,8 @@ class Stepper:
                 # mesh itself is worn out and a smaller step would not help: stop.
                 failures += 1
                 self.rejected += 1
-                if not getattr(self.problem, "allow_remesh", False) \
-                        or failures > self.max_failures:
+                if isinstance(err, CannotRemesh) or failures > self.max_failures \
+                        or not getattr(self.problem, "allow_remesh", False):
                     raise
                 notes.append(f"{err} at dt = {self._time_text(dt)}; retried with "
                              f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")

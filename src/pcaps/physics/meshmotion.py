@@ -37,6 +37,13 @@ class MeshQualityError(RuntimeError):
     """Raised before a cell of the moving mesh degenerates or inverts."""
 
 
+class CannotRemesh(MeshQualityError):
+    """A new mesh around the membrane cannot be made (e.g. the capsule reached a wall).
+
+    A smaller step does not help: the run stops (:class:`pcaps.timestepper.Stepper`).
+    """
+
+
 def cell_quality(mesh, cell_coords: np.ndarray | None = None) -> dict:
     """Quality of the curved cells (collective).
 
