@@ -20,6 +20,7 @@ import pytest
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from pcaps.physics.meshmotion import CannotRemesh, MeshQualityError
 from pcaps.problem import CapsuleProblem
 from pcaps.timestepper import Stepper
 from pcaps.verify import fitted_rate
@@ -191,25 +192,30 @@ def test_stepper_defaults_do_not_leak_into_the_options():
     pb.destroy()
 
 
+def _fail_second_accept(pb, error: Exception) -> list[float]:
+    """Make ``pb.accept`` raise ``error`` on its second call; return the steps it saw."""
+    original, calls = pb.accept, []
+
+    def accept(positions, dt, history):
+        calls.append(dt)
+        if len(calls) == 2:
+            raise error
+        return original(positions, dt, history)
+
+    pb.accept = accept
+    return calls
+
+
 @pytest.mark.parametrize("remesh", [True, False])
 def test_a_mesh_that_cannot_follow_the_step_retries_it_smaller(remesh):
     """A move that even a fresh mesh cannot follow retries the step with a quarter of it.
 
     Without remeshing the mesh itself is worn out and the run stops at once.
     """
-    from pcaps.physics.meshmotion import MeshQualityError
-
     pb = CapsuleProblem(shear_scene(CA, 8.0, bulk_size=1.0, interface_cells=32,
                                     remesh=remesh), PETSc.COMM_SELF)
-    original, calls = pb.accept, []
-
-    def accept(positions, dt, history):
-        calls.append(dt)
-        if len(calls) == 2:
-            raise MeshQualityError("mesh motion would degrade a cell (injected)")
-        return original(positions, dt, history)
-
-    pb.accept = accept
+    calls = _fail_second_accept(pb, MeshQualityError("mesh motion would degrade a cell "
+                                                     "(injected)"))
     st = Stepper(pb, 0.1 / CA)
     try:
         if not remesh:
@@ -229,8 +235,6 @@ def test_a_mesh_that_cannot_follow_the_step_retries_it_smaller(remesh):
 
 def test_a_mesh_that_cannot_be_made_stops_the_run():
     """A remesh the mesh spec refuses (the capsule at a wall) is CannotRemesh: no retry."""
-    from pcaps.physics.meshmotion import CannotRemesh
-
     pb = CapsuleProblem(shear_scene(CA, 8.0, bulk_size=1.0, interface_cells=32),
                         PETSc.COMM_SELF)
     try:
@@ -241,16 +245,7 @@ def test_a_mesh_that_cannot_be_made_stops_the_run():
         pb._mesh_around = refuse
         with pytest.raises(CannotRemesh, match="cannot remesh .* inside the walls"):
             pb.remesh()
-        calls = []
-        original = pb.accept
-
-        def accept(positions, dt, history):
-            calls.append(dt)
-            if len(calls) == 2:
-                raise CannotRemesh("cannot remesh (injected)")
-            return original(positions, dt, history)
-
-        pb.accept = accept
+        calls = _fail_second_accept(pb, CannotRemesh("cannot remesh (injected)"))
         st = Stepper(pb, 0.1 / CA)
         with pytest.raises(CannotRemesh):
             st.solve(0.2 / CA)

@@ -33,6 +33,7 @@ import numpy as np
 from mpi4py.MPI import MAX as _MPI_MAX
 
 from pcaps.fem.element import LagrangeLine
+from pcaps.physics.curve_ale import curve_moments
 from pcaps.physics.membrane import outward_normal
 
 #: relative tolerance (to the capsule size) of a node found again after a remesh
@@ -196,8 +197,6 @@ class MembraneState:
         (:func:`pcaps.physics.curve_ale.curve_moments`), so this is the area the mesh's
         inner cells have once the mesh follows the nodes.
         """
-        from pcaps.physics.curve_ale import curve_moments
-
         area, cx, cy = curve_moments(positions[self.edge_nodes])
         return float(area), np.array([cx, cy])
 
@@ -207,8 +206,6 @@ class MembraneState:
         Not collective.  ``velocity`` (nn, 2) at the nodes, interpolated along the
         elements as the positions are (P3).
         """
-        from pcaps.physics.curve_ale import curve_moments
-
         return float(curve_moments(positions[self.edge_nodes],
                                    velocity=velocity[self.edge_nodes])[3])
 
