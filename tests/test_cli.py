@@ -316,6 +316,9 @@ def test_run_shear_adaptive_steps_and_resume(tmp_path):
     assert dt[0] == 0.0 and t[-1] == pytest.approx(3e-3, abs=1e-12)
     assert np.allclose(np.diff(t), dt[1:], rtol=1e-9, atol=0)
     assert any(abs(v - 1e-3) < 1e-12 for v in t)           # the rows up to the checkpoint
+    # the weighted local error of each accepted step: at most the tolerance (1 = tol)
+    err = rows[:, header.index("local_error")]
+    assert np.all(err >= 0) and 0.01 < err.max() <= 1.0
 
 
 def test_verify_table_prints_every_kind_of_case():

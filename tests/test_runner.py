@@ -51,3 +51,26 @@ def test_runner_refuses_unsupported_physics(tmp_path):
     with pytest.raises(SceneError, match="scene.physics"):
         pcaps.run(scene, tmp_path / "never")
     assert not (tmp_path / "never").exists()
+
+
+def test_a_longer_run_keeps_the_derived_step_limit_of_its_checkpoint():
+    """--resume with a later time.end_s: time.dt_max_s (end / 20 by default) stays.
+
+    Found continuing a coupled run to a later end: the derived limit followed the new end
+    and the resume was refused for a key the user had not touched.
+    """
+    from pcaps import runner
+    from pcaps.scene import load_scene
+
+    first = load_scene("scenes/capsule.toml")
+    saved = runner._scene_values(first)
+    longer = first.with_overrides(["time.end_s=0.6"])
+    assert longer["time.dt_max_s"] == pytest.approx(2 * first["time.dt_max_s"])
+    assert [d for d in runner._resumable(longer, saved) if "dt_max_s" in d]
+    kept = runner._keep_derived_defaults(longer, saved)
+    assert kept["time.dt_max_s"] == first["time.dt_max_s"] and kept["time.end_s"] == 0.6
+    assert runner._resumable(kept, saved) == []
+    # a value the user sets is compared as given
+    asked = first.with_overrides(["time.end_s=0.6", "time.dt_max_s=0.001"])
+    diff = runner._resumable(runner._keep_derived_defaults(asked, saved), saved)
+    assert len(diff) == 1 and diff[0].startswith("time.dt_max_s")

@@ -318,6 +318,23 @@ def _resumable(scene, saved_scene: dict) -> list[str]:
             if k not in RESUMABLE and saved_scene.get(k) != v]
 
 
+def _keep_derived_defaults(scene, saved_scene: dict):
+    """Return ``scene`` with the checkpoint's values of its derived defaults.
+
+    A derived default the scene does not set follows the values it is derived from:
+    ``time.dt_max_s = end / 20`` changes with a longer ``time.end_s`` although the user
+    changed nothing but the end.  The continued run keeps the checkpoint's value (the
+    run it continues was set up with it); an explicit value is compared as given.
+    """
+    from pcaps.scene import KEYS
+
+    keep = [f"{k}={saved_scene[k]!r}" for k in scene
+            if callable(KEYS[k].default) and k not in scene.explicit and k in saved_scene
+            and k not in RESUMABLE and isinstance(saved_scene[k], float)
+            and saved_scene[k] != scene[k]]
+    return scene.with_overrides(keep) if keep else scene
+
+
 def _scene_values(scene) -> dict:
     return {k: scene[k] for k in scene}
 
@@ -342,6 +359,7 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
             saved, meta = io.read_checkpoint(outdir)
         except (FileNotFoundError, ValueError) as err:
             raise SceneError([f"--resume: {err}"]) from None
+        scene = _keep_derived_defaults(scene, meta["scene"])
         diff = _resumable(scene, meta["scene"])
         if diff:
             raise SceneError([f"--resume: the scene differs from the checkpoint "
@@ -375,12 +393,15 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
         _fields_step(outdir, pb)
 
     def checkpoint() -> None:
-        columns = list(rows[0])
+        # the union of the columns (a run resumed from an older pcaps's checkpoint has new
+        # columns only in its later rows; the earlier ones hold NaN there)
+        columns = list(dict.fromkeys(c for r in rows for c in r))
         arrays = {**pb.checkpoint(), **stepper.checkpoint(),
-                  "rows": np.array([[r[c] for c in columns] for r in rows], float)}
+                  "rows": np.array([[r.get(c, np.nan) for c in columns] for r in rows],
+                                   float)}
         io.write_checkpoint(outdir, mcomm, arrays, {
             "scene": _scene_values(scene), "row_columns": columns,
-            "row_int_columns": [c for c in columns if isinstance(rows[0][c], int)],
+            "row_int_columns": [c for c in columns if isinstance(rows[-1].get(c), int)],
             "start": {**start_meta, "t_steady_s": steady_at[0]},
             "scene_sha256": _scene_hash(scene), "pcaps_version": pcaps.__version__})
         pb.refresh_solvers()            # as a run continued from here starts: exact restart
@@ -770,5 +791,6 @@ def _row(pb: CapsuleProblem, info: dict, step_s: float) -> dict:
     row["area_correction"] = info.get("area_correction", 0.0)
     row.update({"remeshed": int(info.get("remeshed", 0)),
                 "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
-                "dt_s": info.get("dt", 0.0) * ts_, "step_s": step_s})
+                "dt_s": info.get("dt", 0.0) * ts_, "local_error": info.get("local_error", 0.0),
+                "step_s": step_s})
     return row

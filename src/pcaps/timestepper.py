@@ -67,6 +67,14 @@ raises :class:`ConvergenceError` naming the time and what to try.  A step whose 
 even a fresh mesh cannot follow (:class:`~pcaps.physics.meshmotion.MeshQualityError` from
 :meth:`CapsuleProblem.accept`, which leaves the state of the start of the step) is
 retried the same way when remeshing is on; without remeshing it ends the run.
+
+Why the elementary controller (measured, docs/results/step_controller.json): on the
+coupled tank-treading capsule (coarse mesh, tolerance 1e-4) Soederlind's PI.4.2 and H211b
+filters took 113 and 121 step attempts where this one took 114 for the same 3 s.  The
+estimate there is a genuine third-order term (a step tried at dt/2 from the same history
+has 3.5x less) that oscillates by 10x with a period of about 0.45 s: the steps follow
+the discrete node trajectories, which no filter smooths.  The accepted step's estimate
+is the ``local_error`` column of ``timeseries.csv``.
 """
 
 from __future__ import annotations
@@ -312,6 +320,7 @@ class Stepper:
                              f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")
                 dt *= FAILED_SOLVE_SCALE
                 continue
+            wlte = 0.0
             if self.adaptive:
                 wlte, order = self._error(t + dt, x_new)
                 if order == 0 or wlte <= 1.0 or dt <= self.dt_min * (1 + 1e-9):
@@ -329,7 +338,8 @@ class Stepper:
                     "linear_iterations": snes.getLinearSolveIterations(),
                     "residual_norm": snes.getFunctionNorm(),
                     "residuals": dict(getattr(self.problem, "residuals", {})),
-                    "dt": dt, "rejections": notes, "failures": failures}
+                    "dt": dt, "rejections": notes, "failures": failures,
+                    "local_error": wlte}
             previous = [h[1] for h in self.history]
             try:
                 x_new, previous, accepted = self.problem.accept(x_new, dt, previous)
