@@ -6,7 +6,8 @@ For each run folder (a finished ``pcaps run``): theta(t), the relative area corr
 every step (``time.conserve_area``: what the step would have lost or gained) and, for a
 coupled run, the power balance ``energy_balance_rel`` of every step.  The JSON has the
 summary numbers of each run (steps, remeshes, area drift, the corrections' sum, the
-largest / median / 95th-percentile balance residual, the state and its period).
+largest / median / 95th-percentile balance residual, the state and its period, the turns
+of the body and the revolutions of the membrane's first marker).
 """
 
 import json
@@ -36,6 +37,12 @@ def summarize(folder: Path) -> tuple[dict, dict]:
     out["area_correction_signed_sum"] = float(np.sum(ts["area_correction"]))
     out["area_correction_max_step"] = float(np.abs(ts["area_correction"]).max())
     out["turns"] = float((ts["theta_rad"][0] - ts["theta_rad"][-1]) / (2 * np.pi))
+    # membrane revolutions: the first marker's angle about the centroid, unwrapped
+    marker = np.unwrap(np.arctan2(ts["marker1_y_m"] - ts["centroid_y_m"],
+                                  ts["marker1_x_m"] - ts["centroid_x_m"]))
+    out["membrane_revolutions"] = float(abs(marker[-1] - marker[0]) / (2 * np.pi))
+    out["centroid_offset_max_m"] = float(np.max(np.hypot(
+        ts["centroid_x_m"] - ts["centroid_x_m"][0], ts["centroid_y_m"] - ts["centroid_y_m"][0])))
     if "energy_balance_rel" in ts:
         eb = ts["energy_balance_rel"]
         eb = np.abs(eb[np.isfinite(eb)])
