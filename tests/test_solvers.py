@@ -127,5 +127,11 @@ def test_condensed_lu_is_exact_and_refactors_only_the_changing_block():
     refactorizations = condensed.refactorizations
     assert refill_and_compare(2.001, 0.5, reuse=True) > 0
     assert condensed.refactorizations == refactorizations and condensed.lagged_solves == 1
+    # MUMPS' memory counters: the condensed LU's two factorizations against the whole's one
+    memory, whole = solvers.mumps_memory(condensed), solvers.mumps_memory(full)
+    assert set(memory) == set(solvers.MUMPS_MEMORY.values()) == set(whole)
+    assert all(v > 0 for v in memory.values()) and whole["effective_sum_MB"] > 0
+    assert memory["effective_max_MB"] <= memory["effective_sum_MB"]
+    assert solvers.mumps_memory(None) == {}
     condensed.destroy()
     full.destroy()

@@ -663,6 +663,33 @@ class CondensedLU:
         trim_heap()
 
 
+#: MUMPS' own memory counters (``INFOG``): MB on the largest rank / summed over ranks
+MUMPS_MEMORY = {16: "estimated_max_MB", 17: "estimated_sum_MB", 21: "effective_max_MB",
+                22: "effective_sum_MB"}
+
+
+def mumps_memory(lu: LaggedLU | CondensedLU | None) -> dict[str, int]:
+    """Return MUMPS' memory counters of the factors of ``lu``, summed over its factors.
+
+    A :class:`CondensedLU` holds two (the fixed block's and the condensed system's).
+    Empty when nothing is factored or the factorization is not MUMPS'.  Not collective
+    (the ``INFOG`` values are global already).
+    """
+    if lu is None:
+        return {}
+    ksps = [lu.ksp_f, lu.ksp] if isinstance(lu, CondensedLU) else [lu.ksp]
+    out: dict[str, int] = {}
+    for ksp in ksps:
+        if ksp is None or ksp.getPC().getType() != "lu":
+            continue
+        if ksp.getPC().getFactorSolverType() != "mumps":
+            continue
+        factor = ksp.getPC().getFactorMatrix()
+        for index, name in MUMPS_MEMORY.items():
+            out[name] = out.get(name, 0) + int(factor.getMumpsInfog(index))
+    return out
+
+
 def layout_lu(mat: PETSc.Mat, layout, moving_cells, prefix: str, comm,
               refine: bool = False) -> LaggedLU | CondensedLU:
     """Return the LU of a matrix on ``layout``: condensed when ``moving_cells`` is given.

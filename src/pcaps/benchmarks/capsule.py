@@ -22,6 +22,7 @@ import time
 import numpy as np
 from mpi4py import MPI
 
+from pcaps import solvers
 from pcaps.benchmarks.common import machine_info
 from pcaps.problem import CapsuleProblem
 from pcaps.scene import Scene
@@ -77,7 +78,11 @@ def floor_parts(scene: Scene, comm, repeats: int = 5) -> dict:
             vec.destroy()
         info = {"cells": pb.mesh.global_num_cells(), "acoustic_dofs": ac.dofs,
                 "stokes_dofs": pb.stokes.layout.global_size,
-                "membrane_nodes": pb.state.nn, "setup_s": setup_s}
+                "membrane_nodes": pb.state.nn, "setup_s": setup_s,
+                # MUMPS' own counters of the two factorizations a step needs
+                "mumps_memory": {"acoustics": solvers.mumps_memory(ac.lu),
+                                 "stokes_step": solvers.mumps_memory(
+                                     pb.stokes.system_lu("step"))}}
     return {"acoustic_substitution_s": acoustic, "stokes_substitution_s": stokes,
             "residual_assembly_s": residual,
             "floor_s": acoustic + stokes + residual, **info}

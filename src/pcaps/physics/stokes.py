@@ -610,6 +610,11 @@ class StokesProblem:
         return vel
 
     # -- solve ------------------------------------------------------------------------
+    def system_lu(self, name: str) -> solvers.LaggedLU | solvers.CondensedLU | None:
+        """Return the factorization of the assembled system ``name`` (None if not assembled)."""
+        entry = self._systems.get(name)
+        return entry[1] if entry is not None else None
+
     def solve_rhs(self, rhs: PETSc.Vec, system: str | None = None,
                   values_local: np.ndarray | None = None) -> PETSc.Vec:
         """Solve the flow system (or ``system``) for a constrained right-hand side.
