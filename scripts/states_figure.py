@@ -1,9 +1,11 @@
 """Figure 12b-like: theta(t) and D(t) of the runs of a sweep folder, one curve per case.
 
-    python scripts/states_figure.py SWEEP_DIR OUT.png OUT.json
+    python scripts/states_figure.py SWEEP_DIR OUT.png OUT.json [LABEL=RUN_DIR ...]
 
 Writes the plot and a JSON with each case's varied values, state, period and the
-decision time (from the cases' summaries), for docs/results.
+decision time (from the cases' summaries), for docs/results.  Each ``LABEL=RUN_DIR`` (a
+finished ``pcaps run`` folder, e.g. the reference case of figures 13-14 made by another
+sweep) is drawn in black with its label and listed under ``references``.
 """
 
 import json
@@ -16,10 +18,26 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from pcaps.io import read_timeseries  # noqa: E402
+from pcaps.materials import Scales  # noqa: E402
+from pcaps.runner import _state, _state_group  # noqa: E402
+from pcaps.scene import load_scene  # noqa: E402
 from pcaps.sweep import read_rows  # noqa: E402
 
 
-def main(folder: str, png: str, out_json: str) -> None:
+def _reference(spec: str) -> tuple[str, Path, dict]:
+    """``LABEL=RUN_DIR`` -> label, folder and the numbers of the run's summary."""
+    label, folder = spec.split("=", 1)
+    cap = json.loads((Path(folder) / "summary.json").read_text())["capsule"]
+    # the state measured anew by this pcaps (a reference may predate a classifier fix)
+    scene = load_scene(Path(folder) / "scene.resolved.toml")
+    ts = read_timeseries(Path(folder) / "timeseries.csv")
+    rows = [dict(zip(ts, values, strict=True)) for values in zip(*ts.values(), strict=True)]
+    state = _state_group(_state(scene, rows, Scales.from_scene(scene)))
+    return label, Path(folder), {"label": label, "folder": folder, **state,
+                                 "accepted_steps": cap.get("accepted_steps")}
+
+
+def main(folder: str, png: str, out_json: str, references: list[str] = ()) -> None:
     """Plot theta(t), D(t) of every finished case of ``folder``; write the table."""
     definition, rows = read_rows(Path(folder))
     varied = [k for k, _ in definition["vary"]]
@@ -41,6 +59,14 @@ def main(folder: str, png: str, out_json: str) -> None:
                       "marker_circulation_rad_s": s.get("capsule.marker_circulation_rad_s"),
                       "accepted_steps": s.get("capsule.accepted_steps"),
                       "wall_time_s": r["wall_time_s"]})
+    refs = []
+    for spec in references:
+        label, run, numbers = _reference(spec)
+        ts = read_timeseries(run / "timeseries.csv")
+        ax_t.plot(ts["t_s"], ts["theta_rad"] / 3.141592653589793, "k",
+                  label=f"{label}: {numbers['state']}")
+        ax_d.plot(ts["t_s"], ts["D"], "k")
+        refs.append(numbers)
     ax_t.set_ylabel("theta / pi")
     ax_d.set_ylabel("D")
     ax_d.set_xlabel("t (s)")
@@ -49,8 +75,9 @@ def main(folder: str, png: str, out_json: str) -> None:
         ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
-    Path(out_json).write_text(json.dumps({"sweep": definition, "cases": table}, indent=1))
+    Path(out_json).write_text(json.dumps({"sweep": definition, "cases": table,
+                                          "references": refs}, indent=1))
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:4])
+    main(*sys.argv[1:4], references=sys.argv[4:])
