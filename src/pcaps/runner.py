@@ -319,19 +319,31 @@ def _resumable(scene, saved_scene: dict) -> list[str]:
 
 
 def _keep_derived_defaults(scene, saved_scene: dict):
-    """Return ``scene`` with the checkpoint's values of its derived defaults.
+    """Return ``scene`` with the checkpoint's values of the defaults derived in both.
 
-    A derived default the scene does not set follows the values it is derived from:
-    ``time.dt_max_s = end / 20`` changes with a longer ``time.end_s`` although the user
-    changed nothing but the end.  The continued run keeps the checkpoint's value (the
-    run it continues was set up with it); an explicit value is compared as given.
+    A derived default follows the values it is derived from: ``time.dt_max_s = end / 20``
+    changes with a longer ``time.end_s`` although the user changed nothing but the end.
+    A key the scene does not set, whose checkpoint value is its own derivation from the
+    checkpoint's scene (so derived there too), keeps the checkpoint's value: the run it
+    continues was set up with it.  A value set explicitly (now, or in the run that wrote
+    the checkpoint) is compared as given; a changed input of a derivation is reported
+    under its own key.
     """
     from pcaps.scene import KEYS
 
-    keep = [f"{k}={saved_scene[k]!r}" for k in scene
-            if callable(KEYS[k].default) and k not in scene.explicit and k in saved_scene
-            and k not in RESUMABLE and isinstance(saved_scene[k], float)
-            and saved_scene[k] != scene[k]]
+    keep = []
+    for k in scene:
+        default = KEYS[k].default
+        saved = saved_scene.get(k)
+        if (k in scene.explicit or k in RESUMABLE or not callable(default)
+                or not isinstance(saved, float) or saved == scene[k]):
+            continue
+        try:
+            derived_there = default(saved_scene) == saved
+        except (KeyError, TypeError, ValueError, AttributeError):
+            derived_there = False          # derived from more than the scene's values
+        if derived_there:
+            keep.append(f"{k}={saved!r}")
     return scene.with_overrides(keep) if keep else scene
 
 
