@@ -46,7 +46,14 @@ def main(folder: str, png: str, out_json: str, references: list[str] = ()) -> No
     for r in rows:
         if r["status"] != "done":
             continue
-        ts = read_timeseries(Path(folder) / r["folder"] / "timeseries.csv")
+        case = Path(folder) / r["folder"]
+        ts = read_timeseries(case / "timeseries.csv")
+        # a case continued by hand (pcaps run --resume with a later end) has a newer
+        # summary than the sweep's table: take the state from the case's own summary
+        summary = json.loads((case / "summary.json").read_text())
+        cap, ob = summary["capsule"], summary["observables"]
+        r = {**r, "state": cap["state"], "D": ob["D"], "theta_rad": ob["theta_rad"],
+             "summary": {**r["summary"], **{f"capsule.{k}": v for k, v in cap.items()}}}
         label = ", ".join(f"{k.rsplit('.', 1)[-1]} = {r[k]:.4g}" for k in varied)
         label += f": {r['state']}"
         ax_t.plot(ts["t_s"], ts["theta_rad"] / 3.141592653589793, label=label)
