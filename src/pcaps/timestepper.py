@@ -72,7 +72,8 @@ Why the elementary controller (measured, docs/results/step_controller.json): on 
 coupled tank-treading capsule (coarse mesh, tolerance 1e-4) Soederlind's PI.4.2 and H211b
 filters took 113 and 121 step attempts where this one took 114 for the same 3 s.  The
 estimate there is a genuine third-order term (a step tried at dt/2 from the same history
-has 3.5x less) that oscillates by 10x with a period of about 0.45 s: the steps follow
+has 3.5x less) that oscillates by 10x with a period of 0.45-0.7 s (omega_tt of the same
+run oscillates with its 0.7 s remesh cycle, docs/results/long_runs.json): the steps follow
 the discrete node trajectories, which no filter smooths.  The accepted step's estimate
 is the ``local_error`` column of ``timeseries.csv``.
 """
