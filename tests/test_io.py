@@ -309,6 +309,11 @@ def test_write_timeseries(tmp_path):
     assert lines[0] == "t_s,step,D,snes_its"
     assert lines[1] == "0.0,0,0.1,"
     assert float(lines[2].split(",")[2]) == 1 / 3
+    # and back: the cell a row did not have is NaN, the others exact
+    series = io.read_timeseries(path)
+    assert series["step"].tolist() == [0.0, 1.0]
+    assert series["D"][1] == 1 / 3
+    assert np.isnan(series["snes_its"][0]) and series["snes_its"][1] == 4.0
 
 
 # --------------------------------------------------------------------------

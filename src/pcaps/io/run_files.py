@@ -240,10 +240,14 @@ CHECKPOINT_VERSION = 3
 
 
 def read_timeseries(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """Read the columns of a ``timeseries.csv`` as float arrays (not collective)."""
+    """Read the columns of a ``timeseries.csv`` as float arrays (not collective).
+
+    An empty cell (a column a row did not have: rows written before a resumed run added
+    a column, see :func:`write_timeseries`) reads as NaN.
+    """
     with open(path) as f:
         rows = list(csv.DictReader(f))
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    return {k: np.array([float(r[k]) if r[k] else np.nan for r in rows]) for k in rows[0]}
 
 
 def write_checkpoint(outdir: str | os.PathLike[str], comm: Any, arrays: Mapping[str, Any],
