@@ -62,6 +62,7 @@ def main(folder: str, png: str, out_json: str, references: list[str] = ()) -> No
         table.append({**{k: r[k] for k in varied}, "state": r["state"], "D": r["D"],
                       "theta_rad": r["theta_rad"],
                       "state_period_s": s.get("capsule.state_period_s"),
+                      "theta_amplitude_rad": s.get("capsule.theta_amplitude_rad"),
                       "state_decided_at_s": s.get("capsule.state_decided_at_s"),
                       "marker_circulation_rad_s": s.get("capsule.marker_circulation_rad_s"),
                       "accepted_steps": s.get("capsule.accepted_steps"),
