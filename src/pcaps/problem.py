@@ -69,7 +69,14 @@ mesh: the inner fluid's density and sound speed move with the capsule.  Three co
   the membrane load on the iterate: one acoustic solve per step, second order in time;
 * ``"partitioned"``: the first-order field of the start-of-step geometry, carried with
   the mesh to the step's geometry (its stress re-evaluated there); first order in the
-  coupling.
+  coupling, with a large constant and a stability limit: carrying the field moves the
+  interface's acoustic boundary layer with the mesh by a step's displacement, and the
+  tank-treading torque is a small difference of the layer's large stresses (circle at
+  15 pi/64, coarse mesh: omega_tt -0.73 against -1.38 rad/s at dt = 1.25 ms, a
+  step-to-step sign oscillation that grows at 2.5 ms;
+  ``docs/results/capsule_partitioned_coupling.json``).  It solves the acoustics once a
+  step, as ``"extrapolated"`` does, so it is never the cheaper choice; it is kept as the
+  comparison of the coupling study.
 
 The forcing and the Stokes operator always share one mesh.  (They did not before: the
 operator was frozen on the extrapolated geometry while the implicit forcing followed the

@@ -424,7 +424,8 @@ SCHEMA: tuple[Key, ...] = (
     Key("time.coupling", "str", "extrapolated", "",
         "acoustics in the time step: re-solved on every Newton iterate's mesh (implicit), "
         "solved once on the step's extrapolated mesh (extrapolated), or the start-of-step "
-        "field carried with the mesh (partitioned)",
+        "field carried with the mesh (partitioned: first order, unstable above ~2 ms "
+        "steps and far less accurate in omega_tt; a comparison only)",
         choices=("implicit", "extrapolated", "partitioned")),
     Key("time.conserve_area", "bool", False, "",
         "after each step, dilate the membrane about its centroid to the area it enclosed "
