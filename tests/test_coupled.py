@@ -217,6 +217,33 @@ def test_runner_outputs(shared_outdir):
         assert np.allclose(series["energy_balance_rel"][2:], r, rtol=1e-9, atol=0)
 
 
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
+                    reason="serial: tmp_path differs between ranks (the suite's time)")
+def test_a_run_whose_last_step_remeshed_ends_with_its_plots(tmp_path, monkeypatch):
+    """The end of a run draws the streamlines of the final shape even after a remesh.
+
+    A remesh frees the step's flow with the old mesh; the end of the run then solved
+    nothing and read the freed flow (a sweep case at alpha0 = 0.85 failed so, after
+    954 s).  Here the mesh is rebuilt between the last step and the end of the run, the
+    state a run is in when its last accepted step remeshed.
+    """
+    from pcaps import runner
+
+    end = runner._coupled_end
+
+    def end_after_a_remesh(scene, outdir, pb, final):
+        pb.remesh()
+        assert pb.last_flow is None
+        return end(scene, outdir, pb, final)
+
+    monkeypatch.setattr(runner, "_coupled_end", end_after_a_remesh)
+    scene = coarse_scene("output.plots=true", "output.fields=false", "time.end_s=1e-3")
+    summary = pcaps.run(scene, tmp_path / "run")
+    assert 0 < summary["capsule"]["flow_speed_max_m_s"] < 1e-3
+    if MPI.COMM_WORLD.rank == 0:
+        assert (tmp_path / "run" / "plots" / "streaming_speed.png").stat().st_size > 0
+
+
 def test_peak_frequency_maximizes_the_energy():
     scene = coarse_scene("scene.physics=acoustics")
     with CapsuleProblem(scene) as pb:

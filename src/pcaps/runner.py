@@ -668,6 +668,10 @@ def _coupled_end(scene, outdir: Path, pb: CapsuleProblem, final: dict) -> dict:
     the membrane speed -> 0 at a steady state.
     """
     comm = pb.comm.tompi4py()
+    if pb.last_flow is None:
+        # the last step remeshed, and its flow went with the old mesh: the flow of the
+        # final shape on the new one (for the streamlines and flow_speed_max_m_s)
+        pb.solve_flow()
     tr = pb.load_balance()
     theta = final["theta_rad"]
     # the paper's convention: alpha from the long axis, tangent pointing clockwise
