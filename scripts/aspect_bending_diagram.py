@@ -4,7 +4,8 @@
 
 A SOURCE is a sweep folder (every finished case) or one ``pcaps run`` folder.  Each run
 is placed from its own ``scene.resolved.toml`` at (bending modulus, initial aspect ratio)
-in the panel of its phase difference, with the marker of its state
+in the panel of its phase difference (a run at another inner viscosity a little to the
+right of the scene's), with the marker of its state
 (:data:`pcaps.sweep.STATE_MARKERS`, the state of the run's ``summary.json``) and, where
 the inner viscosity is not the scene's 6 mPa s, the value next to the marker.  Circular
 capsules (alpha0 = 1) tank-tread at every phase (figures 9-11): the line alpha0 = 1 is
@@ -52,6 +53,16 @@ def _run(folder: Path) -> dict:
             "folder": str(folder)}
 
 
+def _x(run: dict) -> float:
+    """Abscissa of a run: Eb in 1e-18 J, shifted right when mu_in is not the scene's.
+
+    A run at another inner viscosity sits next to the scene's run of the same (Eb,
+    alpha0) instead of on top of it; its label says which viscosity it has.
+    """
+    shift = 1.0 if abs(run["mu_in_Pa_s"] - MU_IN_SCENE) < 1e-12 else 1.2
+    return run["Eb_J"] * 1e18 * shift
+
+
 def runs(source: str) -> list[dict]:
     """Return the finished runs of a sweep folder, or the one run of a run folder."""
     folder = Path(source)
@@ -77,7 +88,7 @@ def main(png: str, out_json: str, sources: list[str],
         for state, (marker, colour) in STATE_MARKERS.items():
             pick = [r for r in here if r["state"] == state]
             if pick:
-                ax.scatter([r["Eb_J"] * 1e18 for r in pick], [r["alpha0"] for r in pick],
+                ax.scatter([_x(r) for r in pick], [r["alpha0"] for r in pick],
                            marker=marker, color=colour, s=70, label=state,
                            facecolors="none" if state != "undecided" else colour)
         for r in here:
@@ -87,7 +98,7 @@ def main(png: str, out_json: str, sources: list[str],
                     text.append(f"mu_in {r['mu_in_Pa_s'] * 1e3:g}")
                 if abs(r["Es_N_m"] - 6e-6) > 1e-15:
                     text.append(f"Es x{r['Es_N_m'] / 6e-6:g}")
-                ax.annotate(", ".join(text), (r["Eb_J"] * 1e18, r["alpha0"]),
+                ax.annotate(", ".join(text), (_x(r), r["alpha0"]),
                             textcoords="offset points", xytext=(6, -10), fontsize=7)
         ax.axhline(1.0, color="tab:purple", lw=2, label="tank-treading (alpha0 = 1)")
         ax.set_xscale("log")
