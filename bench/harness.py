@@ -236,7 +236,8 @@ def _g(x, fmt=".3g"):
 
 #: the coupled-capsule records (``pcaps bench capsule --json`` / bench/capsule.py) shown in
 #: RESULTS.md, newest measurement of each scene
-CAPSULE_RECORDS = ("capsule-default.json", "capsule-disc.json", "capsule-sweep-quick.json")
+CAPSULE_RECORDS = ("capsule-default.json", "capsule-disc.json", "capsule-sweep-quick.json",
+                   "capsule-sweep-16.json")
 
 
 def capsule_section(results: Path) -> list[str]:
@@ -248,7 +249,8 @@ def capsule_section(results: Path) -> list[str]:
             continue
         rec = json.loads(path.read_text())
         cases = {c["name"]: c for c in rec.get("cases", [])}
-        floor = cases.get("floor", {})
+        # a sweep-only record has no floor: its cells and machine are the sweep's
+        floor = cases.get("floor", cases.get("sweep", {}))
         where = (f"{rec.get('scene', '?')}, {floor.get('cells', '?')} cells, "
                  f"{floor.get('machine', rec.get('machine', {}).get('cpu', '?'))}")
         def row(measure: str, value: float, fmt: str, target: str, met: bool,
