@@ -7,7 +7,8 @@ is placed from its own ``scene.resolved.toml`` at (bending modulus, initial aspe
 in the panel of its phase difference (a run at another inner viscosity a little to the
 right of the scene's), with the marker of its state
 (:data:`pcaps.sweep.STATE_MARKERS`, the state of the run's ``summary.json``) and, where
-the inner viscosity is not the scene's 6 mPa s, the value next to the marker.  Circular
+the inner viscosity or the shear modulus is not that of ``scenes/capsule.toml`` (Table 1),
+the value next to the marker.  Circular
 capsules (alpha0 = 1) tank-tread at every phase (figures 9-11): the line alpha0 = 1 is
 drawn as in the paper.  ``--phases`` keeps the phases (in pi/64) listed.  Only runs
 at u0 = 1e-11 m are drawn (the figures' amplitude).
@@ -26,10 +27,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from pcaps.scene import load_scene  # noqa: E402
 from pcaps.sweep import STATE_MARKERS, read_rows  # noqa: E402
 
 U0_M = 1e-11
-MU_IN_SCENE = 6e-3
+#: the paper's scene (Table 1): runs at other moduli or viscosities are labelled
+_TABLE1 = load_scene(Path(__file__).resolve().parents[1] / "scenes" / "capsule.toml")
+MU_IN_SCENE = _TABLE1["fluid.inner.viscosity_Pa_s"]
+ES_SCENE = _TABLE1["membrane.shear_modulus_N_m"]
 
 
 def _run(folder: Path) -> dict:
@@ -92,12 +97,12 @@ def main(png: str, out_json: str, sources: list[str],
                            marker=marker, color=colour, s=70, label=state,
                            facecolors="none" if state != "undecided" else colour)
         for r in here:
-            if abs(r["mu_in_Pa_s"] - MU_IN_SCENE) > 1e-12 or abs(r["Es_N_m"] - 6e-6) > 1e-15:
-                text = []
-                if abs(r["mu_in_Pa_s"] - MU_IN_SCENE) > 1e-12:
-                    text.append(f"mu_in {r['mu_in_Pa_s'] * 1e3:g}")
-                if abs(r["Es_N_m"] - 6e-6) > 1e-15:
-                    text.append(f"Es x{r['Es_N_m'] / 6e-6:g}")
+            text = []
+            if abs(r["mu_in_Pa_s"] - MU_IN_SCENE) > 1e-12:
+                text.append(f"mu_in {r['mu_in_Pa_s'] * 1e3:g}")
+            if abs(r["Es_N_m"] - ES_SCENE) > 1e-15:
+                text.append(f"Es x{r['Es_N_m'] / ES_SCENE:g}")
+            if text:
                 ax.annotate(", ".join(text), (_x(r), r["alpha0"]),
                             textcoords="offset points", xytext=(6, -10), fontsize=7)
         ax.axhline(1.0, color="tab:purple", lw=2, label="tank-treading (alpha0 = 1)")

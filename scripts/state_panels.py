@@ -26,11 +26,9 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from states_figure import run_state  # noqa: E402  (scripts/ is on sys.path)
 
-from pcaps.io import read_timeseries  # noqa: E402
 from pcaps.materials import Scales  # noqa: E402
-from pcaps.runner import _state, _state_group  # noqa: E402
-from pcaps.scene import load_scene  # noqa: E402
 
 COLOURS = {"stable": "tab:green", "swinging": "tab:blue", "tumbling": "tab:red",
            "tank-treading": "tab:purple", "rotating": "tab:orange",
@@ -60,11 +58,7 @@ def _run(spec: str) -> dict:
     """``LABEL=RUN_DIR`` (no "=" in the label) -> the run's series and numbers."""
     label, folder = spec.split("=", 1)
     run = Path(folder)
-    scene = load_scene(run / "scene.resolved.toml")
-    ts = {k: np.asarray(v, float) for k, v in
-          read_timeseries(run / "timeseries.csv").items()}
-    rows = [dict(zip(ts, values, strict=True)) for values in zip(*ts.values(), strict=True)]
-    state = _state_group(_state(scene, rows, Scales.from_scene(scene)))
+    scene, ts, state = run_state(run)
     theta = np.unwrap(2.0 * ts["theta_rad"]) / 2.0  # theta is an axis: defined mod pi
     body = [_marker_angles(ts, m) - theta for m in (1, 2)]
     cap = json.loads((run / "summary.json").read_text())["capsule"]

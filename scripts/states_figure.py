@@ -24,15 +24,24 @@ from pcaps.scene import load_scene  # noqa: E402
 from pcaps.sweep import read_rows  # noqa: E402
 
 
+def run_state(folder: Path) -> tuple:
+    """Return the scene, time series and state of a finished run folder.
+
+    The state is measured anew by this pcaps' classifier (a run may predate a fix of it),
+    as the ``summary.json`` keys ``state``, ``state_period_s``, ... (also used by
+    ``scripts/state_panels.py``).
+    """
+    scene = load_scene(folder / "scene.resolved.toml")
+    ts = read_timeseries(folder / "timeseries.csv")
+    rows = [dict(zip(ts, values, strict=True)) for values in zip(*ts.values(), strict=True)]
+    return scene, ts, _state_group(_state(scene, rows, Scales.from_scene(scene)))
+
+
 def _reference(spec: str) -> tuple[str, Path, dict]:
     """``LABEL=RUN_DIR`` -> label, folder and the numbers of the run's summary."""
     label, folder = spec.split("=", 1)
     cap = json.loads((Path(folder) / "summary.json").read_text())["capsule"]
-    # the state measured anew by this pcaps (a reference may predate a classifier fix)
-    scene = load_scene(Path(folder) / "scene.resolved.toml")
-    ts = read_timeseries(Path(folder) / "timeseries.csv")
-    rows = [dict(zip(ts, values, strict=True)) for values in zip(*ts.values(), strict=True)]
-    state = _state_group(_state(scene, rows, Scales.from_scene(scene)))
+    _, _, state = run_state(Path(folder))
     return label, Path(folder), {"label": label, "folder": folder, **state,
                                  "accepted_steps": cap.get("accepted_steps")}
 
