@@ -43,7 +43,8 @@ def test_stokes_rates(world_cases):
     # a pressure discontinuous across the interface carries a jump without loss
     assert cases["stokes_P3P2disc_jump_velocity_L2"]["rate"] >= 3.8
     assert cases["stokes_P3P2disc_jump_pressure_L2"]["rate"] >= 2.8
-    assert cases["stokes_P3P2disc_jump_pressure_L2"]["errors"][-1] < 1e-4
+    # finest error measured 2.43e-6, the same as the continuous pressure's 2.47e-6
+    assert cases["stokes_P3P2disc_jump_pressure_L2"]["errors"][-1] < 1e-5
 
 
 def test_geometry_rates(world_cases):
@@ -51,13 +52,22 @@ def test_geometry_rates(world_cases):
     for curve in ("circle", "ellipse"):
         assert cases[f"geometry_{curve}_P3_area"]["rate"] >= 4.0
         assert cases[f"geometry_{curve}_P3_perimeter"]["rate"] >= 4.0
+        # finest relative area error measured 2.9e-8 (circle), 3.9e-8 (ellipse)
         assert cases[f"geometry_{curve}_P3_area"]["errors"][-1] < 1e-7
 
 
+#: polynomials of the element's degree, reproduced to round-off: the bound per case is a
+#: few times what is measured (serial and 2 ranks: Poisson P1-P3 1e-15, 4e-15, 3e-14;
+#: Stokes P3/P2 1.1e-12, relative to the solution's norm)
+EXACTNESS = {"exactness_poisson_P1": 1e-13, "exactness_poisson_P2": 1e-13,
+             "exactness_poisson_P3": 3e-13, "exactness_stokes_P3P2": 1e-11}
+
+
 def test_exactness(world_cases):
-    for c in world_cases:
-        if c["name"].startswith("exactness"):
-            assert c["value"] < 1e-10, c
+    ran = {c["name"]: c for c in world_cases if c["name"].startswith("exactness")}
+    assert sorted(ran) == sorted(EXACTNESS)           # every case ran, none vacuously
+    for name, bound in EXACTNESS.items():
+        assert ran[name]["value"] < bound, ran[name]
 
 
 @pytest.mark.mpi
