@@ -46,10 +46,20 @@ def test_solvers_shape(mesh_dir):
     out = benchmarks.run("solvers", PETSc.COMM_WORLD, quick=True, mesh_dir=mesh_dir,
                          direct=["mumps", "umfpack"], fieldsplit=["schur"])
     _check_common(out, "solvers")
+    ranks = PETSc.COMM_WORLD.getSize()
+    assert [c["name"] for c in out["cases"]] == [
+        f"{kind} {solver} Stokes P3/P2 h=0.2"
+        for kind, solver in (("direct", "mumps"), ("direct", "umfpack"), ("fieldsplit", "schur"))]
+    # every case ran, except UMFPACK on more than one rank (serial only); a PETSc without
+    # MUMPS or SuiteSparse would skip theirs, and this test says so instead of passing
+    skipped = {c["solver"]: c["skipped"] for c in out["cases"] if c.get("skipped")}
+    assert skipped == ({} if ranks == 1 else {"umfpack": "serial only"}), skipped
     for c in out["cases"]:
         if c.get("skipped"):
             continue
-        assert c["residual"] < 1e-6, c
+        # relative residual measured 3.8e-14 (MUMPS), 5.6e-13 (UMFPACK), 7.9e-13 (Schur
+        # FGMRES at rtol 1e-12), serial and 2 ranks
+        assert c["residual"] < (1e-11 if c["kind"] == "direct" else 3e-12), c
         if c["kind"] == "direct":
             assert c["factor_s"] > 0 and c["solve_s"] > 0
             if c["solver"] == "mumps":
@@ -71,13 +81,28 @@ def test_traffic_and_bandwidth():
 
 def test_shear_shape():
     from pcaps.benchmarks import shear
+    from pcaps.reference.bim import simulate_shear
 
     out = benchmarks.run("shear", quick=True)
-    assert out["study"] == "shear" and len(out["cases"]) == len(shear.QUICK_SIZES)
+    assert out["study"] == "shear"
+    assert [(c["interface_cells"], c["dt_kt"]) for c in out["cases"]] == list(shear.QUICK_SIZES)
+    # an independent reference: the boundary-integral D, theta at k t = 0.5 in unbounded
+    # shear (0.23029, 0.66504).  Measured: D 0.232184 for 16 and 24 curve elements (0.82 %
+    # above: the confinement of the W = 16 box and k dt = 0.1), theta 0.66479 (2.5e-4 rad)
+    bim = simulate_shear(shear.CAPILLARY, N=64, t_end=0.5)
     for c in out["cases"]:
-        for key in ("D", "wall_s", "step_s", "D_error_discretization", "D_error_unbounded"):
-            assert key in c
-    assert out["cases"][-1]["D_error_discretization"] == 0.0     # the finest is the reference
+        assert c["t_end_kt"] == 0.5 and c["steps"] > 0
+        assert c["D"] == pytest.approx(bim.D[-1], rel=0.015), c
+        assert c["theta_rad"] == pytest.approx(bim.theta[-1], abs=1e-3), c
+        assert c["wall_s"] > 0 and c["step_s"] > 0
+        # the two errors are what their names say
+        finest = out["cases"][-1]["D"]
+        assert c["D_error_discretization"] == pytest.approx(abs(c["D"] - finest) / finest,
+                                                            rel=1e-12, abs=1e-15)
+        assert c["D_error_unbounded"] == pytest.approx(
+            abs(c["D"] - c["D_reference_bim"]) / c["D_reference_bim"], rel=1e-12)
+    # 16 against 24 curve elements at k t = 0.5: 8.7e-7 relative
+    assert 0 < out["cases"][0]["D_error_discretization"] < 1e-5
     assert "| curve elements |" in shear.table(out["cases"])
 
 
@@ -114,5 +139,10 @@ def test_pareto_front_and_reference():
              {"name": "middle", "wall_s": 3.0, "error_D_theta": 1e-3}]
     assert pareto.front(cases) == ["fast rough", "slow exact", "middle"]
     ref = pareto.reference()
-    assert ref["cells"] > 15000 and 0.17 < ref["D"] < 0.18
+    # the 'fine' run of docs/results/capsule_mesh_convergence.json (15590 cells): a change
+    # of the reference run or of its file must show here
+    assert ref["cells"] == 15590
+    assert ref["D"] == pytest.approx(0.17307741347425293, rel=1e-12)
+    assert ref["theta_rad"] == pytest.approx(2.3154530746436484, rel=1e-12)
+    assert ref["omega_tt_rad_s"] == pytest.approx(-1.236511001441478, rel=1e-12)
     assert {mesh for _, mesh, _ in pareto.CASES} == set(pareto.MESHES)
