@@ -121,13 +121,49 @@ def test_subtriangles_cover_straight_cells_and_are_ccw(k):
     assert np.all(signed_areas(xc.reshape(-1, 2), tris) > 0)
 
 
+#: VTK's node order of the Lagrange triangle (VTK_LAGRANGE_TRIANGLE, vtkLagrangeTriangle;
+#: for k = 2 that of VTK_QUADRATIC_TRIANGLE, for k = 3 also gmsh's triangle10), written
+#: out from VTK's documentation, not computed: the vertices, then each edge (0-1, 1-2,
+#: 2-0) walked from its first vertex, then the centre
+VTK_PCOORDS = {
+    1: [(0, 0), (1, 0), (0, 1)],
+    2: [(0, 0), (1, 0), (0, 1), (1 / 2, 0), (1 / 2, 1 / 2), (0, 1 / 2)],
+    3: [(0, 0), (1, 0), (0, 1), (1 / 3, 0), (2 / 3, 0), (2 / 3, 1 / 3), (1 / 3, 2 / 3),
+        (0, 2 / 3), (0, 1 / 3), (1 / 3, 1 / 3)],
+}
+
+
 @pytest.mark.parametrize("k", [1, 2, 3])
-def test_vtk_ordering_is_ours(k):
-    # VTK's vtkHigherOrderTriangle parametric coordinates coincide with ours for k <= 3
+def test_vtk_ordering_is_ours(k, tmp_path):
+    """A real reader (meshio) of our .vtu finds VTK's node order and the field at its points.
+
+    Straight cells: node ``i`` of a VTK Lagrange triangle lies at ``x0 + r (x1 - x0) +
+    s (x2 - x0)`` with ``(r, s)`` VTK's parametric coordinates of node ``i``; the field
+    read at each point is the polynomial at that point, and the XDMF view (read by meshio
+    too) carries the same value at the same point.
+    """
     nn = (k + 1) * (k + 2) // 2
     np.testing.assert_array_equal(io.vtk_lagrange_triangle_permutation(k), np.arange(nn))
-    vtk = io._vtk_lagrange_triangle_pcoords(k)
-    np.testing.assert_allclose(vtk, io.lagrange_lattice(k), atol=1e-15)
+    np.testing.assert_allclose(io._vtk_lagrange_triangle_pcoords(k), VTK_PCOORDS[k],
+                               atol=1e-15)
+    x = straight_cells(k) * L
+    fields = {"p": poly(k, x)}
+    io.write_vtu(tmp_path / "f.vtu", k, x, fields)
+    io.write_fields(tmp_path, None, k, x, fields)
+    mesh = meshio.read(tmp_path / "f.vtu")
+    assert [c.type for c in mesh.cells] == ["VTK_LAGRANGE_TRIANGLE"]
+    conn = mesh.cells[0].data
+    assert conn.shape == (len(x), nn)
+    pts = mesh.points[:, :2][conn]                      # (cells, nodes, 2) in VTK order
+    rs = np.asarray(VTK_PCOORDS[k], float)
+    expected = (pts[:, None, 0] + rs[None, :, 0:1] * (pts[:, None, 1] - pts[:, None, 0])
+                + rs[None, :, 1:2] * (pts[:, None, 2] - pts[:, None, 0]))
+    np.testing.assert_allclose(pts, expected, rtol=0, atol=1e-15 * L)
+    assert_close(mesh.point_data["p"][conn], poly(k, pts))
+    # the XDMF's (linear sub-triangle) points are the same Lagrange points, same values
+    view = meshio.read(tmp_path / "fields.xdmf")
+    np.testing.assert_array_equal(view.points[:, :2], mesh.points[:, :2])
+    np.testing.assert_array_equal(view.point_data["p"], mesh.point_data["p"])
 
 
 def test_degree_out_of_range():
