@@ -17,20 +17,46 @@ L = 100e-6
 # first in the module: its factors are freed before the module's cavity is factored
 # (the peak memory of the suite is that of one such problem, not two)
 def test_rigid_capsule_no_slip():
+    """The held rigid cylinder: the first-order velocity vanishes on its surface.
+
+    The velocity is ``i omega xi``; its scale is the tangential velocity just outside the
+    Stokes layer (``r = a + 3 delta``).  Measured (8 points on the circle, phase 0):
+    ``max |xi(a)| = 3.3e-16 m`` against ``max |xi_t(a + 3 delta)| = 2.2e-9 m`` (1.5e-7,
+    the P3 geometry's distance from the exact circle), ``max |xi_n(a)| = 2e-19 m``; a
+    quarter of a layer out the tangential velocity is back to 0.33 of it (flat-layer
+    ``|1 - exp(-(1 + i)/4)| = 0.31``).  The pressure is continuous onto the surface
+    (``max |p1|`` 16912 Pa on it, 16909 Pa at ``a + delta/4``) and zero inside the body.
+    """
     pb = va.cavity_problem(PETSc.COMM_SELF, "rigid", wall_cells=2, bulk_size_m=8e-6)
     pb.set_phase(0.0)
     pb.solve()
     a0 = 3.1e-6
+    delta = pb.outer.stokes_layer(pb.omega)
     theta = np.linspace(0, 2 * np.pi, 9)[:-1]
-    ring = np.stack([L / 2 + a0 * np.cos(theta), L / 2 + a0 * np.sin(theta)], axis=1)
-    xi, p1 = pb.point_values(ring)
-    xi_far, p_far = pb.point_values([[L / 2, L / 2 + 4 * a0]])
-    # zero displacement on the body, finite pressure on its surface, zero inside
-    assert np.max(np.abs(xi)) < 1e-6 * np.max(np.abs(xi_far))
-    assert np.min(np.abs(p1)) > 0.0
+    normal = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    tangent = np.stack([-np.sin(theta), np.cos(theta)], axis=1)
+
+    def ring(r):
+        xi, p1 = pb.point_values(np.asarray([L / 2, L / 2]) + r * normal)
+        return np.sum(xi * tangent, axis=1), np.sum(xi * normal, axis=1), p1
+
+    xt0, xn0, p0 = ring(a0)
+    xt_quarter, _, p_quarter = ring(a0 + 0.25 * delta)
+    xt_edge, _, _ = ring(a0 + 3 * delta)
+    scale = np.max(np.abs(xt_edge))
+    assert scale > 1e-10                                 # measured 2.2e-9 m (u0 = 1e-11 m)
+    # no slip: tangential and normal velocity zero on the body, relative to the scale
+    assert np.max(np.abs(xt0)) < 1e-6 * scale            # measured 1.5e-7
+    assert np.max(np.abs(xn0)) < 1e-9 * scale            # measured 1e-10
+    # ... and a Stokes layer, not a jump: a quarter delta out, 0.33 of the scale
+    assert np.max(np.abs(xt_quarter)) / scale == pytest.approx(0.33, abs=0.03)
+    # the pressure is continuous onto the surface (measured 1.8e-4) and zero inside
+    assert np.max(np.abs(p0)) == pytest.approx(np.max(np.abs(p_quarter)), rel=1e-3)
+    _, p_far = pb.point_values([[L / 2, L / 2 + 4 * a0]])
     _, p_in = pb.point_values([[L / 2 + 0.5 * a0, L / 2]])
     assert abs(p_in[0]) < 1e-12 * abs(p_far[0]) + 1e-300
-    assert pb.mean_energy_density() > 0
+    # the cavity's mean acoustic energy density with the body (J/m^3), stored value
+    assert pb.mean_energy_density() == pytest.approx(0.7890584517313618, rel=1e-6)
     pb.destroy()
 
 
@@ -75,6 +101,9 @@ def test_wall_conditions_and_corners(cavity):
 def test_stokes_layer(cavity):
     case = va.stokes_layer_case(cavity)
     assert case["passed"], case["value"]
+    # max deviation from exp(-(1 + i) y / delta) over 6 delta: measured 5.1e-4 (the case
+    # itself accepts 1e-2)
+    assert case["value"] < 2e-3, case["value"]
 
 
 def test_resonance_amplitude_near_estimate(cavity):
@@ -90,13 +119,21 @@ def test_resonance_amplitude_near_estimate(cavity):
     # |p| ~ peak / sqrt(1 + (shift / half-width)^2)
     detune = (delta / (2 * L)) / (inv_q / 2)
     expected = peak / np.sqrt(1 + detune**2)
-    assert abs(obs["p1_wall_mid_left_Pa"] / expected - 1) < 0.03, obs
+    # measured -0.31 % (|p1| = 316444 Pa at the left wall's middle)
+    assert abs(obs["p1_wall_mid_left_Pa"] / expected - 1) < 0.01, obs
 
 
 def test_nodal_line_and_rotation(cavity):
     cases = {c["name"]: c for c in va.pattern_cases(cavity, label="none")}
+    assert sorted(cases) == ["acoustics_phi0_nodal_line_none", "acoustics_phi90_center_none",
+                             "acoustics_phi90_rotation_none"]
     for c in cases.values():
         assert c["passed"], c
+    # measured 5.1e-5 (nodal line y = -x at phi = 0), 6.2e-6 (|p1| at the centre at
+    # phi = pi/2), winding number 1 to 4e-16 (the cases accept 2e-3, 2e-3, 1e-2)
+    assert cases["acoustics_phi0_nodal_line_none"]["value"] < 3e-4
+    assert cases["acoustics_phi90_center_none"]["value"] < 5e-5
+    assert cases["acoustics_phi90_rotation_none"]["value"] == pytest.approx(1.0, abs=1e-9)
 
 
 def test_reuse_lagged_factorization(cavity):
