@@ -10,6 +10,7 @@ import json
 import math
 import subprocess
 import sys
+import time
 
 import pytest
 from mpi4py import MPI
@@ -24,6 +25,8 @@ SMALL = ["time.end_s=1e-3", "time.dt_s=5e-4", "mesh.interface_size_m=0.5e-6",
          "mesh.bulk_size_m=4e-6", "mesh.interface_layer_cells=1",
          "mesh.wall_layer_thickness_m=4e-6", "output.plots=false", "output.fields=false",
          "mesh_motion.remesh=false"]
+#: the longest a process started here may take (a few seconds measured)
+TIMEOUT_S = 300
 #: 100 1/s runs; 20000 1/s folds a cell in the second step (remesh off): a failed case
 RATES = "flow.shear_rate_1_s=100,20000"
 
@@ -109,14 +112,132 @@ def test_sweep_command_line(tmp_path):
     sets = [a for s in SMALL for a in ("--set", s)]
     res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml",
                           "--vary", "flow.shear_rate_1_s=100", *sets, "-o", str(out)],
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, timeout=TIMEOUT_S)
     assert res.returncode == 0, res.stderr
     assert "[1/1] case 0 (flow.shear_rate_1_s=100)" in res.stderr
     res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", str(out), "--plot",
-                          "flow.shear_rate_1_s", "theta_rad"], capture_output=True, text=True)
+                          "flow.shear_rate_1_s", "theta_rad"], capture_output=True, text=True,
+                         timeout=TIMEOUT_S)
     assert res.returncode == 0 and "theta_rad-vs-flow.shear_rate_1_s.png" in res.stdout
     res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml",
                           "--vary", "flow.shear_rate=1,2", "-o", str(tmp_path / "x")],
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, timeout=TIMEOUT_S)
     assert res.returncode == 2 and "unknown key 'flow.shear_rate'" in res.stderr
     assert not (tmp_path / "x").exists()
+
+
+# -- failure paths: a crash, a kill, a hang, no summary, the exit status -------------------
+def _python(code: str) -> list[str]:
+    return [sys.executable, "-c", code]
+
+
+#: the case commands that fail in each way (in place of ``pcaps run``), by name
+FAKES = {
+    # the real run with the fault hook of pcaps.faults: a RuntimeError at the first step
+    "crash": lambda real: ["env", "PCAPS_FAULT=attempt=1,kind=exception", *real],
+    "signal": lambda real: _python("import os, signal; print('pcaps: about to be killed', "
+                                   "flush=True); os.kill(os.getpid(), signal.SIGKILL)"),
+    "no summary": lambda real: _python("print('a run that wrote nothing')"),
+    "hang": lambda real: _python("import time; print('hanging', flush=True); "
+                                 "time.sleep(600)"),
+    # deaf to SIGTERM: killed KILL_GRACE_S after it
+    "deaf": lambda real: _python("import signal, time; signal.signal(signal.SIGTERM, "
+                                 "signal.SIG_IGN); print('deaf', flush=True); "
+                                 "time.sleep(600)"),
+    # a quick case that completes: its summary written, exit status 0
+    "quick": lambda real: _python(
+        "import json, pathlib, sys; out = pathlib.Path(sys.argv[1]); out.mkdir("
+        "parents=True, exist_ok=True); (out / 'summary.json').write_text(json.dumps("
+        "{'observables': {'D': 0.125}, 'shear': {'state': 'undecided'}}))")
+    + [real[real.index("-o") + 1]],
+}
+
+
+def _fake_cases(monkeypatch, kinds: dict[int, str]) -> None:
+    """Run the case ``i`` as ``FAKES[kinds[i]]`` (the others as they are)."""
+    real = Sweep._command
+
+    def command(self, case):
+        cmd = real(self, case)
+        return FAKES[kinds[case.index]](cmd) if case.index in kinds else cmd
+
+    monkeypatch.setattr(Sweep, "_command", command)
+
+
+@serial_only
+def test_failed_cases_are_recorded_with_their_reason_and_the_others_finish(tmp_path,
+                                                                           monkeypatch):
+    _fake_cases(monkeypatch, {1: "crash", 2: "signal", 3: "no summary"})
+    out = tmp_path / "sw"
+    lines = []
+    rows = Sweep.define("scenes/shear.toml", ["flow.shear_rate_1_s=100,101,102,103"],
+                        SMALL, out).run(jobs=2, log=lines.append)
+    assert [r["status"] for r in rows] == ["done", "failed", "failed", "failed"]
+    assert [r["reason"] for r in rows] == ["", "error", "signal", "no summary"]
+    assert rows[0]["D"] is not None and rows[0]["error"] == ""
+    assert rows[1]["error"].startswith("exit status 1: RuntimeError: injected failure")
+    assert rows[2]["error"] == "killed by SIGKILL; last output: pcaps: about to be killed"
+    assert rows[3]["error"].startswith("exit status 0 but no ") and \
+        rows[3]["error"].endswith("summary.json; last output: a run that wrote nothing")
+    saved = json.loads((out / "sweep.json").read_text())["cases"]
+    assert [(r["status"], r["reason"]) for r in saved] == \
+        [(r["status"], r["reason"]) for r in rows]
+    table = (out / "sweep.csv").read_text().splitlines()
+    assert table[0].endswith(",folder,reason,error") and ",signal,killed by SIGKILL" in table[3]
+    assert any("[4/4]" in ln and "3 failed" in ln for ln in lines)
+    assert any("FAILED (no summary)" in ln for ln in lines)
+
+
+@serial_only
+def test_a_case_that_hangs_is_stopped_after_the_case_timeout(tmp_path, monkeypatch):
+    from pcaps import sweep_process
+
+    monkeypatch.setattr(sweep_process, "KILL_GRACE_S", 1.0)
+    _fake_cases(monkeypatch, {0: "hang", 1: "deaf", 2: "quick"})
+    lines = []
+    t0 = time.perf_counter()
+    rows = Sweep.define("scenes/shear.toml", ["flow.shear_rate_1_s=100,101,102"], SMALL,
+                        tmp_path / "sw").run(jobs=3, log=lines.append, case_timeout=1.5)
+    assert time.perf_counter() - t0 < 60                  # not the 600 s of the sleeps
+    assert [r["status"] for r in rows] == ["failed", "failed", "done"]
+    assert [r["reason"] for r in rows] == ["timeout", "timeout", ""]
+    assert rows[0]["error"] == ("timeout: still running after --case-timeout 1.5 s, stopped "
+                                "with SIGTERM; last output: hanging")
+    assert rows[1]["error"] == ("timeout: still running after --case-timeout 1.5 s, stopped "
+                                "with SIGKILL; last output: deaf")
+    assert rows[2]["D"] == 0.125 and rows[0]["wall_time_s"] >= 1.5
+    assert "at most 1.5 s each" in lines[0]
+    assert sum("still running after --case-timeout 1.5 s: stopping it" in ln
+               for ln in lines) == 2
+
+
+@serial_only
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "ten"])
+def test_a_bad_case_timeout_is_refused_naming_the_option(tmp_path, value):
+    res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml",
+                          "--vary", "flow.shear_rate_1_s=100", "--case-timeout", value,
+                          "-o", str(tmp_path / "x")], capture_output=True, text=True,
+                         timeout=TIMEOUT_S)
+    assert res.returncode == 2
+    assert f"--case-timeout {value}" in res.stderr or \
+        f"argument --case-timeout: invalid float value: '{value}'" in res.stderr, res.stderr
+    assert not (tmp_path / "x").exists()
+    with pytest.raises(SceneError, match="positive number of seconds"):
+        Sweep.define("scenes/shear.toml", ["flow.shear_rate_1_s=100"], SMALL,
+                     tmp_path / "y").run(case_timeout=0)
+    assert not (tmp_path / "y").exists()
+
+
+@serial_only
+def test_the_sweep_command_fails_listing_the_failed_cases(tmp_path):
+    """A real run stopped by ``--case-timeout``: exit status 1, the case named."""
+    out = tmp_path / "t"
+    sets = [a for s in [*SMALL, "time.end_s=1"] for a in ("--set", s)]   # 2000 steps
+    res = subprocess.run([sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml",
+                          "--vary", "flow.shear_rate_1_s=100", *sets, "--case-timeout", "1",
+                          "-o", str(out)], capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert res.returncode == 1, res.stderr
+    assert "pcaps: error: 1 of 1 cases failed:\n  case 0 (flow.shear_rate_1_s=100): timeout: " \
+        "still running after --case-timeout 1 s, stopped with SIGTERM" in res.stderr
+    row, = json.loads((out / "sweep.json").read_text())["cases"]
+    assert (row["status"], row["reason"]) == ("failed", "timeout")

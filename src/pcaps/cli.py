@@ -84,6 +84,9 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("-j", "--jobs", type=int, default=1, metavar="N",
                    help="cases run at a time, each a serial run in its own process "
                    "(default 1)")
+    w.add_argument("--case-timeout", type=float, metavar="SECONDS",
+                   help="stop a case still running after SECONDS (it is recorded as failed, "
+                   "reason 'timeout'; the others go on)")
     w.add_argument("--plot", nargs=2, metavar=("X", "Y"),
                    help="draw Y against X for the sweep folder TARGET (a phase diagram "
                    "by state when both are varied keys)")
@@ -232,19 +235,22 @@ def cmd_sweep(args) -> int:
     """Run (or plot) a sweep: :mod:`pcaps.sweep` (not collective; no MPI in this process)."""
     from pcaps import sweep
     from pcaps.scene import SceneError
+    from pcaps.sweep_process import check_case_timeout
 
     for name in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS"):
         if int(os.environ.get(name, "1") or 1) > 1:
             raise SceneError(["pcaps sweep runs its cases as separate processes: start it "
                               "without mpirun (-j N runs N cases at a time)"])
     if args.plot:
-        if args.vary or args.set or args.outdir:
-            raise SceneError(["pcaps sweep DIR --plot X Y takes no --vary, --set or -o"])
+        if args.vary or args.set or args.outdir or args.case_timeout is not None:
+            raise SceneError(["pcaps sweep DIR --plot X Y takes no --vary, --set, -o or "
+                              "--case-timeout"])
         path = sweep.plot(args.target, *args.plot)
         print(f"wrote {path}")
         return 0
     if args.jobs < 1:
         raise SceneError([f"-j {args.jobs}: the number of cases at a time must be >= 1"])
+    check_case_timeout(args.case_timeout)
     if not args.target.is_file():
         raise FileNotFoundError(f"scene file {str(args.target)!r} not found")
     from pcaps.scene import load_scene
@@ -253,7 +259,7 @@ def cmd_sweep(args) -> int:
     outdir = args.outdir if args.outdir is not None else Path("runs") / f"{name}-sweep"
     sw = sweep.Sweep.define(args.target, args.vary, args.set, outdir)
     try:
-        rows = sw.run(args.jobs)
+        rows = sw.run(args.jobs, case_timeout=args.case_timeout)
     except sweep.SweepInterrupted as err:
         print(f"pcaps: interrupted: {err}: the finished cases are in {outdir / sweep.SWEEP_CSV}"
               f", the running ones stopped with a checkpoint; the same command continues "
@@ -264,6 +270,12 @@ def cmd_sweep(args) -> int:
           f"{outdir / sweep.SWEEP_JSON}" + (f"; {len(failed)} failed (their errors are in "
                                              f"the tables and {outdir / 'logs'})"
                                              if failed else ""))
+    if failed:
+        cases = {c.index: c for c in sw.cases}
+        print(f"pcaps: error: {len(failed)} of {len(rows)} cases failed:\n" + "\n".join(
+            f"  case {r['case']} ({', '.join(cases[r['case']].overrides)}): "
+            f"{r['error'] or r['status']}" for r in failed),
+            file=sys.stderr)
     return 1 if failed else 0
 
 

@@ -1,6 +1,7 @@
 """``pcaps sweep``: a grid of ordinary runs, N at a time, resumable.
 
-``pcaps sweep SCENE --vary KEY=V1,V2,... [--vary ...] [--set KEY=V ...] -o DIR -j N``
+``pcaps sweep SCENE --vary KEY=V1,V2,... [--vary ...] [--set KEY=V ...] -o DIR -j N
+[--case-timeout SECONDS]``
 runs every combination of the varied keys as an ordinary ``pcaps run`` of ``SCENE``
 (its own folder ``DIR/cases/NNN-key=value...`` with ``scene.resolved.toml``,
 ``summary.json``, time series and plots), ``N`` cases at a time as separate processes
@@ -8,16 +9,19 @@ runs every combination of the varied keys as an ordinary ``pcaps run`` of ``SCEN
 
 * ``DIR/sweep.json`` -- the definition and one row per case: the varied values, the
   status (``done``, ``failed``, ``pending``), the dynamical state, steady ``D``, ``theta``,
-  ``omega_tt``, the wall time, the error of a failed case and every scalar of its
-  ``summary.json`` (as ``group.key``);
+  ``omega_tt``, the wall time, the reason (``error``, ``signal``, ``timeout``, ``no
+  summary``: :mod:`pcaps.sweep_process`) and error of a failed case and every scalar of
+  its ``summary.json`` (as ``group.key``);
 * ``DIR/sweep.csv`` -- the same rows, the main columns only;
 * ``DIR/logs/NNN.log`` -- the output of each case's run.
 
 Running the same command again resumes: finished cases are skipped, a case that has a
 checkpoint but no summary continues with ``pcaps run --resume``, failed and missing
 cases run again.  A failed case is recorded with its error and does not stop the
-others.  A different definition (scene file contents, ``--vary``, ``--set``) in an
-existing ``DIR`` is refused with the differences named.
+others; ``--case-timeout`` stops a case that runs longer (SIGTERM: a run ends after its
+current step with a checkpoint, which the next sweep continues).  A different
+definition (scene file contents, ``--vary``, ``--set``) in an existing ``DIR`` is refused
+with the differences named.
 
 ``pcaps sweep DIR --plot X Y`` draws ``DIR/plots/Y-vs-X.png``: a phase diagram (one marker
 per state, as figures 12a, 15 and 16) when both are varied keys, else ``Y`` (a column of
@@ -43,7 +47,6 @@ import operator
 import os
 import re
 import signal
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -51,6 +54,7 @@ from pathlib import Path
 from typing import Any
 
 from pcaps.scene import SceneError
+from pcaps.sweep_process import Job, check_case_timeout, outcome
 
 #: the environment of the cases, given explicitly: once this process has started MPI
 #: (the scene checks import PETSc), OpenMPI's singleton variables are in the C
@@ -62,7 +66,7 @@ SWEEP_JSON = "sweep.json"
 SWEEP_CSV = "sweep.csv"
 #: the main columns of sweep.csv after the varied keys
 RESULT_COLUMNS = ("status", "state", "D", "theta_rad", "omega_tt_rad_s", "steady",
-                  "wall_time_s", "folder", "error")
+                  "wall_time_s", "folder", "reason", "error")
 #: what sweep.csv's short names are in summary.json
 SUMMARY_NAMES = {"D": "observables.D", "theta_rad": "observables.theta_rad",
                  "omega_tt_rad_s": "observables.omega_tt_rad_s"}
@@ -243,11 +247,12 @@ class Sweep:
         return True
 
     # -- running -----------------------------------------------------------------------
-    def _row(self, case: Case, status: str, wall: float | None, error: str = "") -> dict:
+    def _row(self, case: Case, status: str, wall: float | None, error: str = "",
+             reason: str = "") -> dict:
         row: dict[str, Any] = {"case": case.index, **case.resolved, "status": status,
                                "state": None, "D": None, "theta_rad": None,
                                "omega_tt_rad_s": None, "steady": None, "wall_time_s": wall,
-                               "folder": case.folder, "error": error}
+                               "folder": case.folder, "reason": reason, "error": error}
         summary_path = self.outdir / case.folder / "summary.json"
         if status == "done" and summary_path.is_file():
             summary = json.loads(summary_path.read_text())
@@ -285,14 +290,76 @@ class Sweep:
             cmd.append("--force")
         return cmd
 
-    def run(self, jobs: int = 1, log=None) -> list[dict]:
+    def run(self, jobs: int = 1, log=None, case_timeout: float | None = None) -> list[dict]:
         """Run the cases not yet done, ``jobs`` at a time; return the rows (not collective).
 
         Each case is ``python -m pcaps run`` in its own process with one thread per BLAS
         and OpenMP; its output goes to ``logs/NNN.log``.  The tables are rewritten after
-        every finished case, so an interrupted sweep keeps what it finished.
+        every finished case, so an interrupted sweep keeps what it finished.  A case
+        still running after ``case_timeout`` seconds is stopped (SIGTERM: a run writes
+        its checkpoint after the current step; SIGKILL
+        :data:`~pcaps.sweep_process.KILL_GRACE_S` later) and
+        recorded as failed with the reason ``timeout``; the other reasons of a failed
+        case are those of :func:`pcaps.sweep_process.outcome`.
         """
+        check_case_timeout(case_timeout)
         log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        rows, todo = self._start_rows()
+        log(f"sweep {self.outdir}: {len(self.cases)} cases, {len(self.cases) - len(todo)} "
+            f"done before, {len(todo)} to run, {jobs} at a time"
+            + (f", at most {case_timeout:g} s each" if case_timeout else ""))
+        running: dict[int, Job] = {}
+        t0, finished, failed = time.perf_counter(), 0, 0
+        queue = list(todo)
+
+        def terminate(signum, frame):
+            raise SweepInterrupted(signum)
+
+        previous = signal.signal(signal.SIGTERM, terminate)
+        try:
+            while queue or running:
+                while queue and len(running) < jobs:
+                    case = queue.pop(0)
+                    running[case.index] = self._launch(case)
+                time.sleep(0.2)
+                for job in running.values():
+                    job.watch(case_timeout, log)
+                for index in [i for i, job in running.items() if job.proc.poll() is not None]:
+                    job = running.pop(index)
+                    job.log.close()
+                    wall = time.perf_counter() - job.start
+                    finished += 1
+                    status, reason, error = outcome(
+                        job, self.outdir / job.case.folder / "summary.json",
+                        self.outdir / "logs" / f"{index:03d}.log", case_timeout)
+                    rows[index] = self._row(job.case, status, wall, error, reason)
+                    if status == "done":
+                        r = rows[index]
+                        what = (f"{r['state'] or '-'}, D {_fmt(r['D'])}, "
+                                f"theta {_fmt(r['theta_rad'])}")
+                    else:
+                        failed += 1
+                        what = f"FAILED ({reason}): {error}"
+                    self._write_tables([rows[i] for i in sorted(rows)])
+                    elapsed = time.perf_counter() - t0
+                    eta = elapsed / finished * (len(todo) - finished)
+                    log(f"[{finished}/{len(todo)}] case {index} "
+                        f"({', '.join(job.case.overrides)}) in {wall:.0f} s: {what}; "
+                        f"{len(running)} running, {failed} failed, ETA {eta:.0f} s")
+        except KeyboardInterrupt:
+            raise SweepInterrupted(signal.SIGINT) from None
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            # interrupted: the running cases get SIGTERM, write their checkpoints and end
+            # (a later sweep continues them with --resume); one that does not end is killed
+            for job in running.values():
+                job.terminate()
+            for job in running.values():
+                job.end()
+        return [rows[i] for i in sorted(rows)]
+
+    def _start_rows(self) -> tuple[dict[int, dict], list[Case]]:
+        """Check the folder, write the tables; return the rows and the cases to run."""
         resumed = self.check_outdir()
         (self.outdir / "logs").mkdir(parents=True, exist_ok=True)
         old: dict[int, dict] = {}
@@ -310,61 +377,13 @@ class Sweep:
                 rows[case.index] = self._row(case, "pending", None)
                 todo.append(case)
         self._write_tables([rows[i] for i in sorted(rows)])
-        log(f"sweep {self.outdir}: {len(self.cases)} cases, {len(self.cases) - len(todo)} "
-            f"done before, {len(todo)} to run, {jobs} at a time")
+        return rows, todo
+
+    def _launch(self, case: Case) -> Job:
+        """Start a case's process, its output into ``logs/NNN.log``."""
         env = {**_ENVIRONMENT, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-        running: dict[int, tuple[subprocess.Popen, float, Any]] = {}
-        t0, finished, failed = time.perf_counter(), 0, 0
-        queue = list(todo)
-        by_index = {c.index: c for c in self.cases}
-
-        def terminate(signum, frame):
-            raise SweepInterrupted(signum)
-
-        previous = signal.signal(signal.SIGTERM, terminate)
-        try:
-            while queue or running:
-                while queue and len(running) < jobs:
-                    case = queue.pop(0)
-                    fh = open(self.outdir / "logs" / f"{case.index:03d}.log", "w")
-                    proc = subprocess.Popen(self._command(case), stdout=fh,
-                                            stderr=subprocess.STDOUT, env=env)
-                    running[case.index] = (proc, time.perf_counter(), fh)
-                time.sleep(0.2)
-                for index in [i for i, (p, _, _) in running.items() if p.poll() is not None]:
-                    proc, start, fh = running.pop(index)
-                    fh.close()
-                    case = by_index[index]
-                    wall = time.perf_counter() - start
-                    finished += 1
-                    if proc.returncode == 0:
-                        rows[index] = self._row(case, "done", wall)
-                        r = rows[index]
-                        what = (f"{r['state'] or '-'}, D {_fmt(r['D'])}, "
-                                f"theta {_fmt(r['theta_rad'])}")
-                    else:
-                        failed += 1
-                        error = _last_error(self.outdir / "logs" / f"{index:03d}.log",
-                                            proc.returncode)
-                        rows[index] = self._row(case, "failed", wall, error)
-                        what = f"FAILED: {error}"
-                    self._write_tables([rows[i] for i in sorted(rows)])
-                    elapsed = time.perf_counter() - t0
-                    eta = elapsed / finished * (len(todo) - finished)
-                    log(f"[{finished}/{len(todo)}] case {index} "
-                        f"({', '.join(case.overrides)}) in {wall:.0f} s: {what}; "
-                        f"{len(running)} running, {failed} failed, ETA {eta:.0f} s")
-        except KeyboardInterrupt:
-            raise SweepInterrupted(signal.SIGINT) from None
-        finally:
-            signal.signal(signal.SIGTERM, previous)
-            # interrupted: the running cases get SIGTERM, write their checkpoints and end
-            # (a later sweep continues them with --resume)
-            for proc, _, fh in running.values():
-                proc.terminate()
-                proc.wait()
-                fh.close()
-        return [rows[i] for i in sorted(rows)]
+        return Job.launch(case, self._command(case),
+                          self.outdir / "logs" / f"{case.index:03d}.log", env)
 
 
 class SweepInterrupted(Exception):
@@ -377,14 +396,6 @@ class SweepInterrupted(Exception):
 
 def _fmt(value) -> str:
     return "-" if value is None else f"{value:.4g}"
-
-
-def _last_error(path: Path, returncode: int) -> str:
-    """Return the error line of a failed case's log (its last 'pcaps: ' line, or last line)."""
-    lines = [ln.strip() for ln in path.read_text(errors="replace").splitlines() if ln.strip()]
-    marked = [ln for ln in lines if ln.startswith("pcaps: ")] or lines[-1:]
-    text = marked[-1] if marked else "no output"
-    return f"exit status {returncode}: {text[:500]}"
 
 
 # -- plots -------------------------------------------------------------------------------
