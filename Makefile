@@ -56,13 +56,16 @@ lint: setup
 	$(VENV)/bin/mypy
 	PATH=$(CURDIR)/$(VENV)/bin:$$PATH cython-lint --max-line-length 100 csrc
 
+# each test is bounded by pytest-timeout (pyproject.toml: 600 s, thread method); the run
+# as a whole too, for a hang the plugin cannot end (inside a C call holding the GIL)
 test-serial: setup
-	$(PY) -m pytest -q -p no:cacheprovider
+	timeout -k 60 3600 $(PY) -m pytest -q -p no:cacheprovider
 
 # the whole suite again on 2 ranks; tests marked mpi compare with the serial result.
-# A rank left waiting would hang CI: the run is bounded in time.
+# A rank left waiting would hang CI: each test is bounded (pytest-timeout ends the rank,
+# and mpirun the job) and so is the run (SIGKILL 60 s after its SIGTERM).
 test-mpi: setup
-	timeout 1800 $(MPIRUN) $(PY) -m pytest -q -p no:cacheprovider --with-mpi
+	timeout -k 60 1800 $(MPIRUN) $(PY) -m pytest -q -p no:cacheprovider --with-mpi
 
 test: lint test-serial test-mpi
 
