@@ -7,6 +7,7 @@ runs the same scene alone; serially the split is ``COMM_WORLD`` itself.
 
 import json
 
+import numpy as np
 import pytest
 from mpi4py import MPI
 
@@ -28,19 +29,57 @@ def test_run_on_a_sub_communicator(shared_outdir):
     assert json.load(open(f"{folder}/summary.json"))["ranks"] == 1
     d = world.allgather(summary["observables"]["D"])
     assert d[0] == pytest.approx(d[-1], rel=1e-12)          # the same run on every rank
-    assert 0.05 < d[0] < 0.2
+    # what the serial run computes (k t = 0.11 at the start-up steps dt/16 ... dt, measured
+    # serially and on a sub-communicator of each of 2 ranks: D 0.0546835, theta 0.758222)
+    assert d[0] == pytest.approx(0.05468347185976112, rel=1e-6)
+    assert summary["observables"]["theta_rad"] == pytest.approx(0.7582220292079391, rel=1e-6)
     sub.Free()
 
 
+#: the streaming scene on a coarse mesh (one interface-layer cell, growth 1.5): 68k
+#: acoustic dofs, about 7 s a run
+COARSE_STREAMING = ["mesh.bulk_size_m=10e-6", "mesh.wall_layer_cells=2",
+                    "mesh.interface_layer_cells=1", "mesh.growth=1.5",
+                    "output.plots=false", "output.fields=false"]
+
+
+def _numbers(section: dict) -> dict:
+    """Return the computed numbers of a summary section (no timings)."""
+    return {k: v for k, v in section.items() if not k.endswith("time_s")}
+
+
 def test_physics_in_another_order(shared_outdir):
-    """A scene listing its physics in another order runs the same problem."""
-    scene = pcaps.Scene.load("scenes/streaming.toml").with_overrides(
-        ["scene.physics=streaming,acoustics", "mesh.bulk_size_m=10e-6",
-         "mesh.wall_layer_cells=2", "output.plots=false", "output.fields=false"])
+    """A scene listing its physics in another order runs the same problem.
+
+    Compared with the default order (``[acoustics, streaming]``) number by number, and
+    with the values the default order computes (stored; measured to agree to 1e-12
+    between runs).  At u0 = 1e-11 m at resonance ``max |p1|`` is 0.483 MPa on this coarse
+    mesh (0.49-0.52 MPa on the finer ones); at the middle of the left wall 0.261 MPa at
+    phi = pi/4.
+    """
+    base = pcaps.Scene.load("scenes/streaming.toml")
+    assert base.physics == ("acoustics", "streaming")
+    default = pcaps.run(base.with_overrides(COARSE_STREAMING), shared_outdir("default"))
+    scene = base.with_overrides(["scene.physics=streaming,acoustics", *COARSE_STREAMING])
     assert scene.physics == ("streaming", "acoustics")
     summary = pcaps.run(scene, shared_outdir("order"))
-    assert summary["streaming"]["moment_acoustic_N"] < 0          # phi = pi/4: clockwise
-    assert 1e5 < summary["acoustics"]["p1_wall_mid_left_Pa"] < 1e6
+    for section in ("acoustics", "streaming"):
+        ours, ref = _numbers(summary[section]), _numbers(default[section])
+        assert sorted(ours) == sorted(ref)
+        for key, value in ref.items():
+            if isinstance(value, float | list):
+                # p1 at the centre (a node of the phi = pi/4 field, 0.08 Pa) varies by 1e-7
+                # Pa between runs on 2 ranks: pressures to 1e-9 of max |p1| too
+                atol = 1e-9 * default["acoustics"]["p1_max_Pa"] if key.endswith("_Pa") else 0
+                np.testing.assert_allclose(ours[key], value, rtol=1e-9, atol=atol,
+                                           err_msg=key)
+            else:
+                assert ours[key] == value, (section, key)
+    ac, st = summary["acoustics"], summary["streaming"]
+    assert st["moment_acoustic_N"] < 0                            # phi = pi/4: clockwise
+    assert st["moment_acoustic_N"] == pytest.approx(-2.2769452033895276e-13, rel=1e-6)
+    assert ac["p1_max_Pa"] == pytest.approx(483223.1873893943, rel=1e-6)
+    assert ac["p1_wall_mid_left_Pa"] == pytest.approx(261024.76807623263, rel=1e-6)
 
 
 def test_runner_refuses_unsupported_physics(tmp_path):
