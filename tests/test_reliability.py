@@ -29,6 +29,29 @@ MPIRUN = ["mpirun", "-n", "2", "--oversubscribe"]
 #: in this process, OpenMPI has put singleton variables into the C environment that a
 #: child inheriting it unchanged sees, and an ``mpirun`` started with them fails silently
 ENV = {k: v for k, v in os.environ.items() if k != "PCAPS_FAULT"}
+if hasattr(os, "geteuid") and os.geteuid() == 0:        # OpenMPI refuses root otherwise
+    ENV.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
+    ENV.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+#: the longest a process started here may take (each takes seconds; generous for a slow,
+#: shared machine)
+TIMEOUT_S = 300
+
+
+def wait_for(condition, what: str, proc, timeout: float = TIMEOUT_S) -> None:
+    """Poll ``condition()`` until it holds.
+
+    Fail naming ``what`` if ``proc`` ends first or ``timeout`` seconds pass (then ``proc``
+    is killed).
+    """
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if proc.poll() is not None:
+            pytest.fail(f"the process ended (exit status {proc.returncode}) before {what}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            proc.wait()
+            pytest.fail(f"still no {what} after {timeout:g} s")
+        time.sleep(0.05)
 
 
 def command(out, end_s, *extra, resume=False):
@@ -37,7 +60,7 @@ def command(out, end_s, *extra, resume=False):
             "--resume" if resume else "--force", *extra]
 
 
-def run(cmd, fault=None, timeout=300):
+def run(cmd, fault=None, timeout=TIMEOUT_S):
     env = dict(ENV)
     if fault:
         env["PCAPS_FAULT"] = fault
@@ -70,41 +93,51 @@ def test_malformed_fault_spec_is_refused(tmp_path):
 
 
 def test_an_exception_on_one_rank_aborts_every_rank(tmp_path):
-    t0 = time.perf_counter()
-    res = run([*MPIRUN, "-x", "PCAPS_FAULT", *command(tmp_path / "a", 2e-3)],
-              fault="attempt=3,kind=exception,rank=1", timeout=120)
+    try:
+        res = run([*MPIRUN, "-x", "PCAPS_FAULT", *command(tmp_path / "a", 2e-3)],
+                  fault="attempt=3,kind=exception,rank=1", timeout=120)
+    except subprocess.TimeoutExpired:        # the run itself takes seconds
+        pytest.fail("mpirun still running after 120 s: rank 0 was left waiting")
     assert res.returncode != 0
-    assert time.perf_counter() - t0 < 120
     out = res.stdout + res.stderr
     assert "[rank 1] RuntimeError: injected failure" in out
     assert "pcaps: error on rank 1 of 2: aborting all ranks" in out
 
 
 def test_an_interrupted_sweep_continues(tmp_path):
+    """SIGTERM once both cases are stepping: they stop with checkpoints, the sweep resumes.
+
+    The signal is sent when both cases have written their first periodic checkpoint (at
+    10 % of the end time: 90 % of the steps are left), not after a time or a count of
+    progress lines (printed every 0.5 s of wall time: a fast machine finished a case
+    before it had printed enough of them).
+    """
     out = tmp_path / "sw"
     sets = [a for s in [*SMALL, "time.end_s=8e-3"] for a in ("--set", s)]
     cmd = [sys.executable, "-m", "pcaps", "sweep", "scenes/shear.toml", "--vary",
            "flow.shear_rate_1_s=100,120", *sets, "-o", str(out), "-j", "2"]
     with open(tmp_path / "log", "w") as fh:
         proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=ENV)
-    deadline = time.time() + 240
-    while time.time() < deadline and proc.poll() is None:
-        logs = list((out / "logs").glob("*.log")) if (out / "logs").is_dir() else []
-        if len(logs) == 2 and all(p.read_text().count("  t = ") >= 4 for p in logs):
-            proc.send_signal(signal.SIGTERM)
-            break
-        time.sleep(0.1)
-    assert proc.wait(timeout=240) == 143
+    wait_for(lambda: len(list(out.glob("cases/*/checkpoint/state.npz"))) == 2,
+             "first checkpoint of both cases", proc)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=TIMEOUT_S) == 143, (tmp_path / "log").read_text()[-2000:]
     assert "pcaps: interrupted: SIGTERM" in (tmp_path / "log").read_text()
     rows = json.loads((out / "sweep.json").read_text())["cases"]
     assert [r["status"] for r in rows] == ["pending", "pending"]
-    assert all((out / r["folder"] / "checkpoint" / "state.npz").is_file() for r in rows)
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ENV)
+    for r in rows:
+        assert (out / r["folder"] / "checkpoint" / "state.npz").is_file()
+        assert "pcaps: interrupted: SIGTERM at t = " in \
+            (out / "logs" / f"{r['case']:03d}.log").read_text()
+        stopped = read_timeseries(out / r["folder"] / "timeseries.csv")["t_s"][-1]
+        assert 8e-4 <= stopped < 8e-3
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=TIMEOUT_S, env=ENV)
     assert res.returncode == 0, res.stderr
     rows = json.loads((out / "sweep.json").read_text())["cases"]
     assert [r["status"] for r in rows] == ["done", "done"]
     for r in rows:
-        assert json.loads((out / r["folder"] / "summary.json").read_text())["resumed"]
+        summary = json.loads((out / r["folder"] / "summary.json").read_text())
+        assert summary["resumed"] and summary["observables"]["t_s"] == pytest.approx(8e-3)
 
 
 def test_a_crash_while_writing_a_checkpoint_leaves_the_previous_one(tmp_path):
