@@ -3,7 +3,7 @@
 Each case is a command line given to :func:`pcaps.cli.main` in this process; it must
 return 2 with a message on stderr that names what is wrong (a key, a file, an option),
 write nothing (the output folder is not created) and leave what the user had unchanged.
-A property-based part throws random values of the wrong kind at every scene key.
+A last part gives every scene key every value of a wrong kind listed for its kind.
 """
 
 import json
@@ -236,31 +236,43 @@ def test_stokes_layer_warning_names_the_numbers(tmp_path, capsys, no_petsc):
     assert scene_warnings(load_scene(CAPSULE)) == []
 
 
-# -- property-based: random values of the wrong kind for every key ------------------------
+# -- every key given values of the wrong kind --------------------------------------------
 WRONG = {"float": ["'text'", "[1.0]", "true", "nan", "-inf"],
          "int": ["'text'", "1.5", "[1]", "-7"],
          "bool": ["'yes'", "2", "[true]"],
          "str": ["[1, 2]", "{a = 1}"],
-         "str_list": ["42", "[1, 2]"]}
+         "str_list": ["42", "[1, 2]"],
+         "float_pair": ["'text'", "1e-5", "[1e-5]", "[1e-5, 'a']", "[1e-5, 2e-5, 3e-5]"],
+         "float_or_pair": ["'text'", "[1e-4]", "[true, 1e-4]", "[1e-4, nan]", "-1e-4"]}
+
+#: keys that take any text: ``--set scene.name=2024`` names the scene "2024" (the value
+#: after ``=`` is the text itself, whatever it parses as), so no value is of a wrong kind
+FREE_TEXT = {"scene.name", "scene.description"}
 
 
-def test_random_wrong_values_for_every_key(tmp_path, capsys, no_petsc):
-    """1 value of a wrong kind per key (seeded): exit 2, the key named, nothing written."""
-    rng = np.random.default_rng(20261220)
-    tried = 0
-    for name, key in KEYS.items():
-        choices = WRONG.get(key.kind)
-        if not choices:
-            continue
-        value = choices[rng.integers(len(choices))]
-        out = tmp_path / f"k{tried}"
-        try:
-            code = main(["run", CAPSULE, S, f"{name}={value}", "-o", str(out)])
-        except WouldRun:                       # accepted (e.g. a str key given a number)
-            code = None
-        err = capsys.readouterr().err
-        if code == 2:
-            assert name in err or "scene.physics" in err, (name, value, err)
-            tried += 1
-        assert not out.exists()
-    assert tried >= 40
+def test_wrong_values_for_every_key(tmp_path, capsys, no_petsc):
+    """Every value of a wrong kind for every key: exit 2, the key named, nothing written.
+
+    Measured: all 55 keys but the 2 free-text ones refuse every value listed for their
+    kind (220 cases); the free-text ones accept theirs (4).
+    """
+    assert set(KEYS[name].kind for name in KEYS) <= set(WRONG)     # no key left untried
+    assert FREE_TEXT <= set(KEYS) and all(KEYS[n].kind == "str" for n in FREE_TEXT)
+    accepted, refused = [], 0
+    for i, (name, key) in enumerate(KEYS.items()):
+        for j, value in enumerate(WRONG[key.kind]):
+            out = tmp_path / f"k{i}-{j}"
+            try:
+                code = main(["run", CAPSULE, S, f"{name}={value}", "-o", str(out)])
+            except WouldRun:                       # accepted: validation passed
+                code = None
+            err = capsys.readouterr().err
+            if code is None:
+                accepted.append((name, value))
+            else:
+                assert code == 2, (name, value, code, err)
+                assert err.startswith("pcaps: error: ") and name in err, (name, value, err)
+                refused += 1
+            assert not out.exists()
+    assert sorted({name for name, _ in accepted}) == sorted(FREE_TEXT), accepted
+    assert refused == sum(len(WRONG[k.kind]) for n, k in KEYS.items() if n not in FREE_TEXT)
