@@ -10,9 +10,9 @@ said, k dt = 0.05, Lagrangian membrane nodes):
 * D(k t = 1) = 0.3566, theta 0.5719 against 0.3506 / 0.5720 from the boundary-integral
   reference in unbounded shear (confinement of the W = 16 box and dt); k t = 2:
   D 0.3968 vs 0.3878, theta 0.4804 vs 0.4804, after 2 remeshings;
-* the enclosed area drifts by 3e-5 relative at k t = 2 (the BDF2 error);
+* the enclosed area drifts by 4.2e-5 relative to k t = 2 (the BDF2 error);
 * with remeshing off, the quality monitor stops the run with MeshQualityError at
-  k t ~ 1.3 in a W = 8 box, before any cell folds.
+  k t = 1.05 in a W = 8 box, before any cell folds.
 """
 
 import numpy as np
@@ -40,9 +40,10 @@ def test_stress_free_circle_at_rest_stays_put():
     with _problem(1.0, shear=False, interface_cells=32) as pb:
         x0 = pb.positions().copy()
         recs = shear_records(pb, DT, 5 * DT, capillary=1.0)
-        assert max(r["max_velocity"] for r in recs[1:]) < 1e-6
-        assert np.abs(pb.positions() - x0).max() < 1e-7
-        assert recs[-1]["D"] < 1e-7
+        # measured: velocity 5.0e-8, displacement 6.3e-9, D 8e-14 (units Es, a0, mu)
+        assert max(r["max_velocity"] for r in recs[1:]) < 2e-7
+        assert np.abs(pb.positions() - x0).max() < 3e-8
+        assert recs[-1]["D"] < 1e-12
 
 
 def test_pretensioned_circle_at_rest():
@@ -50,9 +51,10 @@ def test_pretensioned_circle_at_rest():
         x0 = pb.positions().copy()
         recs = shear_records(pb, DT, 5 * DT, capillary=1.0)
         tau = 1 / 0.9 - 1                      # natural velocity scale tau / mu (Es = 1)
-        assert max(r["max_velocity"] for r in recs[1:]) < 1e-4 * tau
-        assert np.abs(pb.positions() - x0).max() < 1e-4
-        assert abs(recs[-1]["area"] / recs[0]["area"] - 1) < 1e-6
+        # measured: velocity 8.2e-7 tau, displacement 1.9e-8, area change 1.1e-15
+        assert max(r["max_velocity"] for r in recs[1:]) < 3e-6 * tau
+        assert np.abs(pb.positions() - x0).max() < 1e-7
+        assert abs(recs[-1]["area"] / recs[0]["area"] - 1) < 1e-13
 
 
 @pytest.fixture(scope="module")
@@ -74,19 +76,28 @@ def _at(ref, t):
 def test_area_conserved_in_shear(shear_run):
     _, recs = shear_run
     drift = max(abs(r["area"] / recs[0]["area"] - 1) for r in recs)
-    assert drift < 1e-4                                  # measured 3e-5 at k t = 2
+    assert drift < 1e-4                                  # measured 4.2e-5 to k t = 2
+
+
+#: (k t, D, theta) of the module's run, what it computes (stored); against BIM in
+#: unbounded shear D is 1.71 % and 2.34 % higher (the confinement of the W = 16 box, which
+#: falls as 1/W^2, and dt), theta 1.6e-5 and 8.8e-6 rad off
+SHEAR_RUN = ((1.0, 0.35660001344627995, 0.5719388563064922, 0.0171),
+             (2.0, 0.3968281690111874, 0.480440139566761, 0.0234))
 
 
 def test_deformation_against_bim(shear_run, bim):
     _, recs = shear_run
-    for t, tol_d, tol_th in ((1.0, 0.03, 0.01), (2.0, 0.04, 0.01)):
+    for t, d_run, th_run, d_excess in SHEAR_RUN:
         rec = next(r for r in recs if abs(r["t"] - t) < 1e-9)
         d_ref, th_ref = _at(bim, t)
         print(f"k t = {t}: D {rec['D']:.4f} vs {d_ref:.4f}, theta {rec['theta']:.4f} vs "
               f"{th_ref:.4f}")
-        assert abs(rec["D"] - d_ref) / d_ref < tol_d, (t, rec["D"], d_ref)
-        assert abs(rec["theta"] - th_ref) < tol_th, (t, rec["theta"], th_ref)
-    assert recs[-1]["energy_elastic"] > 0
+        assert (rec["D"] - d_ref) / d_ref == pytest.approx(d_excess, abs=0.003), (t, rec["D"])
+        assert abs(rec["theta"] - th_ref) < 1e-4, (t, rec["theta"], th_ref)
+        assert rec["D"] == pytest.approx(d_run, rel=1e-7)
+        assert rec["theta"] == pytest.approx(th_run, rel=1e-7)
+    assert recs[-1]["energy_elastic"] == pytest.approx(1.1874064841341083, rel=1e-6)
 
 
 def test_remeshing_carries_the_membrane_over(shear_run):
@@ -97,10 +108,11 @@ def test_remeshing_carries_the_membrane_over(shear_run):
     area0 = pb.observables()["area"]
     pb.remesh()
     # the membrane keeps its nodes, in their numbering, and its fields
-    assert np.abs(pb.positions() - x0).max() < 1e-12
+    # measured: positions 2.1e-14, area 4.6e-15, quality of the new mesh 0.720
+    assert np.abs(pb.positions() - x0).max() < 2e-13
     assert np.array_equal(pb.state.nodal["labels"], lab0)
-    assert abs(pb.observables()["area"] / area0 - 1) < 1e-12
-    assert pb.motion.last_quality["min_scaled_jacobian"] > 0.5
+    assert abs(pb.observables()["area"] / area0 - 1) < 5e-14
+    assert pb.motion.last_quality["min_scaled_jacobian"] > 0.65
 
 
 def test_mesh_quality_monitor_stops_before_inversion():
@@ -108,7 +120,7 @@ def test_mesh_quality_monitor_stops_before_inversion():
         with pytest.raises(MeshQualityError, match="quality threshold"):
             shear_records(pb, DT, 3.0)
         k_t = pb.time * 0.05                 # t_slow -> 1/k: k t_slow = Ca
-        assert 0.5 < k_t < 3.0
+        assert k_t == pytest.approx(1.05, abs=0.01)      # measured: the step to k t = 1.05
         assert pb.motion.last_quality["min_scaled_jacobian"] >= pb.min_scaled_jacobian
         assert pb.motion.last_quality["min_signed_area"] > 0
 
@@ -126,8 +138,8 @@ def test_very_viscous_capsule_turns_like_a_rigid_cylinder():
     with _problem(0.05, 16.0, bulk_size=2.0, interface_cells=32,
                   viscosity_ratio=1000.0) as pb:
         recs = shear_records(pb, DT, 1.0)
-    assert recs[-1]["D"] < 0.01                          # measured 0.0019 at k t = 4
-    assert abs(recs[-1]["omega_tt"] / -0.5 - 1) < 0.01    # measured -0.4984 k at k t = 4
+    assert recs[-1]["D"] < 0.002                         # measured 0.00102 at k t = 1
+    assert abs(recs[-1]["omega_tt"] / -0.5 - 1) < 1.5e-3  # measured -0.49980 k (4.1e-4)
 
 
 def test_inner_viscosity_lowers_the_inclination():
@@ -137,7 +149,9 @@ def test_inner_viscosity_lowers_the_inclination():
         with _problem(0.05, 16.0, bulk_size=2.0, interface_cells=32,
                       viscosity_ratio=lam) as pb:
             th.append(shear_records(pb, DT, 1.0)[-1]["theta"])
-    assert th[1] < th[0] - 0.01         # measured 0.552 vs 0.572; k t = 4: 0.239 vs 0.449
+    # measured 0.55165 vs 0.57194 (a drop of 0.0203); k t = 4: 0.239 vs 0.449
+    assert th[0] - th[1] == pytest.approx(0.0203, rel=0.05)
+    assert th[0] == pytest.approx(0.5719390031987701, rel=1e-7)
 
 
 def test_stress_free_elliptical_rest_shape():
@@ -146,11 +160,12 @@ def test_stress_free_elliptical_rest_shape():
                   orientation=np.pi / 4) as pb:
         jc = pb.membrane.stretch(pb.state)
         assert np.abs(jc - 1).max() < 3e-5                  # P3 interpolation of labels
-        ob = pb.observables()
+        ob = pb.observables()                               # (measured 1.8e-5)
     a1, a2 = 1 / np.sqrt(0.8), np.sqrt(0.8)
-    assert abs(ob["D"] - (a1 - a2) / (a1 + a2)) < 1e-5
-    assert abs(ob["theta"] - np.pi / 4) < 1e-5
-    assert abs(ob["area"] / np.pi - 1) < 1e-5
+    # measured: D 2.9e-8, theta 9e-16, area 1.4e-7 (the P3 curve of 32 elements)
+    assert abs(ob["D"] - (a1 - a2) / (a1 + a2)) < 2e-7
+    assert abs(ob["theta"] - np.pi / 4) < 1e-12
+    assert abs(ob["area"] / np.pi - 1) < 1e-6
 
 
 def test_enclosed_area_of_the_nodes_is_that_of_the_mesh():
@@ -183,14 +198,17 @@ def test_conserve_area_keeps_the_area_and_the_shape():
           f"(corrections {total:.3g}); D {plain[-1]['D']:.6f} / {kept[-1]['D']:.6f} / "
           f"{half[-1]['D']:.6f} (dt/2); theta {plain[-1]['theta']:.6f} / "
           f"{kept[-1]['theta']:.6f} / {half[-1]['theta']:.6f}")
-    assert drift > 1e-5                                   # there is something to correct
-    assert max(abs(r["area"] / kept[0]["area"] - 1) for r in kept) < 1e-12
-    assert 0.5 * drift < total < 2 * drift               # it put back about the drift
+    # measured: drift 1.786e-4, kept 4.3e-15, corrections 0.673 of the drift (the drift
+    # of the corrected run is smaller: it starts from the corrected shapes); D moves by
+    # 0.214 of the step's change, theta by 0.031 of it
+    assert drift == pytest.approx(1.786e-4, rel=0.02)     # there is something to correct
+    assert max(abs(r["area"] / kept[0]["area"] - 1) for r in kept) < 1e-13
+    assert total / drift == pytest.approx(0.673, abs=0.03)  # it put back about the drift
     # D: between the uncorrected run and the one at half the step (closer to the first)
     step_change = half[-1]["D"] - plain[-1]["D"]
-    assert 0 < (kept[-1]["D"] - plain[-1]["D"]) / step_change < 0.5
+    assert (kept[-1]["D"] - plain[-1]["D"]) / step_change == pytest.approx(0.214, abs=0.02)
     assert abs(kept[-1]["theta"] - plain[-1]["theta"]) \
-        < 0.1 * abs(half[-1]["theta"] - plain[-1]["theta"])
+        < 0.05 * abs(half[-1]["theta"] - plain[-1]["theta"])
 
 
 def test_step_flow_conserves_the_area_of_its_own_geometry():
@@ -216,6 +234,8 @@ def test_step_flow_conserves_the_area_of_its_own_geometry():
 
         pb.accept = accept
         shear_records(pb, 0.1, 0.6)
+    # measured: on its geometry at most 8.9e-16, on the nodes at least 1.1e-5, the
+    # step's area change at least 5.1e-7
     for on_solve, on_nodes, change in seen[3:]:
-        assert on_solve < 1e-13
-        assert on_nodes > 1e-7 and change > 1e-8
+        assert on_solve < 1e-14
+        assert on_nodes > 3e-6 and change > 1e-7
