@@ -117,8 +117,9 @@ def test_run_acoustics_small(tmp_path):
     for key in ("p1_max_Pa", "p1_wall_mid_left_Pa", "p1_center_Pa", "v1_center_m_s",
                 "energy_density_mean_J_m3", "dofs", "solve_time_s"):
         assert key in ac
-    # the resonant cavity: wall pressure of order 0.3 MPa at u0 = 1e-11 m
-    assert 1e5 < ac["p1_wall_mid_left_Pa"] < 1e6
+    # the resonant cavity: wall pressure of order 0.3 MPa at u0 = 1e-11 m; measured
+    # 261017.99620479532 Pa (one direct solve: the same bit for bit run to run)
+    assert ac["p1_wall_mid_left_Pa"] == pytest.approx(261017.99620479532, rel=1e-8)
     assert (out / "fields.xdmf").exists()
 
 
@@ -168,7 +169,10 @@ def test_run_shear_small(tmp_path):
     assert len(times) >= 1 + 4 and np.all(np.diff(times) > 0)
     assert times[-1] == pytest.approx(2e-3, abs=1e-12)
     ob = json.loads((out / "summary.json").read_text())["observables"]
-    assert 0.05 < ob["D"] < 0.2 and ob["omega_tt_rad_s"] < 0     # clockwise tank-treading
+    # fixed steps: measured D = 0.1088164246001049, omega_tt = -53.842017529444135 rad/s
+    # (clockwise tank-treading), the same bit for bit run to run
+    assert ob["D"] == pytest.approx(0.1088164246001049, rel=1e-8)
+    assert ob["omega_tt_rad_s"] == pytest.approx(-53.842017529444135, rel=1e-8)
     assert abs(ob["t_s"] - 2e-3) < 1e-12
 
 
@@ -304,7 +308,11 @@ def test_run_shear_adaptive_steps_and_resume(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     sh, ob = summary["shear"], summary["observables"]
     assert sh["adaptive"] is True and sh["tolerance"] == 1e-3
-    assert ob["t_s"] == pytest.approx(3e-3, abs=1e-12) and 0.1 < ob["D"] < 0.25
+    assert ob["t_s"] == pytest.approx(3e-3, abs=1e-12)
+    # measured D = 0.16050908654273552 (the same bit for bit run to run); adaptive steps:
+    # time.tolerance 0.9e-3 / 1.1e-3 (other step sizes) move it by -1.7e-5 / +1.3e-5
+    # relative, so to 1e-4
+    assert ob["D"] == pytest.approx(0.16050908654273552, rel=1e-4)
     # the resumed part continues with the saved step and grows
     assert sh["accepted_steps"] >= 2 and sh["rejected_steps"] >= sh["newton_failures"] >= 0
     assert sh["max_dt_s"] > sh["min_dt_s"]                 # measured 5.9e-4 .. 7.1e-4 s
@@ -338,3 +346,66 @@ def test_verify_table_prints_every_kind_of_case():
     assert "value 1.000e+00" in lines[2]
     assert lines[3].split()[:2] == ["FAIL", "row_case"]
     assert "D 0.04978" in lines[3] and "steps 14" in lines[3] and "not printed" not in text
+
+
+CAPSULE = str(ROOT / "scenes" / "capsule.toml")
+
+
+@pytest.mark.parametrize("args, expected", [
+    (("verify", "nosuch"), ["pcaps verify: error: argument study: invalid choice: 'nosuch'",
+                            "'fem'", "'rayleigh'", "'reliability'"]),
+    (("verify",), ["pcaps verify: error: the following arguments are required: study",
+                   "{fem,acoustics,"]),
+    (("verify", "fem", "--quik"), ["pcaps verify: error: unrecognized arguments: --quik",
+                                   "[--json] [--quick]"]),
+    (("bench", "nosuch"), ["pcaps bench: error: argument name: invalid choice: 'nosuch'",
+                           "'assembly'", "'pareto'"]),
+    (("bench", "assembly", "--sizes", "3"), [
+        "pcaps bench: error: unrecognized arguments: --sizes 3", "[--json] [--quick]"]),
+    (("demo", "nosuch.toml"), ["pcaps: error: scene file not found: nosuch.toml; the scene "
+                               "files in ", "capsule.toml, demo.toml"]),
+    (("demo", str(ROOT / "scenes")), ["scene file not found: ", "(a folder)", "shear.toml"]),
+    (("demo", CAPSULE, "--set", "mesh.bulk_sze_m=1e-6"), [
+        "unknown key 'mesh.bulk_sze_m'", "did you mean 'mesh.bulk_size_m'?"]),
+    (("demo", CAPSULE, "--set", "mesh.bulk_size_m=-1"), [
+        "'mesh.bulk_size_m' from --set 'mesh.bulk_size_m=-1' must be a number > 0"]),
+    (("demo", CAPSULE, "--set", "mesh.bulk_size_m"), ["malformed --set 'mesh.bulk_size_m'"]),
+    (("demo", CAPSULE, "extra"), ["pcaps demo: error: unrecognized arguments: extra",
+                                  "[--force] [scene]"]),
+])
+def test_bad_arguments_are_named_and_nothing_is_written(tmp_path, args, expected):
+    """verify, bench, demo: exit status 2, the bad value and what is allowed, no file."""
+    res = pcaps(*args, cwd=tmp_path)
+    assert res.returncode == 2, res.stderr
+    for text in expected:
+        assert text in res.stderr, res.stderr
+    assert list(tmp_path.iterdir()) == []                 # no runs/ folder, no output
+
+
+#: a study, benchmark or demo that fails, in a child process (its module patched first)
+FAILING = {
+    "verify": ("import pcaps.verify as m; m.run_study = lambda name, comm=None, quick=False: "
+               "[{'name': 'a', 'passed': True}, {'name': 'b', 'passed': False}]"),
+    "bench": ("import pcaps.benchmarks as m; m.run = lambda name, comm=None, quick=False: "
+              "{'cases': [{'name': 'b', 'passed': False, 'wall_s': 1.0}]}"),
+    "demo": ("import pcaps.demo as m; m.run_demo = lambda scene, out, comm, command_line=None: "
+             "{'demo': {'cells': 1, 'dofs': 2, 'viscosity_ratio': 1.0, 'passed': False, "
+             "'velocity_L2_rel_error': 1.0, 'pressure_L2_rel_error': 1.0}}"),
+}
+
+
+@pytest.mark.parametrize("args", [("verify", "fem"), ("verify", "fem", "--json"),
+                                  ("bench", "assembly"), ("bench", "assembly", "--json"),
+                                  ("demo", CAPSULE)])
+def test_a_failing_study_exits_non_zero(tmp_path, args):
+    out = ["-o", str(tmp_path / "d")] if args[0] == "demo" else []
+    code = (f"{FAILING[args[0]]}; from pcaps.cli import main; "
+            f"raise SystemExit(main({[*args, *out]!r}))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, timeout=600, env=_clean_env())
+    assert res.returncode == 1, res.stderr[-2000:]
+    if args == ("verify", "fem"):
+        assert "FAIL b" in res.stdout and "1 passed, 1 failed" in res.stdout
+    if "--json" in args:
+        data = json.loads(res.stdout)
+        assert data.get("passed", False) is False and not data["cases"][-1]["passed"]

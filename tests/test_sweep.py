@@ -73,9 +73,13 @@ def test_sweep_runs_records_a_failure_and_resumes(tmp_path):
     lines = []
     rows = sweep.run(jobs=2, log=lines.append)
     assert [r["status"] for r in rows] == ["done", "done", "failed", "failed"]
-    for r in rows[:2]:
+    # fixed steps, 1 ms: D measured 0.05030985979005851 (Hooke), 0.050587999480777815
+    # (neo-Hookean), the same bit for bit run to run; 1e-8 leaves room for another BLAS
+    for r, measured in zip(rows[:2], (0.05030985979005851, 0.050587999480777815),
+                           strict=True):
         summary = json.loads((out / r["folder"] / "summary.json").read_text())
-        assert r["D"] == summary["observables"]["D"] and 0.02 < r["D"] < 0.1
+        assert r["D"] == summary["observables"]["D"]
+        assert r["D"] == pytest.approx(measured, rel=1e-8)
         assert r["state"] == summary["shear"]["state"] == "undecided"   # 1 ms: too short
         assert r["summary"]["shear.accepted_steps"] == summary["shear"]["accepted_steps"]
     assert rows[0]["D"] != rows[1]["D"]                      # Hooke against neo-Hookean

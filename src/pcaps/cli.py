@@ -115,7 +115,25 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key")
     d.add_argument("--force", action="store_true", help="reuse an existing output directory")
+    p.set_defaults(commands=sub.choices)
     return p
+
+
+def _check_scene_file(path: Path) -> None:
+    """SceneError naming ``path`` and the scene files at hand when it is not a file."""
+    if path.is_file():
+        return
+    from pcaps.scene import SceneError
+
+    # the folder named (or the path itself, a folder), ./scenes and the checkout's scenes
+    named = [path] if path.is_dir() else [path.parent] if path.parent != Path() else []
+    folders = dict.fromkeys(d.resolve() for d in [*named, Path.cwd() / "scenes",
+                                                  Path(__file__).resolve().parents[2] / "scenes"]
+                            if d.is_dir())
+    listed = [f"{d}: {', '.join(sorted(f.name for f in d.glob('*.toml')))}"
+              for d in folders if any(d.glob("*.toml"))]
+    raise SceneError([f"scene file not found: {path}" + (" (a folder)" if path.is_dir() else "")
+                      + (f"; the scene files in {'; in '.join(listed)}" if listed else "")])
 
 
 def _default_scene() -> Path:
@@ -251,8 +269,7 @@ def cmd_sweep(args) -> int:
     if args.jobs < 1:
         raise SceneError([f"-j {args.jobs}: the number of cases at a time must be >= 1"])
     check_case_timeout(args.case_timeout)
-    if not args.target.is_file():
-        raise FileNotFoundError(f"scene file {str(args.target)!r} not found")
+    _check_scene_file(args.target)
     from pcaps.scene import load_scene
 
     name = load_scene(args.target, args.set).name
@@ -368,7 +385,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pcaps`` command."""
     argv = list(sys.argv[1:] if argv is None else argv)
     ours, petsc_args = _split_petsc_args(argv)
-    args = _parser().parse_args(ours)
+    parser = _parser()
+    args, extra = parser.parse_known_args(ours)
+    if extra:       # named by the command's own parser: its usage lists what it takes
+        args.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     # first: the scene validation below imports modules that import PETSc
     _hand_petsc_args(petsc_args)
     # validate user input before PETSc/MPI start doing collective work
@@ -424,6 +444,8 @@ def _dispatch(args, argv) -> int:
     """Validate the scene of a command, start PETSc and run the command."""
     if getattr(args, "scene", None) is not None and args.command in ("mesh", "demo", "run"):
         from pcaps.scene import load_scene
+
+        _check_scene_file(args.scene)
 
         scene = load_scene(args.scene, args.set)
         if args.command == "run":
