@@ -3,31 +3,20 @@
 On a coarse mesh of the paper's cavity (2100 cells, 44 interface elements), so that a
 few steps take seconds.  What is checked: the acoustic moment by reciprocity equals the
 reaction moment of the held membrane; the discrete power balance of a step; both
-couplings converge (Newton, per-field residuals); the runner's outputs; the peak search;
-and, under ``mpirun -n 2``, that 2 ranks give the serial numbers.
+couplings converge (Newton, per-field residuals); and, under ``mpirun -n 2``, that 2
+ranks give the serial numbers.  The runner's outputs, restarts and the stored values of
+whole runs are in ``test_coupled_regression.py``.
 """
 
-import json
 
 import numpy as np
 import pytest
+from capsule_scenes import coarse_scene
 from mpi4py import MPI
 
 import pcaps
-from pcaps.io import read_timeseries
 from pcaps.problem import CapsuleProblem
 from pcaps.timestepper import Stepper
-from pcaps.verify.capsule import energy_residual
-
-#: a coarse capsule scene (phi = 15 pi/64 of figure 8)
-COARSE = ["mesh.bulk_size_m=2e-5", "mesh.wall_layer_cells=2", "mesh.growth=1.6",
-          "mesh.interface_layer_cells=1", "mesh.interface_size_m=6e-7",
-          "drive.phase_rad=0.7363107781851077", "time.dt_s=1e-3", "time.end_s=2e-3",
-          "time.adaptive=false", "time.until_steady=false", "output.plots=false"]
-
-
-def coarse_scene(*more):
-    return pcaps.Scene.load("scenes/capsule.toml").with_overrides(COARSE + list(more))
 
 
 @pytest.fixture(scope="module")
@@ -43,9 +32,12 @@ def test_moment_by_reciprocity_equals_the_held_reaction(coupled):
     held = coupled.load.traction()
     assert by_rotation < 0                                  # clockwise at 0 < phi < pi/2
     assert by_rotation == pytest.approx(held["moment_N"], rel=1e-8)
-    # the tangential jump integrates to the same moment (its projection, to the mesh error)
-    d = held
-    assert np.all(np.isfinite(d["normal_Pa"])) and len(d["angle_rad"]) > 100
+    # the tangential jump integrates to the same moment (its projection, to the mesh
+    # error: 2.5e-6 measured); on the circle at rest the lever arm is a0
+    a0 = coupled.scene["capsule.radius_m"]
+    assert held["weights_m"].sum() == pytest.approx(2 * np.pi * a0, rel=1e-6)
+    by_traction = a0 * np.sum(held["weights_m"] * held["tangential_Pa"])
+    assert by_traction == pytest.approx(by_rotation, rel=2e-5)
 
 
 def test_load_balance_of_the_unloaded_membrane_is_the_jump(coupled):
@@ -91,13 +83,18 @@ def _steps(pb, n_steps):
     return records
 
 
-def test_partitioned_step_power_balance(coupled):
+def test_partitioned_step_power_balance():
     """A converged step: power of the acoustic stress + power of the membrane load = dissipation.
 
     ``A v = F^a + L`` on the step's operator, so ``v . F^a + v . L = v . A v``; the
     dissipation is integrated from the flow (not ``v . A v``): agreement tests the
     forcing, the load and the solve together.
     """
+    with CapsuleProblem(coarse_scene("time.coupling=partitioned")) as coupled:
+        _step_power_balance(coupled)
+
+
+def _step_power_balance(coupled):
     records = _steps(coupled, 2)
     assert all(r["newton_iterations"] <= 5 for r in records)
     fm = coupled.flow_measures
@@ -121,11 +118,13 @@ def test_implicit_coupling_converges_with_named_residuals():
         for r in records:
             assert r["newton_iterations"] <= 8
             assert set(r["residuals"]) == {"stokes", "acoustics"}
-            assert r["residuals"]["acoustics"] < 1e-9
-            assert r["residuals"]["stokes"] < 1e-10
+            assert r["residuals"]["acoustics"] < 1e-11      # measured <= 1.5e-12
+            assert r["residuals"]["stokes"] < 1e-11         # measured <= 7.4e-13
         ob = pb.observables()
-        assert 0 < ob["D"] < 0.01
-        assert ob["moment_acoustic"] < 0
+        # regression values of two dt/16 start-up steps (scaled units; 2 ranks: 1e-10)
+        assert ob["D"] == pytest.approx(0.000661690874517799, rel=1e-8)
+        assert ob["moment_acoustic"] == pytest.approx(-2.0934955545591924e-13, rel=1e-8)
+        assert ob["omega_tt"] == pytest.approx(-0.0008925841238057539, rel=1e-8)
 
 
 def test_confined_mesh_motion_condenses_the_fixed_operators():
@@ -178,45 +177,6 @@ def test_large_steps_keep_the_tank_treading_rate():
     assert all(c["passed"] for c in cases), cases
 
 
-def test_runner_outputs(shared_outdir):
-    scene = coarse_scene("time.coupling=partitioned", "output.every=2")
-    out = shared_outdir("coupled")
-    summary = pcaps.run(scene, out)
-    cap = summary["capsule"]
-    for key in ("steady", "t_steady_s", "p1_wall_mid_left_Pa", "frequency_Hz", "coupling",
-                "timings", "moment_acoustic_held_N", "traction_jump_normal_max_Pa",
-                "load_balance_rel", "membrane_speed_max_m_s", "flow_speed_max_m_s",
-                "energy_balance_max_rel", "area_correction_total"):
-        assert key in cap, key
-    assert 1e5 < cap["p1_wall_mid_left_Pa"] < 1e6
-    ob = summary["observables"]
-    for key in ("D", "theta_rad", "omega_tt_rad_s", "moment_acoustic_N", "power_acoustic_W_m",
-                "dissipation_W_m", "p1_max_Pa", "marker1_x_m", "centroid_y_m"):
-        assert np.isfinite(ob[key]), key
-    assert ob["omega_tt_rad_s"] < 0                          # clockwise tank-treading
-    assert np.pi / 2 < ob["theta_rad"] < np.pi               # near the nodal line y = -x
-    if MPI.COMM_WORLD.rank == 0:
-        header = open(f"{out}/timeseries.csv").readline().strip().split(",")
-        for col in ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "perimeter_m",
-                    "centroid_x_m", "marker2_y_m", "moment_acoustic_N", "energy_elastic_J",
-                    "energy_bending_J", "power_acoustic_W_m", "dissipation_W_m", "p1_max_Pa",
-                    "newton_iterations", "residual_membrane", "residual_acoustics", "dt_s"):
-            assert col in header, col
-        xdmf = open(f"{out}/fields.xdmf").read()
-        assert xdmf.count('<Grid Name="step_') >= 3           # t = 0, every 2 steps, the end
-        assert open(f"{out}/traction_jump.csv").readline().strip().split(",") == [
-            "alpha_rad", "normal_Pa", "tangential_clockwise_Pa", "balance_normal_Pa",
-            "balance_tangential_clockwise_Pa"]
-        assert json.load(open(f"{out}/summary.json"))["capsule"]["coupling"] == "partitioned"
-        # the energy balance P_a = Phi + dE/dt of every step (pcaps verify capsule)
-        series = read_timeseries(f"{out}/timeseries.csv")
-        t, r = energy_residual(series)
-        assert np.abs(r[t >= 5e-4]).max() < 1e-3
-        # ... which the run reports each step (energy_balance_rel; NaN on the first two)
-        assert np.isnan(series["energy_balance_rel"][:2]).all()
-        assert np.allclose(series["energy_balance_rel"][2:], r, rtol=1e-9, atol=0)
-
-
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
                     reason="serial: tmp_path differs between ranks (the suite's time)")
 def test_a_run_whose_last_step_remeshed_ends_with_its_plots(tmp_path, monkeypatch):
@@ -242,20 +202,6 @@ def test_a_run_whose_last_step_remeshed_ends_with_its_plots(tmp_path, monkeypatc
     assert 0 < summary["capsule"]["flow_speed_max_m_s"] < 1e-3
     if MPI.COMM_WORLD.rank == 0:
         assert (tmp_path / "run" / "plots" / "streaming_speed.png").stat().st_size > 0
-
-
-def test_peak_frequency_maximizes_the_energy():
-    scene = coarse_scene("scene.physics=acoustics")
-    with CapsuleProblem(scene) as pb:
-        f0 = pb.acoustics.omega / (2 * np.pi)
-        search = pb.tune_to_peak()
-        f = search["frequency_Hz"]
-        e = dict(zip(search["frequencies_Hz"], search["energy_J_m3"], strict=True))
-        assert e[f] == max(e.values())
-        # the Stokes layers of the walls shift the resonance down by about f delta / (2 L)
-        assert f < f0
-        assert abs(f - f0) < 5e-3 * f0
-        assert pb.acoustics.omega == pytest.approx(2 * np.pi * f)
 
 
 @pytest.mark.mpi
