@@ -24,28 +24,48 @@ def rigid():
 def test_acoustic_moment_vanishes_at_phi_zero():
     rows = ss.elastic_moments(SELF, (0.0, np.pi / 4))
     m0, m45 = rows[0]["moment_N"], rows[1]["moment_N"]
-    assert abs(m45) > 0
-    assert abs(m0) < 0.02 * abs(m45)
+    # measured M^a(pi/4) = -2.2972e-13 N (clockwise), |M^a(0)| = 2.1e-5 of it (the mesh
+    # is not symmetric about the diagonal; the verify case accepts 0.02)
+    assert m45 == pytest.approx(-2.297180150185888e-13, rel=1e-6)
+    assert abs(m0) < 2e-4 * abs(m45)
 
 
 def test_rigid_torque_scales_with_sin_phi(rigid):
     t45, t90 = rigid[0]["torque_N"], rigid[1]["torque_N"]
     assert t90 < 0                      # clockwise for 0 < phi < pi (Im(Ux conj Uy) < 0)
-    assert t45 / t90 == pytest.approx(np.sin(np.pi / 4), rel=0.03)
+    # measured: sin(pi/4) to 4.4e-5 (the torque is bilinear in the two waves)
+    assert t45 / t90 == pytest.approx(np.sin(np.pi / 4), rel=3e-4)
     # the free rotation rate follows the same law
     assert rigid[0]["omega_rad_s"] / rigid[1]["omega_rad_s"] == pytest.approx(
-        np.sin(np.pi / 4), rel=0.03)
+        np.sin(np.pi / 4), rel=3e-4)
 
 
 def test_rotation_resistance_is_the_rotlet(rigid):
     r = rigid[1]
-    assert r["rotlet_ratio"] == pytest.approx(1.0, rel=0.02)
+    # measured 1.00355: the unbounded rotlet -4 pi mu a^2, 0.36 % more resistance from the
+    # cavity's walls (50 um away) and the discretization
+    assert r["rotlet_ratio"] == pytest.approx(1.00355, abs=1e-3)
 
 
 def test_rigid_torque_against_thin_layer_theory(rigid):
+    """The FE torque at a / delta = 15.9: 0.860 of the leading-order thin-layer theory.
+
+    The theory is exact to leading order in delta / a only: its O(delta / a) terms (the
+    slip's ``-3 delta / a``, 0.19 here, and the layer-curvature terms of the same order,
+    left out) are what the FE torque differs by.  Measured: torque 0.8598 and free rotation
+    rate 0.8568 of the leading order (1.060, 1.056 of the ``1 - 3 delta / a`` one), at
+    both phases to 6e-5: between the two.  The ratio is converged in the mesh (bulk 4 um
+    and 4 wall cells: 0.85970, 1.2e-4 lower), so 0.5 % around it is many times the
+    numerical error and far below the theory's (14 %).
+    """
+    for r in rigid:
+        assert r["a_over_delta"] == pytest.approx(15.908, rel=1e-4)
+        assert r["torque_ratio"] == pytest.approx(0.8598, rel=0.005), r
+        assert r["omega_ratio"] == pytest.approx(0.8568, rel=0.005), r
+        assert 1 - 3 / r["a_over_delta"] < r["torque_ratio"] < 1
     r = rigid[1]
-    assert 0.8 < r["torque_ratio"] < 1.3, r
-    assert 0.8 < r["omega_ratio"] < 1.3, r
+    assert r["torque_N"] == pytest.approx(-5.1474544670278235e-12, rel=1e-6)
+    assert r["omega_rad_s"] == pytest.approx(-47.72320393270305, rel=1e-6)
     assert np.sign(r["omega_rad_s"]) == np.sign(r["theory"]["omega_rad_s"]) == -1
 
 
@@ -107,16 +127,32 @@ def _assert_qualitative(out):
         else:
             assert eq == [], (phi, eq)
     stable0 = [e["theta_rad"] for e in out["equilibria"][0] if e["stable"]]
-    assert abs(stable0[0] - 3 * np.pi / 4) < 0.02                # nodal line y = -x
+    # nodal line y = -x; measured 9e-6 (coarse), 1.4e-5 (B), 1.4e-6 (D) from 3 pi / 4
+    assert abs(stable0[0] - 3 * np.pi / 4) < 1e-4
 
 
 def test_stored_moment_curve_is_qualitatively_right():
-    """The stored M^a(theta) (docs/results/moment_curve_ellipse.json), every mesh."""
+    """The stored M^a(theta) (docs/results/moment_curve_ellipse.json) is what the code gives.
+
+    One orientation of it is computed (theta = 0, the five phases, on the stored coarse
+    mesh, about 20 s): it equals the stored coarse column to 1.5e-10 relative (measured),
+    so the stored curves are this code's; then figure 18's claims are checked on every
+    stored mesh.  The whole coarse curve is the slow test below.
+    """
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "docs/results/moment_curve_ellipse.json"
     data = json.loads(path.read_text())
-    for level in data.get("meshes", [data]):
+    coarse = data["meshes"][0]
+    assert coarse["level"] == "A" and coarse["theta_rad"][0] == 0.0
+    assert coarse["mesh"] == {"bulk_size_m": 8e-6, "wall_layer_cells": 2, "overrides": [],
+                              "cells": 6594}
+    rows = ss.elastic_moments(SELF, coarse["phases_rad"], coarse["aspect_ratio"], 0.0,
+                              coarse["amplitude_m"], bulk_size_m=8e-6, wall_cells=2)
+    assert rows[0]["cells"] == 6582       # the stored 6594 is the last orientation's mesh
+    np.testing.assert_allclose([r["moment_N"] for r in rows],
+                               np.asarray(coarse["moment_N"])[:, 0], rtol=1e-8)
+    for level in data["meshes"]:
         assert [round(p * 64 / np.pi) for p in level["phases_rad"]] == list(PHASES_64)
         _assert_qualitative(level)
 
