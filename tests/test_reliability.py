@@ -121,7 +121,13 @@ def test_an_interrupted_sweep_continues(tmp_path):
     wait_for(lambda: len(list(out.glob("cases/*/checkpoint/state.npz"))) == 2,
              "first checkpoint of both cases", proc)
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=TIMEOUT_S) == 143, (tmp_path / "log").read_text()[-2000:]
+    try:
+        status = proc.wait(timeout=TIMEOUT_S)
+    finally:                        # not left running when the wait fails
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert status == 143, (tmp_path / "log").read_text()[-2000:]
     assert "pcaps: interrupted: SIGTERM" in (tmp_path / "log").read_text()
     rows = json.loads((out / "sweep.json").read_text())["cases"]
     assert [r["status"] for r in rows] == ["pending", "pending"]

@@ -49,7 +49,12 @@ def interrupted_on_a_checkpoint(scene, sets, out, ranks, steps, timeout=TIMEOUT_
             pytest.fail(f"no checkpoint {out / CHECKPOINT} after {timeout} s")
         time.sleep(0.05)
     proc.send_signal(signal.SIGTERM)
-    return proc.wait(timeout=timeout)
+    try:
+        return proc.wait(timeout=timeout)
+    finally:                        # not left running when the wait fails
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 @pytest.fixture(scope="module")
