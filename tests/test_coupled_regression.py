@@ -161,8 +161,12 @@ def test_resume_equals_the_uninterrupted_run(fixed_run, tmp_path_factory):
         return
     a, b = read_timeseries(full / "timeseries.csv"), read_timeseries(out / "timeseries.csv")
     assert len(a["t_s"]) == len(b["t_s"]) == 8
-    timing = {"step_s"}
-    for col in set(a) - timing:
+    # the wall time of a step, and the solvers' final residuals: round-off, which on
+    # 2 ranks differs between two runs of the same steps (MUMPS, reductions; 2.4e-15)
+    noise = {"step_s", "residual_membrane", "residual_stokes", "residual_acoustics"}
+    for col in noise - {"step_s"}:
+        assert np.nanmax(np.abs(np.r_[a[col], b[col]])) < 1e-9, col
+    for col in set(a) - noise:
         scale = np.nanmax(np.abs(a[col])) or 1.0
         diff = np.abs(a[col] - b[col])
         assert np.array_equal(np.isnan(a[col]), np.isnan(b[col])), col
@@ -215,6 +219,7 @@ def test_run_to_steady_keeps_its_numbers(tmp_path):
     assert more["observables"]["D"] == pytest.approx(DEMO_STEADY["D"], rel=1e-4)
 
 
+@SERIAL_ONLY
 def test_peak_drive_in_a_run(tmp_path_factory):
     """``drive.frequency_Hz = "peak"``: the run is driven at the sampled maximum.
 

@@ -9,52 +9,17 @@ on 2 (and, slow, from 2 on 1) it agrees to 1e-8.  ``pcaps verify reliability`` a
 so this module runs from the serial suite only.
 """
 
-import signal
 import subprocess
-import time
 
 import pytest
 from mpi4py import MPI
 
-from pcaps.io import CHECKPOINT
 from pcaps.verify import reliability
 
 pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="starts its own processes")
 
 #: the longest one of the runs may take (measured 5-10 s)
 TIMEOUT_S = 300
-
-
-def interrupted_on_a_checkpoint(scene, sets, out, ranks, steps, timeout=TIMEOUT_S):
-    """Start the run, SIGTERM it once its first checkpoint exists; return its exit status.
-
-    In place of :func:`pcaps.verify.reliability.interrupted_run`, which signals after a
-    count of progress lines (printed every 0.5 s of wall time, so a fast machine may end
-    the run first); ``steps`` is not used.  Fails naming the condition if the run ends
-    before it or ``timeout`` seconds pass.
-    """
-    log = out.with_suffix(".log")
-    with open(log, "w") as fh:
-        proc = subprocess.Popen(reliability._command(scene, sets, out, ranks, False),
-                                stdout=fh, stderr=subprocess.STDOUT,
-                                env=reliability._environment(), cwd=reliability._root())
-    deadline = time.monotonic() + timeout
-    while not (out / CHECKPOINT).is_file():
-        if proc.poll() is not None:
-            pytest.fail(f"the run ended (exit status {proc.returncode}) before its first "
-                        f"checkpoint: {log.read_text()[-1000:]}")
-        if time.monotonic() > deadline:
-            proc.kill()
-            proc.wait()
-            pytest.fail(f"no checkpoint {out / CHECKPOINT} after {timeout} s")
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
-    try:
-        return proc.wait(timeout=timeout)
-    finally:                        # not left running when the wait fails
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.fixture(scope="module")
@@ -72,11 +37,11 @@ def uninterrupted(tmp_path_factory):
                           # slow: pcaps verify reliability runs it (restart_shear_2_to_1)
                           pytest.param(2, 1, 1e-8, marks=pytest.mark.slow)])
 def test_resumed_run_equals_the_uninterrupted_one(ranks, resume_ranks, tolerance,
-                                                   uninterrupted, tmp_path, monkeypatch):
-    monkeypatch.setattr(reliability, "interrupted_run", interrupted_on_a_checkpoint)
+                                                   uninterrupted, tmp_path):
     case = reliability.restart_case(f"restart_{ranks}_to_{resume_ranks}", reliability.SHEAR,
-                                    4, ranks, resume_ranks, tolerance,
-                                    reference=uninterrupted, workdir=tmp_path)
+                                    ranks, resume_ranks, tolerance,
+                                    reference=uninterrupted, workdir=tmp_path,
+                                    timeout=TIMEOUT_S)
     print(case["name"], case["worst_column"], case["value"], case["interrupted_at_s"])
     assert case["interrupt_status"] in (143, 1)       # 143 = 128 + SIGTERM; mpirun says 1
     # stopped after the step of the first checkpoint (t >= 1.5 ms) or the next one

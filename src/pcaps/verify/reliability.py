@@ -1,8 +1,9 @@
 """Exact restart: an interrupted and resumed run against the uninterrupted one.
 
 Each case runs ``pcaps run`` three times as separate processes (``mpirun -n R`` for
-``R > 1``): once to the end; once interrupted by SIGTERM after ``k`` steps (the run
-writes its checkpoint and ends, :class:`pcaps.runner.Interrupt`); and ``--resume`` of
+``R > 1``): once to the end; once interrupted by SIGTERM as soon as its first periodic
+checkpoint exists (at 10 % of the end time; the run writes its checkpoint and ends,
+:class:`pcaps.runner.Interrupt`); and ``--resume`` of
 that one to the end, possibly on another number of ranks.  The case reports the largest
 difference of every ``timeseries.csv`` column between the uninterrupted and the resumed
 run, relative to the column's largest magnitude, over the rows both have.  Excluded: the
@@ -13,11 +14,11 @@ round-off too, even between two uninterrupted runs on 2 ranks).
 Cases (``pcaps verify reliability``; the serial ones also in ``tests/test_restart.py``)
 
 * ``restart_shear_<R>_to_<M>``: the shear scene on a small mesh, adaptive steps with two
-  remeshes, interrupted after 4 steps; 1 -> 1 rank must agree to 1e-12 (measured: bit for
+  remeshes, interrupted a few steps in; 1 -> 1 rank must agree to 1e-12 (measured: bit for
   bit), 2 -> 2 to 1e-10 (2-rank runs are not bitwise repeatable: measured 1.6e-11),
   1 <-> 2 ranks to 1e-8 (measured 2.4e-13 and 1.6e-11).
-* ``restart_coupled_1_to_1``: the coupled demo scene, fixed 1 ms steps, interrupted after
-  6 steps: to 1e-11 (measured: bit for bit but for 0.7-1.8e-12 in the acoustic moment).
+* ``restart_coupled_1_to_1``: the coupled demo scene, fixed 1 ms steps, interrupted a few
+  steps in: to 1e-11 (measured: bit for bit but for 0.7-1.8e-12 in the acoustic moment).
   The acoustic operator's factorization lags behind the moving mesh
   (:class:`pcaps.solvers.LaggedLU`: GMRES to ``rtol`` 1e-12 on the old factors); a run
   resumed between two periodic checkpoints starts from fresh factors where the
@@ -44,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcaps.io import read_timeseries
+from pcaps.io import CHECKPOINT, read_timeseries
 
 #: the small shear run of the cases (adaptive steps, two remeshes by 15 ms, area kept)
 SHEAR = ("scenes/shear.toml", ["time.dt_s=5e-4", "time.adaptive=true", "time.tolerance=1e-3",
@@ -83,20 +84,35 @@ def _environment() -> dict:
     return env
 
 
-def interrupted_run(scene: str, sets: list[str], out: Path, ranks: int, steps: int,
+def interrupted_run(scene: str, sets: list[str], out: Path, ranks: int,
                     timeout: float = 600.0) -> int:
-    """Run until the progress line shows ``steps`` steps, then SIGTERM; return the status."""
+    """Run, SIGTERM once the first periodic checkpoint exists; return the exit status.
+
+    The signal waits on a condition, not on a count of progress lines (those are printed
+    every 0.5 s of wall time, so a fast machine could end the run first): the
+    checkpoint written at 10 % of the end time.  Raises ``RuntimeError`` naming the
+    condition when the run ends before it or ``timeout`` seconds pass (the run is
+    killed then).
+    """
     log = out.with_suffix(".log")
     with open(log, "w") as fh:
         proc = subprocess.Popen(_command(scene, sets, out, ranks, False), stdout=fh,
                                 stderr=subprocess.STDOUT, env=_environment(), cwd=_root())
-    deadline = time.time() + timeout
-    while proc.poll() is None and time.time() < deadline:
-        if log.read_text(errors="replace").count("  t = ") >= steps:
-            proc.send_signal(signal.SIGTERM)
-            break
-        time.sleep(0.05)
-    return proc.wait(timeout=timeout)
+    deadline = time.monotonic() + timeout
+    try:
+        while not (out / CHECKPOINT).is_file():
+            if proc.poll() is not None:
+                raise RuntimeError(f"the run ended (exit status {proc.returncode}) before "
+                                   f"its first checkpoint: {log.read_text()[-1000:]}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"no checkpoint {out / CHECKPOINT} after {timeout} s")
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        return proc.wait(timeout=timeout)
+    finally:                                # never left running
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
 
 
 def differences(a: dict, b: dict) -> dict[str, float]:
@@ -115,13 +131,13 @@ def differences(a: dict, b: dict) -> dict[str, float]:
     return out
 
 
-def restart_case(name: str, case: tuple[str, list[str]], steps: int, ranks: int,
-                 resume_ranks: int, tolerance: float, reference: Path | None = None,
-                 workdir: Path | None = None) -> dict:
+def restart_case(name: str, case: tuple[str, list[str]], ranks: int, resume_ranks: int,
+                 tolerance: float, reference: Path | None = None,
+                 workdir: Path | None = None, timeout: float = 600.0) -> dict:
     """Compare the uninterrupted run with the interrupted + resumed one (not collective).
 
     ``reference``: a folder with the uninterrupted run already done (else it is run
-    here on ``ranks`` ranks).
+    here on ``ranks`` ranks).  Each run is bounded by ``timeout`` seconds.
     """
     scene, sets = case
     tmp = Path(workdir or tempfile.mkdtemp(prefix="pcaps-restart-"))
@@ -130,12 +146,14 @@ def restart_case(name: str, case: tuple[str, list[str]], steps: int, ranks: int,
         if reference is None:
             reference = tmp / "whole"
             subprocess.run(_command(scene, sets, reference, ranks, False), check=True,
-                           capture_output=True, env=_environment(), cwd=_root())
+                           capture_output=True, env=_environment(), cwd=_root(),
+                           timeout=timeout)
         part = tmp / "part"
-        status = interrupted_run(scene, sets, part, ranks, steps)
+        status = interrupted_run(scene, sets, part, ranks, timeout)
         interrupted = read_timeseries(part / "timeseries.csv")["t_s"][-1]
         res = subprocess.run(_command(scene, sets, part, resume_ranks, True),
-                             capture_output=True, text=True, env=_environment(), cwd=_root())
+                             capture_output=True, text=True, env=_environment(), cwd=_root(),
+                             timeout=timeout)
         if res.returncode != 0:
             raise RuntimeError(f"{name}: the resume failed: {res.stderr[-500:]}")
         whole = read_timeseries(reference / "timeseries.csv")
@@ -158,12 +176,12 @@ def restart_case(name: str, case: tuple[str, list[str]], steps: int, ranks: int,
 
 def run(comm=None, quick: bool = False) -> list[dict]:
     """All cases (serial driver: each run is its own process, 2-rank ones via mpirun)."""
-    cases = [restart_case("restart_shear_1_to_1", SHEAR, 4, 1, 1, 1e-12)]
+    cases = [restart_case("restart_shear_1_to_1", SHEAR, 1, 1, 1e-12)]
     if not quick:
-        cases += [restart_case("restart_shear_2_to_2", SHEAR, 4, 2, 2, 1e-10),
-                  restart_case("restart_shear_1_to_2", SHEAR, 4, 1, 2, 1e-8),
-                  restart_case("restart_shear_2_to_1", SHEAR, 4, 2, 1, 1e-8),
-                  restart_case("restart_coupled_1_to_1", COUPLED, 6, 1, 1, 1e-11)]
+        cases += [restart_case("restart_shear_2_to_2", SHEAR, 2, 2, 1e-10),
+                  restart_case("restart_shear_1_to_2", SHEAR, 1, 2, 1e-8),
+                  restart_case("restart_shear_2_to_1", SHEAR, 2, 1, 1e-8),
+                  restart_case("restart_coupled_1_to_1", COUPLED, 1, 1, 1e-11)]
     for c in cases:
         c.pop("differences")
     return cases
