@@ -82,15 +82,24 @@ def test_torque_theory_formula():
         0.0, abs=1e-12 * abs(th["torque_N"]))
 
 
+#: measured (a, a / delta, torque ratio to the leading-order theory, rotlet ratio): the
+#: rotation resistance rises above the unbounded rotlet with a (the walls, 50 um away)
+SWEEP = ((1e-6, 5.1316, 0.64437, 1.00037), (5e-6, 25.658, 0.92295, 1.00929),
+         (10e-6, 51.316, 1.03486, 1.03823))
+
+
 @pytest.mark.slow
 def test_torque_ratio_sweep():
     out = []
-    for a in (1e-6, 5e-6, 10e-6):
+    for a, a_over_delta, torque_ratio, rotlet_ratio in SWEEP:
         r = ss.rigid_rows(SELF, a, (np.pi / 2,))[0]
         out.append(r)
-        assert r["rotlet_ratio"] == pytest.approx(1.0, rel=0.1)
-    # the thin-layer theory improves with a / delta
-    assert abs(out[-1]["torque_ratio"] - 1) < 0.15
+        assert r["a_over_delta"] == pytest.approx(a_over_delta, rel=1e-4)
+        assert r["torque_ratio"] == pytest.approx(torque_ratio, rel=0.005)
+        assert r["rotlet_ratio"] == pytest.approx(rotlet_ratio, abs=2e-3)
+    # the thin-layer theory improves with a / delta: |ratio - 1| = 0.356, 0.077, 0.035
+    miss = [abs(r["torque_ratio"] - 1) for r in out]
+    assert miss[0] > miss[1] > miss[2] and miss[2] < 0.05
     if MPI.COMM_WORLD.rank == 0:
         print(json.dumps([{k: r[k] for k in ("a_over_delta", "torque_ratio", "omega_ratio")}
                           for r in out]))
