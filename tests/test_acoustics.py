@@ -81,7 +81,8 @@ def test_one_d_rates():
     assert xi["rate"] >= 3.8, xi
     assert p1["rate"] >= 2.8, p1
     # the grad-div term is what makes xi converge: the plain mixed form is far worse
-    assert xi["plain_mixed_error_finest"] > 100 * xi["errors"][-1]
+    # (measured rates 3.89 and 3.20; the plain form's finest error 4057 times larger)
+    assert xi["plain_mixed_error_finest"] > 1000 * xi["errors"][-1]
 
 
 def test_wall_conditions_and_corners(cavity):
@@ -144,10 +145,10 @@ def test_reuse_lagged_factorization(cavity):
     cavity.set_frequency(w * (1 + 1e-5))
     cavity.set_frequency(w)          # same matrix again, but refilled: "changed"
     cavity.solve(reuse_factorization=True)
-    assert cavity.ksp_iterations <= 3
+    assert cavity.ksp_iterations <= 2                    # measured 1
     diff = cavity.solution.copy()
     diff.axpy(-1.0, ref)
-    assert diff.norm() <= 1e-9 * ref.norm()
+    assert diff.norm() <= 1e-11 * ref.norm()             # measured 2.5e-12
 
 
 @pytest.mark.slow
