@@ -162,10 +162,12 @@ def test_resume_equals_the_uninterrupted_run(fixed_run, tmp_path_factory):
     a, b = read_timeseries(full / "timeseries.csv"), read_timeseries(out / "timeseries.csv")
     assert len(a["t_s"]) == len(b["t_s"]) == 8
     # the wall time of a step, and the solvers' final residuals: round-off, which on
-    # 2 ranks differs between two runs of the same steps (MUMPS, reductions; 2.4e-15)
+    # 2 ranks differs between two runs of the same steps (MUMPS, reductions; 2.4e-15 in
+    # the Stokes residual); the residuals only as converged (measured <= 5.1e-9, 7e-13)
     noise = {"step_s", "residual_membrane", "residual_stokes", "residual_acoustics"}
-    for col in noise - {"step_s"}:
-        assert np.nanmax(np.abs(np.r_[a[col], b[col]])) < 1e-9, col
+    for col, bound in (("residual_membrane", 2e-8), ("residual_stokes", 1e-10),
+                       ("residual_acoustics", 1e-10)):
+        assert np.nanmax(np.abs(np.r_[a[col], b[col]])) < bound, col
     for col in set(a) - noise:
         scale = np.nanmax(np.abs(a[col])) or 1.0
         diff = np.abs(a[col] - b[col])

@@ -792,8 +792,9 @@ class CapsuleProblem:
         fresh factors) and the uninterrupted run take the same path.  Returns the number
         of factorizations marked.
         """
-        return solvers.invalidate_factorizations(
-            *(self.__dict__.get(name) for name in ("acoustics", "stokes", "held")))
+        owners = (self.__dict__.get(name) for name in ("acoustics", "stokes", "held"))
+        return solvers.invalidate(f for owner in owners if owner is not None
+                                  for f in owner.factorizations())
 
     @classmethod
     def restore(cls, scene, saved: dict, comm=None, **options) -> CapsuleProblem:

@@ -53,7 +53,7 @@ from pcaps.physics.meshmotion import CannotRemesh, MeshQualityError
 from pcaps.physics.streaming import background_velocity, nodal_flow, traction_curve
 from pcaps.problem import ORIENTED, SUPPORTED, CapsuleProblem
 from pcaps.provenance import write_resolved_scene
-from pcaps.solvers import ConvergenceError
+from pcaps.solvers import STOKES_PRESETS, ConvergenceError
 from pcaps.timestepper import Stepper
 
 #: scene keys a resumed run may change (they do not change the state it continues)
@@ -262,14 +262,14 @@ def _streaming_outputs(scene, outdir: Path, pb: CapsuleProblem, res) -> dict:
                         cell_region=pb.mesh.cell_region)
     if scene["output.plots"]:
         _streaming_plots(scene, outdir, comm, st.degree, v_nodes, fields, centre, curve_data)
-    preset = scene["solver.stokes"]
+    preset = STOKES_PRESETS[scene["solver.stokes"]]
     streaming = {"v2_max_m_s": res.fixed.v_max_m_s,
                  "moment_acoustic_N": None if rigid else res.moment_N,
                  "torque_N": res.moment_N if rigid else None,
                  "omega_rigid_rad_s": res.omega_rad_s,
-                 "schur_iterations": res.fixed.iterations if preset != "lu" else None,
+                 "schur_iterations": None if preset.direct else res.fixed.iterations,
                  "velocity_inner_iterations": res.fixed.inner_iterations
-                 if preset == "schur-krylov" else None,
+                 if preset.velocity_amg else None,
                  "dofs": st.layout.global_size,
                  "solve_time_s": st.timings["solve_s"]}
     details = {"interface": "rigid particle" if rigid else "membrane held fixed",

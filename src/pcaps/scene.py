@@ -34,6 +34,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pcaps.linalg.presets import STOKES_PRESETS
+
 __all__ = [
     "KEYS",
     "PHYSICS",
@@ -477,8 +479,8 @@ SCHEMA: tuple[Key, ...] = (
         "time-dependent runs: write the fields (XDMF time series) every this many steps",
         ge=1),
     Key("solver.stokes", "str", _stokes_preset, "",
-        "linear solver of the Stokes / streaming flow (pcaps.solvers.STOKES_PRESETS)",
-        choices=("lu", "schur", "schur-krylov"),
+        "linear solver of the Stokes / streaming flow (pcaps.linalg.presets)",
+        choices=tuple(STOKES_PRESETS),
         default_doc='"lu" with a membrane, else "schur"'),
     Key("solver.nonlinear", "str", "anderson", "",
         "nonlinear solve of a time step: fixed-point iterations on the frozen operator "

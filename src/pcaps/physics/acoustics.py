@@ -211,7 +211,7 @@ class AcousticProblem:
         # the constrained DOFs of the unconstrained one are kept, as the lift
         self.matrix: PETSc.Mat = self._coo.mat
         self._lift: PETSc.Mat | None = None
-        self.lu: solvers.LaggedLU | solvers.CondensedLU | None = None
+        self.lu: solvers.Factorization | None = None
         self.relative_residual = float("nan")
         self._setup_constraints()
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
@@ -395,7 +395,7 @@ class AcousticProblem:
         return b
 
     # -- solve ------------------------------------------------------------------------
-    def _direct_solver(self) -> solvers.LaggedLU | solvers.CondensedLU:
+    def _direct_solver(self) -> solvers.Factorization:
         """Return the LU of the operator: condensed when the moving cells are given (collective)."""
         return solvers.layout_lu(self.matrix, self.layout, self.moving_cells, self.prefix,
                                  self.comm)
@@ -404,6 +404,10 @@ class AcousticProblem:
     def ksp(self) -> PETSc.KSP | None:
         """The KSP of the direct solver (None before the first solve)."""
         return self.lu.ksp if self.lu is not None else None
+
+    def factorizations(self) -> list[solvers.Factorization]:
+        """Return the factorizations this problem keeps (its operator's, once it exists)."""
+        return [self.lu] if self.lu is not None else []
 
     def solve(self, reuse_factorization: bool = False, max_lagged_iterations: int = 30
               ) -> np.ndarray:

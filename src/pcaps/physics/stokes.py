@@ -188,9 +188,10 @@ class StokesProblem:
         if interface not in ("fixed", "free"):
             raise ValueError(f"StokesProblem: interface must be 'fixed' or 'free', "
                              f"got {interface!r}")
-        if solver not in solvers.STOKES_PRESETS:
-            raise ValueError(f"StokesProblem: solver must be one of "
-                             f"{', '.join(solvers.STOKES_PRESETS)}, got {solver!r}")
+        try:
+            preset = solvers.stokes_preset(solver)
+        except ValueError as err:
+            raise ValueError(f"StokesProblem: {err}") from None
         self.mesh = mesh
         self.comm = mesh.comm
         self.length_scale = float(length_scale_m)
@@ -205,10 +206,12 @@ class StokesProblem:
         self.degree = degree
         self.prefix = prefix
         self.solver = solver
+        #: the solver preset (:data:`pcaps.solvers.STOKES_PRESETS`)
+        self.preset = preset
         self.refine = bool(refine)
-        self.reuse_factorization = bool(reuse_factorization) and solver == "lu"
-        self.lu: solvers.LaggedLU | solvers.CondensedLU | None = None
-        self.moving_cells = (None if moving_cells is None or solver != "lu"
+        self.reuse_factorization = bool(reuse_factorization) and preset.direct
+        self.lu: solvers.Factorization | None = None
+        self.moving_cells = (None if moving_cells is None or not preset.direct
                              else np.asarray(moving_cells, bool))
         self._last_x: PETSc.Vec | None = None
         self.layout = Layout(mesh, [FieldSpec("v", degree, 2),
@@ -238,7 +241,7 @@ class StokesProblem:
         self._element: list[np.ndarray] = []
         self.ksp: PETSc.KSP | None = None
         #: named systems (matrix, lagged LU, membrane tangent): :meth:`assemble_system`
-        self._systems: dict[str, tuple[PETSc.Mat, solvers.LaggedLU | solvers.CondensedLU,
+        self._systems: dict[str, tuple[PETSc.Mat, solvers.Factorization,
                                        np.ndarray]] = {}
         self._inner = {"solves": 0, "iterations": 0}
         self._aux: list = []
@@ -322,7 +325,7 @@ class StokesProblem:
             ind = np.zeros(lay.local_size)
             ind[p_cells[cells].ravel()] = 1.0
             self._levels.append(ind)
-        pinned = self._pressure_pins if self.solver == "lu" else np.zeros(0, np.int32)
+        pinned = self._pressure_pins if self.preset.direct else np.zeros(0, np.int32)
         self._bc_local = np.unique(np.concatenate([self._velocity_bc, pinned]))
         self._rows = lay.local_to_global[self._bc_local[owned[self._bc_local]]].astype(np.int32)
 
@@ -404,7 +407,7 @@ class StokesProblem:
         else:
             self.schur_pre = schur.copy()
         self.schur_pre.zeroRowsColumns(self._rows, 1.0)
-        if self.ksp is not None and self.solver != "lu":
+        if self.ksp is not None and not self.preset.direct:
             # the Schur sub-matrix and the AMG hierarchy belong to the old geometry
             solvers.destroy(self.ksp, *self._aux)
             self.ksp, self._aux = None, []
@@ -473,14 +476,14 @@ class StokesProblem:
 
     # -- solver -----------------------------------------------------------------------
     def _direct_solver(self, mat: PETSc.Mat, prefix: str, refine: bool = False
-                       ) -> solvers.LaggedLU | solvers.CondensedLU:
+                       ) -> solvers.Factorization:
         """Return an LU of ``mat``, condensed on the cells that never move (collective)."""
         return solvers.layout_lu(mat, self.layout, self.moving_cells, prefix, self.comm,
                                  refine=refine)
 
     def flow_solver(self) -> PETSc.KSP:
         """Return the KSP of the flow system, built (and for Krylov presets set up) on first use."""
-        if self.solver == "lu":
+        if self.preset.direct:
             if self.lu is None:
                 self.lu = self._direct_solver(self.matrix, self.prefix, refine=self.refine)
             self.ksp = self.lu.ksp         # a CondensedLU's exists once it has factored
@@ -502,7 +505,7 @@ class StokesProblem:
         is_p = self.layout.field_is("p")
         near = (solvers.rigid_body_modes(self.layout, "v", self.integrator.node_coordinates("v"),
                                          self.center, is_v)
-                if self.solver == "schur-krylov" else None)
+                if self.preset.velocity_amg else None)
         schur_sub = self.schur_pre.createSubMatrix(is_p, is_p)
         self._aux = [nullspace, is_v, is_p, near, schur_sub]
         self._inner = {"solves": 0, "iterations": 0}
@@ -510,7 +513,7 @@ class StokesProblem:
                                     is_v=is_v, is_p=is_p, schur_pre=schur_sub,
                                     nullspace=nullspace, near_nullspace=near)
         sub = ksp.getPC().getFieldSplitSubKSP()[0]
-        if self.solver == "schur-krylov":
+        if self.preset.velocity_amg:
             def count(k, it, rnorm, state=self._inner):
                 if it == 0:
                     state["solves"] += 1
@@ -588,7 +591,7 @@ class StokesProblem:
             rhs.getArray()[self._rows - r0] = 0.0
             return rhs
         lift = values_local.copy()
-        if self.solver != "lu":            # levels are set after the solve, not lifted
+        if not self.preset.direct:            # levels are set after the solve, not lifted
             lift[self._pressure_pins] = 0.0
         xbc = self.layout.create_vec()
         xbc.zeroEntries()
@@ -610,10 +613,15 @@ class StokesProblem:
         return vel
 
     # -- solve ------------------------------------------------------------------------
-    def system_lu(self, name: str) -> solvers.LaggedLU | solvers.CondensedLU | None:
+    def system_lu(self, name: str) -> solvers.Factorization | None:
         """Return the factorization of the assembled system ``name`` (None if not assembled)."""
         entry = self._systems.get(name)
         return entry[1] if entry is not None else None
+
+    def factorizations(self) -> list[solvers.Factorization]:
+        """Return the factorizations this problem keeps: the flow's and its systems'."""
+        return ([self.lu] if self.lu is not None else []) + [
+            lu for _, lu, _ in self._systems.values()]
 
     def solve_rhs(self, rhs: PETSc.Vec, system: str | None = None,
                   values_local: np.ndarray | None = None) -> PETSc.Vec:
@@ -627,7 +635,7 @@ class StokesProblem:
         if system is not None:
             lu = self._systems[system][1]
             lu.solve(rhs, x, reuse=True, detail=f"Stokes system {system}")
-        elif self.solver == "lu":
+        elif self.preset.direct:
             self.flow_solver()
             assert self.lu is not None
             if self.reuse_factorization and self._last_x is not None:    # initial guess
@@ -691,7 +699,7 @@ class StokesProblem:
         local = self.layout.global_to_local(x)
         res = StokesSolution(local=local, v_max_m_s=self.velocity_max(local),
                              moment_N=0.0, force_N_m=np.zeros(2),
-                             iterations=ksp.getIterationNumber() if self.solver != "lu"
+                             iterations=ksp.getIterationNumber() if not self.preset.direct
                              else (self.lu.iterations if self.lu is not None else 0),
                      solve_s=elapsed, reaction=reaction,
                              inner_iterations=self._inner["iterations"]
@@ -779,7 +787,7 @@ class StokesProblem:
         self._systems = {}
         solvers.destroy(self.lu, self._last_x)
         self.lu = self._last_x = None
-        solvers.destroy(None if self.solver == "lu" else self.ksp,
+        solvers.destroy(None if self.preset.direct else self.ksp,
                         *(self.__dict__.pop(n, None)
                                     for n in ("matrix", "operator", "schur_pre")), *self._aux)
         self._aux = []
