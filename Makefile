@@ -30,7 +30,7 @@ system: | $(STAMP)
 	@scripts/setup-debian.sh
 
 # 2. the venv over Debian's Python, with Cython >= 3 and the linters; numpy pinned to
-#    Debian's so that pip never replaces it (PLATFORM.md)
+#    Debian's so that pip never replaces it (docs/platform.md)
 $(STAMP)/venv: requirements-dev.txt | $(STAMP)
 	@test -x $(PY) || $(SYSPY) -m venv --system-site-packages $(VENV)
 	@echo "numpy==$$($(SYSPY) -c 'import numpy; print(numpy.__version__)')" > build/constraints.txt

@@ -4,7 +4,7 @@
 #    apt-get update runs only when something is missing;
 #  * scikit-fem from the package index into its own venv ($1, default build/bench-venv)
 #    over Debian's Python, with numpy pinned to Debian's version so that nothing replaces
-#    it (PLATFORM.md: a pip numpy 2.x breaks petsc4py).
+#    it (docs/platform.md: a pip numpy 2.x breaks petsc4py).
 # Idempotent; with everything present it takes well under a second.
 set -euo pipefail
 venv=${1:-build/bench-venv}

@@ -6,7 +6,7 @@ interface), with P3 velocity and a P2 pressure that is discontinuous across the 
 and carries a prescribed Laplace-like jump.  The exact solution is manufactured
 (:func:`pcaps.verify.manufactured.stokes`, built on the capsule's own level set), so the
 printed errors are true errors.  Lengths are scaled by the capsule radius a0 inside
-(DESIGN.md 1.5); fields are written on coordinates in metres.
+(docs/design.md 1.5); fields are written on coordinates in metres.
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ acoustic problem uses all four properties of each phase, the Stokes and streamin
 problems the viscosities (and, inside the acoustic stress (2.11), the bulk modulus
 ``rho0 c0^2``).
 
-Scales (DESIGN.md 1.5)
-----------------------
+Scales (docs/design.md 1.5)
+---------------------------
 Inputs are SI; inside, every problem works in the units of :class:`Scales`:
 
 * length ``a0`` (the capsule's equal-area radius; 1 um for an empty cavity);

@@ -1,6 +1,6 @@
 """Provenance of a run: ``scene.resolved.toml`` with version, commit, command line, options.
 
-Shared by every command that writes an output folder (DESIGN.md section 5).
+Shared by every command that writes an output folder (docs/design.md section 5).
 """
 
 from __future__ import annotations

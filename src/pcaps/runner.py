@@ -2,7 +2,7 @@
 
 :func:`run` builds the :class:`~pcaps.problem.CapsuleProblem` of a scene -- the set of
 ``scene.physics``, in any order, decides what it solves -- runs it and writes the output
-contract of DESIGN.md section 5 into ``outdir``:
+contract of docs/design.md section 5 into ``outdir``:
 
 * ``scene.resolved.toml`` and ``summary.json`` (``pcaps_version``, ``scene``, ``ranks``,
   ``wall_time_s``, ``steps`` and one group per physics) for every run;

@@ -7,7 +7,7 @@ the reference ordering of :func:`lagrange_lattice`. Points are therefore
 duplicated per cell, which is exact and represents fields that jump across an
 interface (the mean pressure across the membrane) without any special case.
 
-Files written (the output contract of DESIGN.md section 5):
+Files written (the output contract of docs/design.md section 5):
 
 ``fields.h5``
     ``/mesh/points`` (N, 2) float64, ``/mesh/triangles`` (M, 3) int64 (the k^2

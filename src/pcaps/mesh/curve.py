@@ -1,7 +1,7 @@
 """Exact description of the capsule interface curve (circle or ellipse).
 
 The isoparametric geometry places the high-order nodes of interface edges on this curve
-(DESIGN.md 1.6); the mesh motion of later issues moves them with the membrane.
+(docs/design.md 1.6); the mesh motion of later issues moves them with the membrane.
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 The fast-time-scale problem of section 2.1 of the paper, eqs (2.6)-(2.9), in the weak
 form (3.1) with the wall conditions (3.2)-(3.3), time dependence ``e^{+i omega t}``.
 
-Formulation (DESIGN.md section 1, points 0 and 0b)
---------------------------------------------------
+Formulation (docs/design.md section 1, points 0 and 0b)
+-------------------------------------------------------
 Equation (2.9) as printed has a sign slip; from (2.6)-(2.7) with
 ``p1 = -rho0 c0^2 div(xi)`` the first-order stress is
 
@@ -38,8 +38,8 @@ A ``rigid`` capsule is an immovable no-slip body: the inner region is removed by
 its cells zero coefficients and constraining every DOF of an inner cell to zero, except
 the pressure DOFs on the interface, which belong to the outer fluid.
 
-Scaled units (DESIGN.md 1.5)
-----------------------------
+Scaled units (docs/design.md 1.5)
+---------------------------------
 Lengths in units of ``length_scale_m`` (the mesh's own unit, e.g. ``a0``), time in
 units of ``1/omega``, the displacement in units of the drive amplitude ``u0`` and the
 pressure in units of ``p_ref = rho_out c_out^2 u0 / length_scale``.  The dimensionless
@@ -119,7 +119,7 @@ class QuadratureFields:
         ``grad_xi[..., a, b] = d xi_a / d x_b`` (dimensionless).
     p1 : ndarray (nc, nq), complex
         Pressure amplitude (Pa), the mixed P2 field; use ``-p1 / (rho0 c0^2)`` wherever
-        ``div(xi)`` is needed (DESIGN.md 0b).
+        ``div(xi)`` is needed (docs/design.md 0b).
     v1 : ndarray (nc, nq, 2), complex
         Velocity amplitude ``i omega xi`` (m/s).
     """

@@ -1,6 +1,6 @@
 """ALE on the membrane curve: transport of material fields, tangential node motion.
 
-DESIGN.md 1.4: the nodes of the curve ``C`` need to follow the fluid only in the normal
+docs/design.md 1.4: the nodes of the curve ``C`` need to follow the fluid only in the normal
 direction; their tangential velocity ``w . t`` is free.  A material field ``f`` carried
 by the membrane (the reference map ``Theta``, whose derivative gives the stretch ``J_c``
 (2.15), and the reference curvature ``h0`` (2.16)) then obeys, at a mesh node moving

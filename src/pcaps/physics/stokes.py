@@ -42,8 +42,8 @@ equation at the interface DOFs is the reaction ``R(w) = -int_C Delta f . w dl`` 
 ``M^a = -R(e_z x (x - x_c))`` and the net force read exactly from it, and
 :func:`pcaps.physics.streaming.traction_jump` projects it onto the curve.
 
-Scaled units (DESIGN.md 1.5)
-----------------------------
+Scaled units (docs/design.md 1.5)
+---------------------------------
 Lengths in the mesh unit ``l = length_scale_m``, stresses in ``S0 = stress_scale_Pa``,
 viscosities in ``mu_ref`` (the outer fluid), velocities in ``U = S0 l / mu_ref``; the
 capsule problems use the :class:`pcaps.materials.Scales` (``l = a0``, ``S0 = Es / a0``).
@@ -397,7 +397,7 @@ class StokesProblem:
                          ci.matrix(fa.GRAD, "v", "p")[act], ci.matrix(fa.DIV, "p", "v")[act],
                          ci.matrix(fa.MASS, "p", "p", 0.0)[act],
                          np.ones((len(self._idle_local), 1))]
-        # Schur preconditioner: -M_p / mu of the phase (DESIGN.md 3); constrained rows
+        # Schur preconditioner: -M_p / mu of the phase (docs/design.md 3); constrained rows
         # become identity rows; its pressure block is extracted for the solver
         inv_mu = np.divide(1.0, mu, out=np.zeros_like(mu), where=mu > 0)
         schur = self._schur_coo.assemble([ci.matrix(fa.MASS, "p", "p", -inv_mu)[act],

@@ -7,7 +7,7 @@
 + <P1(xi) . [(div xi) I - grad xi^T]>``,
 
 ``grad xi[a, b] = d xi_a / d x_b``, and the sign-corrected first-order stress of
-DESIGN.md point 0 in its mixed form (point 0b),
+docs/design.md point 0 in its mixed form (point 0b),
 ``P1 = -beta p1 I + i omega mu (grad xi + grad xi^T)``,
 ``beta = 1 + i omega lambda / (rho0 c0^2)``, with ``div xi = -p1 / (rho0 c0^2)`` wherever
 (2.11) needs the divergence (the P2 pressure of the mixed first-order solution, not the
@@ -36,7 +36,7 @@ def acoustic_stress(grad_xi: np.ndarray, p1: np.ndarray, omega: float, mu, mu_b,
         ``d xi_a / d x_b`` of the displacement amplitude.
     p1 : ndarray (...), complex
         Pressure amplitude (Pa) of the mixed first-order solution; ``-p1 / (rho0 c0^2)``
-        replaces ``div xi`` (DESIGN.md 0b).
+        replaces ``div xi`` (docs/design.md 0b).
     omega : float
         Angular frequency (rad/s).
     mu, mu_b, bulk_modulus : float or ndarray broadcastable to (...)
@@ -58,7 +58,7 @@ def acoustic_stress(grad_xi: np.ndarray, p1: np.ndarray, omega: float, mu, mu_b,
     m = _mean(gv, g, "...ik,...kj->...ij")
     visc = -mu * (m + np.swapaxes(m, -1, -2))
     visc = visc - lam * np.trace(m, axis1=-2, axis2=-1)[..., None, None] * eye
-    # P1 . [(div xi) I - grad xi^T] with the mixed pressure (DESIGN.md 0, 0b)
+    # P1 . [(div xi) I - grad xi^T] with the mixed pressure (docs/design.md 0, 0b)
     beta = 1.0 + 1j * omega * lam / kb
     pp = p1[..., None, None]
     sym = g + np.swapaxes(g, -1, -2)

@@ -1,6 +1,6 @@
 """Verification studies run by ``pcaps verify NAME`` (and, at small sizes, by the tests).
 
-Each study returns a list of case dictionaries in the shape of DESIGN.md section 5:
+Each study returns a list of case dictionaries in the shape of docs/design.md section 5:
 a convergence case carries ``h``, ``errors``, ``rate`` (least-squares fit) and
 ``expected``; a comparison case carries ``value``, ``reference``, ``rel_error`` and
 ``tolerance``; every case has ``name`` and ``passed``.

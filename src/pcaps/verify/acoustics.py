@@ -1,9 +1,9 @@
 """Verification of the first-order viscous acoustics (issue 3), ``pcaps verify acoustics``.
 
-Cases (DESIGN.md section 5 shapes):
+Cases (docs/design.md section 5 shapes):
 
 * ``acoustics_1d_xi_L2`` / ``acoustics_1d_p1_L2``: the exact 1-D solution with bulk
-  damping of ``REFERENCES.md`` on a rectangle with symmetry walls at the bottom and top,
+  damping of ``docs/references.md`` on a rectangle with symmetry walls at the bottom and top,
   ``xi`` (P3) L2 rate >= 3.8 and ``p1`` (P2) L2 rate >= 2.8 on >= 3 meshes (water at
   ``0.75 c/(2L)``, off resonance, so that the mesh and not the damping sets the error);
 * ``acoustics_resonance_*``: the default 100 um cavity, empty and with the Table 1
@@ -25,7 +25,7 @@ Cases (DESIGN.md section 5 shapes):
 
 The cavity cases solve the first-order problem of the
 :class:`~pcaps.problem.CapsuleProblem` that ``pcaps run`` builds for the scene (lengths
-in units of ``a0`` with a capsule, 1 um without, DESIGN.md 1.5); the 1-D problem is the
+in units of ``a0`` with a capsule, 1 um without, docs/design.md 1.5); the 1-D problem is the
 acoustic block alone, in units of 1 um.
 """
 
@@ -78,7 +78,7 @@ def scene_mesh(sc, comm) -> Mesh:
 
 # --------------------------------------------------------------------------- 1-D exact
 def exact_1d(x, omega: float, L: float, u0: float, fluid: Fluid = WATER):
-    """Exact damped 1-D solution (``REFERENCES.md``): ``xi_x`` (m) and ``p1`` (Pa) at x (m)."""
+    """Exact damped 1-D solution (``docs/references.md``): ``xi_x`` (m) and ``p1`` (Pa) at x (m)."""
     k = fluid.damped_wavenumber(omega)
     xi = u0 * np.cos(k * (x - L / 2)) / np.cos(k * L / 2)
     p1 = fluid.bulk_modulus * k * u0 * np.sin(k * (x - L / 2)) / np.cos(k * L / 2)

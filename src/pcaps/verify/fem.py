@@ -70,7 +70,7 @@ def _norms(ci, fld_name, local, exact, exact_grad, coef_q):
     """L2 and H1-seminorm errors and the H1 norm of the discrete solution (collective).
 
     The last value is the scale against which runs on different rank counts are compared
-    (DESIGN.md section 6: 1e-10 relative).
+    (docs/design.md section 6: 1e-10 relative).
     """
     xq, _, _ = ci.geometry()
     val, grad = ci.evaluate(fld_name, local, gradient=True)

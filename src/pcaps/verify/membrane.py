@@ -34,7 +34,7 @@ Taking the exact curvature as ``h0`` instead leaves the curvature error in ``m``
 decreases only as ``O(h)``: 1.6e-2, 7.1e-3 of the ``h0 = 0`` load at 32, 64 elements
 (``exact_h0_load_ratio``).  ``h0`` must be the discrete initial curvature.
 
-Laplace law (``REFERENCES.md`` "Static checks"): a circle of radius ``a = 1``
+Laplace law (``docs/references.md`` "Static checks"): a circle of radius ``a = 1``
 pre-tensioned from ``a0 = 0.9`` at rest, Hooke and neo-Hookean: the pressure jump against
 ``tau(a/a0) / a`` to 1e-6 relative (measured 1.6e-9 at 192 curve elements), and the
 spurious current ``max |u|`` relative to ``tau / mu``: 5.5e-7, 4.6e-8, 8.1e-9 at 48, 96,

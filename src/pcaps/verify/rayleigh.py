@@ -38,7 +38,7 @@ limiting (slip) velocity
 Rayleigh's ``u_s = -(3 / (4 omega)) U dU/dx`` for a standing wave (``Im c = 0``).  For
 ``U = V cos(k X)``, ``X = x - L/2``: ``u_s = (3/8) (|V|^2 / c0) sin(2 k X)``, directed
 from the velocity antinode (centre) to the velocity nodes (the end walls); with
-``REFERENCES.md``'s ``U = v_a sin(kx)`` this is ``-(3/8)(v_a^2/c0) sin(2kx)``.
+``docs/references.md``'s ``U = v_a sin(kx)`` this is ``-(3/8)(v_a^2/c0) sin(2kx)``.
 
 *Lagrangian versus Eulerian.*  pcaps solves the Lagrangian mean velocity ``u_L`` (the
 velocity of the mean configuration, Nama, Huang & Costanzo 2017).  To second order
@@ -63,7 +63,7 @@ profile holds to leading order in ``delta / h`` only: ``Q`` adds
 ``y' = y - h/2``, ``g = A sinh(K y') + B y' cosh(K y')`` (odd: the same slip on both
 plates), ``g'(+-h/2) = u_s`` and ``g(+-h/2) = +-Q/2``; ``u = sin(KX) g'(y')``
 (:func:`stokes_shapes`, exact in ``kh``).  Its lubrication limit
-``Q = 0, kh -> 0`` is ``u = -(u_s / 2) [1 - 3 (2y'/h)^2]``, i.e. REFERENCES.md's
+``Q = 0, kh -> 0`` is ``u = -(u_s / 2) [1 - 3 (2y'/h)^2]``, i.e. docs/references.md's
 ``(3/16) (v_a^2/c0) sin(2kx) [1 - 3 (2y/h)^2]``.
 
 Compared, at the sections ``x = L/4`` and ``3L/4`` (``sin(K X) = -+1``), each with the

@@ -1,6 +1,6 @@
 """Verification of the second-order time-averaged flow (issue 4), ``pcaps verify streaming``.
 
-Cases (DESIGN.md section 5 shapes):
+Cases (docs/design.md section 5 shapes):
 
 * ``streaming_mms_velocity_L2`` / ``streaming_mms_pressure_L2`` /
   ``streaming_mms_traction_jump_L2``: a manufactured solution through the GLM-forcing
@@ -13,7 +13,7 @@ Cases (DESIGN.md section 5 shapes):
   independent real-arithmetic transcription of (2.11).  Rates >= 3.8 (P3 velocity) and
   >= 2.8 (P2 pressure); the traction jump ``Delta f = (<P2_out> - <P2_in>) . n`` read
   from the reaction against its exact value; the acoustic moment likewise.
-* ``streaming_1d_velocity``: the exact damped 1-D standing wave of ``REFERENCES.md``
+* ``streaming_1d_velocity``: the exact damped 1-D standing wave of ``docs/references.md``
   (closed form, water, ``0.75 c/(2L)``) drives no Lagrangian mean flow: ``max|<v2>|``
   relative to the Rayleigh scale ``v_a^2 / c0``; ``streaming_1d_pressure``: the
   Lagrangian mean pressure is uniform (its range relative to the energy density
