@@ -466,17 +466,8 @@ class MeshStats:
     def interface_dof_counts(self, k: int, ncomp: int = 1) -> int:
         """Count the DOFs of continuous ``Pk`` on the membrane curve.
 
-        Parameters
-        ----------
-        k : int
-            Polynomial degree, ``k >= 1``.
-        ncomp : int
-            Components.
-
-        Returns
-        -------
-        int
-            ``ncomp * (V_C + (k-1) E_C)``; 0 without a capsule.
+        ``ncomp * (V_C + (k-1) E_C)``; 0 without a capsule.  ``k`` and ``ncomp`` as for
+        :meth:`dof_counts`.
         """
         _check_degree(k)
         return ncomp * (self.interface_vertices + (k - 1) * self.interface_edges)
@@ -484,18 +475,9 @@ class MeshStats:
     def discontinuous_dof_counts(self, k: int, ncomp: int = 1) -> int:
         """Count the DOFs of ``Pk`` continuous except across the membrane.
 
-        Parameters
-        ----------
-        k : int
-            Polynomial degree, ``k >= 1``.
-        ncomp : int
-            Components.
-
-        Returns
-        -------
-        int
-            :meth:`dof_counts` plus the DOFs on the membrane vertices and edges,
-            which exist once per side.
+        :meth:`dof_counts` plus the DOFs on the membrane vertices and edges, which exist
+        once per side (:meth:`interface_dof_counts`); ``k`` and ``ncomp`` as for
+        :meth:`dof_counts`.
         """
         return self.dof_counts(k, ncomp) + self.interface_dof_counts(k, ncomp)
 
@@ -895,38 +877,53 @@ def _build_isotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]:
     return {"curves": curves, "surfaces": surf, "plan": None}
 
 
-def _build_anisotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]:
-    geo = gmsh.model.geo
-    lx, ly = spec.Lx / unit, spec.Ly / unit
-    plan = _choose_layer(spec, unit)
-    ht = plan.tangential
+def _layer_intervals(
+    plan: _LayerPlan, spec: MeshSpec, unit: float, length: float
+) -> tuple[list[float], list[tuple[int, float]]]:
+    """Return the breakpoints and per-interval (ncells, progression) along one axis."""
     depth = plan.depth
+    offs = [0.0]
+    for s in plan.segments:
+        offs.append(offs[-1] + s.length)
+    offs[-1] = depth
+    if plan.bprime_index:
+        offs[plan.bprime_index] = spec.wall_layer / unit  # B' exactly at w
+    mid = length - 2.0 * depth
+    nmid = max(1, math.ceil(mid / plan.tangential - 1e-9))
+    xs = offs + [length - o for o in reversed(offs)]
+    dist = [(s.ncells, s.ratio) for s in plan.segments]
+    dist += [(nmid, 1.0)]
+    dist += [(s.ncells, 1.0 / s.ratio) for s in reversed(plan.segments)]
+    return xs, dist
 
-    def intervals(length: float) -> tuple[list[float], list[tuple[int, float]]]:
-        """Breakpoints and per-interval (ncells, progression) along one axis."""
-        offs = [0.0]
-        for s in plan.segments:
-            offs.append(offs[-1] + s.length)
-        offs[-1] = depth
-        if plan.bprime_index:
-            offs[plan.bprime_index] = spec.wall_layer / unit  # B' exactly at w
-        mid = length - 2.0 * depth
-        nmid = max(1, math.ceil(mid / ht - 1e-9))
-        xs = offs + [length - o for o in reversed(offs)]
-        dist = [(s.ncells, s.ratio) for s in plan.segments]
-        dist += [(nmid, 1.0)]
-        dist += [(s.ncells, 1.0 / s.ratio) for s in reversed(plan.segments)]
-        return xs, dist
 
-    xs, xdist = intervals(lx)
-    ys, ydist = intervals(ly)
-    nx, ny = len(xdist), len(ydist)
-    ic, jc = nx // 2, ny // 2  # the central (unstructured) interval
+def _block_lines(
+    geo: Any, xs: list[float], ys: list[float]
+) -> tuple[list[list[int]], list[list[int]]]:
+    """Add the breakpoints' points and the lines ``hl[i][j]`` (along x), ``vl[i][j]`` (along y)."""
+    nx, ny = len(xs) - 1, len(ys) - 1
     pts = [[geo.addPoint(xs[i], ys[j], 0.0) for j in range(ny + 1)] for i in range(nx + 1)]
     hl = [[geo.addLine(pts[i][j], pts[i + 1][j]) for j in range(ny + 1)] for i in range(nx)]
     vl = [[geo.addLine(pts[i][j], pts[i][j + 1]) for j in range(ny)] for i in range(nx + 1)]
+    return hl, vl
 
-    kb = plan.bprime_index
+
+def _add_blocks(
+    gmsh: Any,
+    spec: MeshSpec,
+    unit: float,
+    hl: list[list[int]],
+    vl: list[list[int]],
+    kb: int,
+) -> tuple[dict[int, list[int]], list[int], list[int]]:
+    """Add a plane surface per block; the central (unstructured) one holds the capsule.
+
+    Returns the surfaces by region, the structured (transfinite) surfaces and the
+    interface curves (empty without a capsule).
+    """
+    geo = gmsh.model.geo
+    nx, ny = len(hl), len(vl[0])
+    ic, jc = nx // 2, ny // 2  # the central (unstructured) interval
     surf: dict[int, list[int]] = {labels.INNER: [], labels.OUTER: [], labels.WALL_STRIP: []}
     transfinite: list[int] = []
     arcs: list[int] = []
@@ -945,9 +942,19 @@ def _build_anisotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]
             surf[region].append(s)
             if (i, j) != (ic, jc):
                 transfinite.append(s)
-    geo.synchronize()
+    return surf, transfinite, arcs
 
-    mesh = gmsh.model.mesh
+
+def _set_transfinite(
+    mesh: Any,
+    hl: list[list[int]],
+    vl: list[list[int]],
+    xdist: list[tuple[int, float]],
+    ydist: list[tuple[int, float]],
+    transfinite: list[int],
+) -> None:
+    """Impose the layer distributions on the block lines and structure the surfaces."""
+    nx, ny = len(xdist), len(ydist)
     for i in range(nx):
         n, r = xdist[i]
         for j in range(ny + 1):
@@ -959,21 +966,12 @@ def _build_anisotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]
     for s in transfinite:
         mesh.setTransfiniteSurface(s, "Alternate")
 
-    fields: list[int] = []
-    bulk = spec.bulk_size / unit
-    if ht < bulk:
-        fields += _line_fields(
-            gmsh,
-            [("x", depth), ("-x", lx - depth), ("y", depth), ("-y", ly - depth)],
-            ht,
-            0.0,
-            spec.growth,
-            bulk,
-        )
-    if arcs:
-        fields.append(_interface_field(gmsh, spec, arcs, unit))
-    _background(gmsh, fields)
 
+def _block_curves(
+    hl: list[list[int]], vl: list[list[int]], kb: int, arcs: list[int]
+) -> dict[int, list[int]]:
+    """Label the walls, the interface and B' (the lines at breakpoint ``kb``)."""
+    nx, ny = len(hl), len(vl[0])
     curves: dict[int, list[int]] = {
         labels.WALL_LEFT: [vl[0][j] for j in range(ny)],
         labels.WALL_RIGHT: [vl[nx][j] for j in range(ny)],
@@ -989,7 +987,38 @@ def _build_anisotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]
             + [hl[i][ny - kb] for i in range(kb, nx - kb)]
             + [vl[kb][j] for j in range(kb, ny - kb)]
         )
-    return {"curves": curves, "surfaces": surf, "plan": plan}
+    return curves
+
+
+def _build_anisotropic(gmsh: Any, spec: MeshSpec, unit: float) -> dict[str, Any]:
+    geo = gmsh.model.geo
+    lx, ly = spec.Lx / unit, spec.Ly / unit
+    plan = _choose_layer(spec, unit)
+    ht = plan.tangential
+    depth = plan.depth
+    xs, xdist = _layer_intervals(plan, spec, unit, lx)
+    ys, ydist = _layer_intervals(plan, spec, unit, ly)
+    hl, vl = _block_lines(geo, xs, ys)
+    kb = plan.bprime_index
+    surf, transfinite, arcs = _add_blocks(gmsh, spec, unit, hl, vl, kb)
+    geo.synchronize()
+    _set_transfinite(gmsh.model.mesh, hl, vl, xdist, ydist, transfinite)
+
+    fields: list[int] = []
+    bulk = spec.bulk_size / unit
+    if ht < bulk:
+        fields += _line_fields(
+            gmsh,
+            [("x", depth), ("-x", lx - depth), ("y", depth), ("-y", ly - depth)],
+            ht,
+            0.0,
+            spec.growth,
+            bulk,
+        )
+    if arcs:
+        fields.append(_interface_field(gmsh, spec, arcs, unit))
+    _background(gmsh, fields)
+    return {"curves": _block_curves(hl, vl, kb, arcs), "surfaces": surf, "plan": plan}
 
 
 def _fix_entities_section(path: Path, bboxes: dict[tuple[int, int], tuple[float, ...]]) -> None:
@@ -1020,6 +1049,75 @@ def _fix_entities_section(path: Path, bboxes: dict[tuple[int, int], tuple[float,
     path.write_text(text[: start + len("$Entities\n")] + "\n".join(out) + "\n" + text[end:])
 
 
+def _surface_cells(
+    mesh: Any, built: dict[str, Any], lookup: np.ndarray, tri_type: int, ntri: int
+) -> tuple[np.ndarray, dict[int, int]]:
+    """Return the triangles' vertex indices (corners only) and the cell count per region."""
+    cells_list = []
+    region_cells: dict[int, int] = {}
+    for tag, ents in built["surfaces"].items():
+        count = 0
+        for ent in ents:
+            etypes, _, enodes = mesh.getElements(2, ent)
+            for et, en in zip(etypes, enodes, strict=True):
+                if et != tri_type:
+                    raise RuntimeError(f"unexpected element type {et} in surface {ent}")
+                conn = lookup[en.astype(np.int64)].reshape(-1, ntri)[:, :3]
+                cells_list.append(conn)
+                count += conn.shape[0]
+        if ents:
+            region_cells[tag] = count
+    return np.concatenate(cells_list, axis=0), region_cells
+
+
+def _check_conforming(cells: np.ndarray, pts: np.ndarray, spec: MeshSpec) -> np.ndarray:
+    """Check that the boundary edges (used by one cell) make up the cavity walls.
+
+    Returns the sorted vertex pairs of every cell's three edges (edge 01 of all cells,
+    then 12, then 20).
+    """
+    pairs = np.sort(np.concatenate([cells[:, [0, 1]], cells[:, [1, 2]], cells[:, [2, 0]]]), axis=1)
+    _, inverse, counts = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
+    if counts.max() > 2:
+        raise RuntimeError("non-manifold mesh: an edge is shared by more than 2 cells")
+    once = counts[inverse.ravel()] == 1
+    blen = np.hypot(*(pts[pairs[once, 1]] - pts[pairs[once, 0]]).T).sum()
+    if abs(blen - 2.0 * (spec.Lx + spec.Ly)) > 1e-9 * (spec.Lx + spec.Ly):
+        raise RuntimeError(
+            "mesh is not conforming: its boundary is longer than the cavity walls "
+            f"({blen:.6g} m vs {2.0 * (spec.Lx + spec.Ly):.6g} m)"
+        )
+    return pairs
+
+
+def _interface_counts(
+    mesh: Any,
+    arcs: list[int],
+    lookup: np.ndarray,
+    order: int,
+    pairs: np.ndarray,
+    xy: np.ndarray,
+    nv: int,
+) -> tuple[int, int, float | None]:
+    """Return the interface's vertices, edges and smallest adjacent cell (``None``: none)."""
+    if not arcs:
+        return 0, 0, None
+    line_type = mesh.getElementType("line", order)
+    nline = mesh.getElementProperties(line_type)[3]
+    segs = []
+    for ent in arcs:
+        etypes, _, enodes = mesh.getElements(1, ent)
+        for et, en in zip(etypes, enodes, strict=True):
+            if et == line_type:
+                segs.append(lookup[en.astype(np.int64)].reshape(-1, nline)[:, :2])
+    iseg = np.sort(np.concatenate(segs, axis=0), axis=1)
+    keys = iseg[:, 0] * nv + iseg[:, 1]
+    ckeys = pairs[:, 0] * nv + pairs[:, 1]
+    on_c = np.isin(ckeys, keys).reshape(3, -1).any(axis=0)
+    diam = edge_lengths(xy).max(axis=1)
+    return int(np.unique(iseg).size), int(iseg.shape[0]), float(diam[on_c].min())
+
+
 def _collect_stats(
     gmsh: Any,
     spec: MeshSpec,
@@ -1034,26 +1132,8 @@ def _collect_stats(
     lookup[tags.astype(np.int64)] = np.arange(tags.size)
     pts = coords.reshape(-1, 3)[:, :2] * unit
     tri_type = mesh.getElementType("triangle", order)
-    line_type = mesh.getElementType("line", order)
     ntri = mesh.getElementProperties(tri_type)[3]
-    nline = mesh.getElementProperties(line_type)[3]
-
-    cells_list, region_of = [], []
-    region_cells: dict[int, int] = {}
-    for tag, ents in built["surfaces"].items():
-        count = 0
-        for ent in ents:
-            etypes, _, enodes = mesh.getElements(2, ent)
-            for et, en in zip(etypes, enodes, strict=True):
-                if et != tri_type:
-                    raise RuntimeError(f"unexpected element type {et} in surface {ent}")
-                conn = lookup[en.astype(np.int64)].reshape(-1, ntri)[:, :3]
-                cells_list.append(conn)
-                region_of.append(np.full(conn.shape[0], tag))
-                count += conn.shape[0]
-        if ents:
-            region_cells[tag] = count
-    cells = np.concatenate(cells_list, axis=0)
+    cells, region_cells = _surface_cells(mesh, built, lookup, tri_type, ntri)
 
     xy = gather_vertices(pts, cells)
     areas = signed_areas(xy)
@@ -1064,39 +1144,10 @@ def _collect_stats(
     edges = unique_edges(cells)
     elen = np.hypot(*(pts[edges[:, 1]] - pts[edges[:, 0]]).T)
     q = triangle_quality(xy)
-
-    # conformity: boundary edges (used by one cell) must make up the cavity walls
-    pairs = np.sort(np.concatenate([cells[:, [0, 1]], cells[:, [1, 2]], cells[:, [2, 0]]]), axis=1)
-    _, inverse, counts = np.unique(pairs, axis=0, return_inverse=True, return_counts=True)
-    if counts.max() > 2:
-        raise RuntimeError("non-manifold mesh: an edge is shared by more than 2 cells")
-    once = counts[inverse.ravel()] == 1
-    blen = np.hypot(*(pts[pairs[once, 1]] - pts[pairs[once, 0]]).T).sum()
-    if abs(blen - 2.0 * (spec.Lx + spec.Ly)) > 1e-9 * (spec.Lx + spec.Ly):
-        raise RuntimeError(
-            "mesh is not conforming: its boundary is longer than the cavity walls "
-            f"({blen:.6g} m vs {2.0 * (spec.Lx + spec.Ly):.6g} m)"
-        )
-
-    iv = ie = 0
-    h_if: float | None = None
-    arcs = built["curves"][labels.INTERFACE]
-    if arcs:
-        segs = []
-        for ent in arcs:
-            etypes, _, enodes = mesh.getElements(1, ent)
-            for et, en in zip(etypes, enodes, strict=True):
-                if et == line_type:
-                    segs.append(lookup[en.astype(np.int64)].reshape(-1, nline)[:, :2])
-        iseg = np.sort(np.concatenate(segs, axis=0), axis=1)
-        ie = iseg.shape[0]
-        iv = np.unique(iseg).size
-        nv = pts.shape[0]
-        keys = iseg[:, 0] * nv + iseg[:, 1]
-        ckeys = pairs[:, 0] * nv + pairs[:, 1]
-        on_c = np.isin(ckeys, keys).reshape(3, -1).any(axis=0)
-        diam = edge_lengths(xy).max(axis=1)
-        h_if = float(diam[on_c].min())
+    pairs = _check_conforming(cells, pts, spec)
+    iv, ie, h_if = _interface_counts(
+        mesh, built["curves"][labels.INTERFACE], lookup, order, pairs, xy, pts.shape[0]
+    )
 
     plan: _LayerPlan | None = built["plan"]
     return MeshStats(
@@ -1108,8 +1159,8 @@ def _collect_stats(
         worst_quality=float(q.min()),
         min_interface_cell_size=h_if,
         region_cells=region_cells,
-        interface_vertices=int(iv),
-        interface_edges=int(ie),
+        interface_vertices=iv,
+        interface_edges=ie,
         order=order,
         wall_layer_depth=None if plan is None else plan.depth * unit,
         wall_tangential_size=None if plan is None else plan.tangential * unit,

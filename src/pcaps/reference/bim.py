@@ -486,10 +486,9 @@ def membrane_velocity(x: np.ndarray, metric_ref: np.ndarray, *, Es: float, mu: f
 
     Parameters
     ----------
-    x : numpy.ndarray
-        Marker positions, shape ``(N, 2)``.
-    metric_ref : numpy.ndarray
-        Reference line element ``|X_s|``, shape ``(N,)``.
+    x, metric_ref : numpy.ndarray
+        Marker positions ``(N, 2)`` and reference line element ``(N,)``, as for
+        :func:`membrane_load`.
     Es : float
         Membrane elastic modulus (``0``: a passive material line).
     mu : float
@@ -625,6 +624,92 @@ def _slope(t: np.ndarray, y: np.ndarray) -> float:
     return float(np.polyfit(t, y, 1)[0])
 
 
+class _Recorder:
+    """The observables of a run, record by record, and the steady-state rule over them.
+
+    ``metric_ref`` (``|X_s|``) and ``Es`` give the elastic energy; ``time_unit``,
+    ``steady_window``, ``steady_tol`` and ``callback`` are those of :func:`simulate`.
+    """
+
+    KEYS = ("t", "D", "theta", "area", "perimeter", "energy", "omega", "angle", "stretch")
+
+    def __init__(self, metric_ref: np.ndarray, Es: float, time_unit: float,
+                 steady_window: float, steady_tol: float,
+                 callback: Callable[[float, np.ndarray], None] | None) -> None:
+        self.metric_ref, self.Es, self.callback = metric_ref, Es, callback
+        self.time_unit, self.steady_window, self.steady_tol = (time_unit, steady_window,
+                                                               steady_tol)
+        self.rec: dict[str, list[float]] = {key: [] for key in self.KEYS}
+        self._last_angle = [0.0, 0.0]  # raw previous angle, accumulated unwrapped angle
+
+    def record(self, tc: float, y: np.ndarray, u: np.ndarray) -> None:
+        """Record the observables of the markers ``y`` moving with ``u`` at time ``tc``."""
+        rec, last_angle, metric_ref = self.rec, self._last_angle, self.metric_ref
+        n = y.shape[0]
+        sh = shape_of(y)
+        c = np.array(sh.centroid)
+        d = y - c
+        rr = np.einsum("ij,ij->i", d, d)
+        omega = float(np.mean((d[:, 0] * u[:, 1] - d[:, 1] * u[:, 0]) / rr))
+        ang = float(np.arctan2(d[0, 1], d[0, 0]))
+        if rec["t"]:
+            last_angle[1] += (ang - last_angle[0] + np.pi) % (2.0 * np.pi) - np.pi
+        else:
+            last_angle[1] = ang
+        last_angle[0] = ang
+        _, stretch, _ = membrane_load(y, metric_ref, 1.0)
+        rec["t"].append(tc)
+        rec["D"].append(sh.D)
+        rec["theta"].append(sh.theta)
+        rec["area"].append(sh.area)
+        rec["perimeter"].append(sh.perimeter)
+        rec["energy"].append(float(0.5 * self.Es * np.sum((stretch - 1.0) ** 2 * metric_ref)
+                                   * 2.0 * np.pi / n))
+        rec["omega"].append(omega)
+        rec["angle"].append(last_angle[1])
+        rec["stretch"].append(float(np.max(np.abs(stretch - 1.0))))
+        if self.callback is not None:
+            self.callback(tc, y)
+
+    def steady_state(self) -> tuple[bool, float, float, np.ndarray]:
+        """Return whether the rule holds, the slopes of ``D`` and ``theta``, the window."""
+        tt = np.asarray(self.rec["t"]) / self.time_unit
+        sel = tt >= tt[-1] - self.steady_window - 1e-12
+        sD = _slope(tt[sel], np.asarray(self.rec["D"])[sel])
+        sth = _slope(tt[sel], np.asarray(self.rec["theta"])[sel])
+        ok = bool(tt[-1] - tt[0] >= self.steady_window and abs(sD) < self.steady_tol
+                  and abs(sth) < self.steady_tol)
+        return ok, sD, sth, sel
+
+
+def _rk4_step(rhs: Callable[[np.ndarray], np.ndarray], x: np.ndarray, k1: np.ndarray,
+              h: float) -> np.ndarray:
+    """Advance ``dx/dt = rhs(x)`` by one classical RK4 step ``h`` (``k1 = rhs(x)``)."""
+    k2 = rhs(x + 0.5 * h * k1)
+    k3 = rhs(x + 0.5 * h * k2)
+    k4 = rhs(x + h * k3)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def _shear_result(recorder: _Recorder, x: np.ndarray, t_steady: float, n_steps: int,
+                  t0_wall: float, *, Ca: float, Es: float, mu: float, k: float,
+                  a0: float, dt: float) -> ShearResult:
+    """Build the :class:`ShearResult` from the records (steady values over the last window)."""
+    ok, sD, sth, sel = recorder.steady_state()
+    arr = {key: np.asarray(val) for key, val in recorder.rec.items()}
+    area0 = arr["area"][0]
+    return ShearResult(
+        t=arr["t"], D=arr["D"], theta=arr["theta"], area=arr["area"],
+        perimeter=arr["perimeter"], energy=arr["energy"], omega_tt=arr["omega"],
+        marker_angle=arr["angle"], max_abs_stretch=arr["stretch"],
+        steady_D=float(arr["D"][sel].mean()), steady_theta=float(arr["theta"][sel].mean()),
+        steady_omega_tt=float(arr["omega"][sel].mean()), steady_reached=ok,
+        t_steady=t_steady, drift_D=sD, drift_theta=sth,
+        area_drift=float(np.max(np.abs(arr["area"] - area0)) / abs(area0)),
+        Ca=Ca, Es=Es, mu=mu, k=k, a0=a0, N=x.shape[0], dt=dt, n_steps=n_steps,
+        runtime_s=time.perf_counter() - t0_wall, x=x)
+
+
 def simulate(x0: np.ndarray, x_ref: np.ndarray, *, Es: float, mu: float, grad: np.ndarray,
              t_end: float, dt: float, record_every: int = 1,
              time_unit: float = 1.0, steady_window: float = 2.0, steady_tol: float = 1e-5,
@@ -672,63 +757,20 @@ def simulate(x0: np.ndarray, x_ref: np.ndarray, *, Es: float, mu: float, grad: n
     x = np.array(x0, dtype=float)
     metric_ref = reference_metric(x_ref)
     grad = np.asarray(grad, dtype=float)
-    n = x.shape[0]
-    filt = _filter_factors(n, filter_order)
+    filt = _filter_factors(x.shape[0], filter_order)
 
     def rhs(y: np.ndarray) -> np.ndarray:
         return membrane_velocity(y, metric_ref, Es=Es, mu=mu, grad=grad)
 
-    rec: dict[str, list[float]] = {key: [] for key in (
-        "t", "D", "theta", "area", "perimeter", "energy", "omega", "angle", "stretch")}
-    last_angle = [0.0, 0.0]  # raw previous angle, accumulated unwrapped angle
-
-    def record(tc: float, y: np.ndarray, u: np.ndarray) -> None:
-        sh = shape_of(y)
-        c = np.array(sh.centroid)
-        d = y - c
-        rr = np.einsum("ij,ij->i", d, d)
-        omega = float(np.mean((d[:, 0] * u[:, 1] - d[:, 1] * u[:, 0]) / rr))
-        ang = float(np.arctan2(d[0, 1], d[0, 0]))
-        if rec["t"]:
-            last_angle[1] += (ang - last_angle[0] + np.pi) % (2.0 * np.pi) - np.pi
-        else:
-            last_angle[1] = ang
-        last_angle[0] = ang
-        _, stretch, _ = membrane_load(y, metric_ref, 1.0)
-        rec["t"].append(tc)
-        rec["D"].append(sh.D)
-        rec["theta"].append(sh.theta)
-        rec["area"].append(sh.area)
-        rec["perimeter"].append(sh.perimeter)
-        rec["energy"].append(float(0.5 * Es * np.sum((stretch - 1.0) ** 2 * metric_ref)
-                                   * 2.0 * np.pi / n))
-        rec["omega"].append(omega)
-        rec["angle"].append(last_angle[1])
-        rec["stretch"].append(float(np.max(np.abs(stretch - 1.0))))
-        if callback is not None:
-            callback(tc, y)
-
-    def steady_state() -> tuple[bool, float, float, np.ndarray]:
-        tt = np.asarray(rec["t"]) / time_unit
-        sel = tt >= tt[-1] - steady_window - 1e-12
-        sD = _slope(tt[sel], np.asarray(rec["D"])[sel])
-        sth = _slope(tt[sel], np.asarray(rec["theta"])[sel])
-        ok = bool(tt[-1] - tt[0] >= steady_window and abs(sD) < steady_tol
-                  and abs(sth) < steady_tol)
-        return ok, sD, sth, sel
-
+    recorder = _Recorder(metric_ref, Es, time_unit, steady_window, steady_tol, callback)
     t = 0.0
     n_steps_total = int(np.ceil(t_end / dt - 1e-9))
     k1 = rhs(x)
-    record(t, x, k1)
+    recorder.record(t, x, k1)
     t_steady = float("nan")
     step = 0
     while step < n_steps_total:
-        h = min(dt, t_end - t)
-        k2 = rhs(x + 0.5 * h * k1)
-        k3 = rhs(x + 0.5 * h * k2)
-        k4 = rhs(x + h * k3)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        x = _rk4_step(rhs, x, k1, min(dt, t_end - t))
         if filt is not None:
             x = np.real(np.fft.ifft(filt * np.fft.fft(x, axis=0), axis=0))
         step += 1
@@ -738,26 +780,14 @@ def simulate(x0: np.ndarray, x_ref: np.ndarray, *, Es: float, mu: float, grad: n
                                      "reduce dt")
         k1 = rhs(x)
         if step % record_every == 0 or step == n_steps_total:
-            record(t, x, k1)
-            ok, _, _, _ = steady_state()
+            recorder.record(t, x, k1)
+            ok, _, _, _ = recorder.steady_state()
             if ok and np.isnan(t_steady):
                 t_steady = t
                 if stop_when_steady:
                     break
-
-    ok, sD, sth, sel = steady_state()
-    arr = {key: np.asarray(val) for key, val in rec.items()}
-    area0 = arr["area"][0]
-    return ShearResult(
-        t=arr["t"], D=arr["D"], theta=arr["theta"], area=arr["area"],
-        perimeter=arr["perimeter"], energy=arr["energy"], omega_tt=arr["omega"],
-        marker_angle=arr["angle"], max_abs_stretch=arr["stretch"],
-        steady_D=float(arr["D"][sel].mean()), steady_theta=float(arr["theta"][sel].mean()),
-        steady_omega_tt=float(arr["omega"][sel].mean()), steady_reached=ok,
-        t_steady=t_steady, drift_D=sD, drift_theta=sth,
-        area_drift=float(np.max(np.abs(arr["area"] - area0)) / abs(area0)),
-        Ca=Ca, Es=Es, mu=mu, k=k, a0=a0, N=n, dt=dt, n_steps=step,
-        runtime_s=time.perf_counter() - t0_wall, x=x)
+    return _shear_result(recorder, x, t_steady, step, t0_wall, Ca=Ca, Es=Es, mu=mu, k=k,
+                         a0=a0, dt=dt)
 
 
 def simulate_shear(Ca: float, a0: float = 1.0, mu: float = 1.0, k: float = 1.0,
