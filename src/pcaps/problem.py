@@ -113,6 +113,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from pcaps import observables, solvers
+from pcaps.couplings import coupling_for
 from pcaps.fem import assemble as fa
 from pcaps.materials import Fluids, Scales
 from pcaps.mesh import build
@@ -217,6 +218,9 @@ class CapsuleProblem:
         self.coupled = {"acoustics", "membrane"} <= physics
         #: time.coupling: "implicit", "extrapolated" or "partitioned" (module docstring)
         self.coupling = scene["time.coupling"]
+        #: its strategy (:mod:`pcaps.couplings`; :class:`~pcaps.couplings.Uncoupled`
+        #: without sound), chosen once
+        self.couple = coupling_for(self.coupled, self.coupling)
         self.last_flow: PETSc.Vec | None = None
         #: drive frequency (Hz) when it differs from the scene's (a peak search)
         self.frequency_Hz: float | None = frequency_Hz
@@ -419,7 +423,7 @@ class CapsuleProblem:
     @property
     def implicit(self) -> bool:
         """Whether the step re-solves acoustics and streaming on every iterate's mesh."""
-        return self.coupling == "implicit"
+        return self.couple.follows_iterates
 
     # -- the time-dependent membrane: callbacks of the time stepper ----------------------
     @property
@@ -440,7 +444,7 @@ class CapsuleProblem:
         initial value; 1e-8 is the level it reaches reliably (node positions to ~1e-10 a0
         per step).
         """
-        return 1e-8 if self.coupled else 1e-10
+        return self.couple.newton_rtol
 
     def wall_velocity(self, x_m: np.ndarray) -> np.ndarray:
         """Return the imposed simple shear ``(k (y - y_c), 0)`` (m/s) at points (m)."""
@@ -488,18 +492,7 @@ class CapsuleProblem:
             self.stokes.update_geometry()
             self._values = self.stokes.boundary_values(
                 self.wall_velocity if self.shear_rate else None)
-        if self.coupled:
-            self.load.geometry_changed()
-            if self.acoustics.lu is not None:
-                self.acoustics.lu.jump()          # the step's first field: a whole step on
-            first = self.load.vector is None          # first step, or after a remesh
-            if self.coupling == "extrapolated" or (self.coupling == "partitioned" and first):
-                self.load.update()                # the field on the step's geometry
-            elif self.coupling == "partitioned":
-                # the start-of-step field, carried with the mesh to the step's geometry
-                self.load.update(solve_acoustics=False)
-            if self.coupling == "extrapolated":
-                self._step_moment = self.load.moment()
+        self.couple.freeze(self)
         self._shift, self._x_star = float(shift), np.asarray(x_star)
         if self._kmat is None or self._kmat_age >= TANGENT_REUSE or self._retry:
             with self._timed("membrane_tangent_s"):
@@ -526,29 +519,18 @@ class CapsuleProblem:
         (:attr:`last_flow`; its trace is the node velocity).
         """
         d = positions - self._x_star
-        if self.coupled and self.implicit:
-            # the whole mesh follows the iterate; the first-order field is solved on it
-            with self._timed("mesh_s"):
-                self.motion.move(self.state.local_slots(positions), check=False)
-            self.load.update()
-            with self._timed("stokes_assembly_s"):
-                # the Stokes operator on the iterate's mesh too (the step's factorization
-                # preconditions it): the forcing and the operator share one geometry
-                self.stokes.update_geometry()
-                self.stokes.refill_system("step")
+        self.couple.iterate(self, positions)
         with self._timed("membrane_s"), self._curve_at(positions):
             load, _, _ = self.membrane.load(self.state)
         with self._timed("stokes_solve_s"):
             forcing = self.stokes.forcing(curve_load=load)
             self.stokes.add_nodal(forcing, (self._kmat @ d.ravel()).reshape(-1, 2))
-            if self.coupled:
-                forcing.axpy(1.0, self.load.vector)          # -int S^a : grad w (3.5)
+            self.couple.forcing(self, forcing)
             rhs = self.stokes.constrain(forcing, self._values)
             x = self.stokes.solve_rhs(rhs, system="step")
             self.residuals = {"stokes": self.stokes.relative_residual("step", rhs, x)}
         self.residual_evaluations += 1
-        if self.coupled:
-            self.residuals["acoustics"] = self.acoustics.relative_residual
+        self.residuals.update(self.couple.residuals(self))
         forcing.destroy()
         rhs.destroy()
         if self.last_flow is not None:
@@ -574,12 +556,8 @@ class CapsuleProblem:
         self._kmat_age += 1
         if self.residual_evaluations - self._evaluations_at_freeze > TANGENT_REUSE_EVALUATIONS:
             self._kmat_age = TANGENT_REUSE        # converging slowly: a fresh tangent
-        if self.coupled:
-            # the step's flow on the step's operator: power in, dissipation out
-            self.flow_measures = {
-                "power_acoustic": self.load.power(self.last_flow),
-                "dissipation": self.stokes.dissipation(
-                    self.stokes.layout.global_to_local(self.last_flow))}
+        # the step's flow on the step's operator (with sound: power in, dissipation out)
+        self.flow_measures = self.couple.flow(self)
         start = history[0] if history else positions
         self.area_correction = 0.0
         positions = self._conserve_area(positions)
@@ -602,23 +580,13 @@ class CapsuleProblem:
                 if name in transported:
                     state.nodal[name] = transported[name]
             history = [transported[f"history{k}"] for k in range(len(history))]
-        if self.coupled:
-            self.load.geometry_changed()
-            if self.implicit and not remeshed:
-                # F^a of the converged iterate is that of this geometry
-                self.flow_measures["moment_acoustic"] = self.load.moment()
+        self.couple.moved(self, remeshed)
         quality = self.motion.last_quality
         if self.allow_remesh and quality["min_scaled_jacobian"] < self.remesh_below:
             with self._timed("remesh_s"):
                 quality = self.remesh()
             remeshed += 1
-        if self.coupled and self.coupling == "extrapolated":
-            self.flow_measures["moment_acoustic"] = self._step_moment
-        elif self.coupled and (self.coupling == "partitioned"
-                               or "moment_acoustic" not in self.flow_measures):
-            # partitioned: the start-of-step field of the next step, on the final mesh
-            self.load.update()
-            self.flow_measures["moment_acoustic"] = self.load.moment()
+        self.couple.settled(self)
         self.time += dt
         self.steps += 1
         jc = self.membrane.stretch(state)

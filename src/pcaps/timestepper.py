@@ -64,7 +64,8 @@ rejection), within ``[dt_min, dt_max]``; a step at ``dt_min`` is accepted whatev
 error.  A failed Newton or linear solve (:class:`pcaps.solvers.ConvergenceError`) retries
 the step with a quarter of it; after ``max_failures`` failures in one step the stepper
 raises :class:`ConvergenceError` naming the time and what to try.  A step whose move
-even a fresh mesh cannot follow (:class:`~pcaps.physics.meshmotion.MeshQualityError` from
+even a fresh mesh cannot follow (:class:`~pcaps.stepping.StepRejected`, e.g.
+:class:`~pcaps.physics.meshmotion.MeshQualityError`, from
 :meth:`CapsuleProblem.accept`, which leaves the state of the start of the step) is
 retried the same way when remeshing is on; without remeshing it ends the run.
 
@@ -87,8 +88,8 @@ import numpy as np
 from petsc4py import PETSc
 
 from pcaps import faults, solvers
-from pcaps.physics.meshmotion import CannotRemesh, MeshQualityError
 from pcaps.solvers import ConvergenceError, OptionsManager
+from pcaps.stepping import SteppedProblem, StepRejected
 
 #: nonlinear solvers of a step (``solver.nonlinear``; module docstring)
 NONLINEAR = ("anderson", "picard", "newton-krylov")
@@ -133,8 +134,9 @@ class Stepper:
 
     Parameters
     ----------
-    problem : pcaps.problem.CapsuleProblem
-        The problem (its callbacks are the only thing the stepper uses).
+    problem : pcaps.stepping.SteppedProblem
+        The problem (:class:`pcaps.problem.CapsuleProblem`): its callbacks and
+        attributes of the protocol are the only things the stepper uses.
     dt : float
         Step (scaled time); the first step of an adaptive run.
     scheme : {"bdf2", "euler"}
@@ -155,8 +157,8 @@ class Stepper:
         Seconds per unit of the stepper's time, for the messages of failed steps.
     """
 
-    def __init__(self, problem, dt: float, *, scheme: str = "bdf2", adaptive: bool = False,
-                 tolerance: float = 1e-4, dt_min: float | None = None,
+    def __init__(self, problem: SteppedProblem, dt: float, *, scheme: str = "bdf2",
+                 adaptive: bool = False, tolerance: float = 1e-4, dt_min: float | None = None,
                  dt_max: float | None = None, callback: Callable | None = None,
                  max_failures: int = 8, nonlinear: str = "anderson",
                  time_unit_s: float | None = None):
@@ -199,7 +201,7 @@ class Stepper:
         ts.setExactFinalTime(PETSc.TS.ExactFinalTime.MATCHSTEP)
         snes = ts.getSNES()
         snes.setType("anderson" if nonlinear == "anderson" else "newtonls")
-        snes.setTolerances(rtol=getattr(pb, "newton_rtol", 1e-10), atol=1e-12,
+        snes.setTolerances(rtol=pb.newton_rtol, atol=1e-12,
                            max_it=MAX_ITERATIONS[nonlinear])
         self._f = PETSc.Vec().createSeq(self.n, comm=comm)
         snes.setFunction(self._residual, self._f)
@@ -302,8 +304,31 @@ class Stepper:
             dt = remaining
         elif 2.0 * dt > remaining:
             dt = 0.5 * remaining
-        failures, notes = 0, []
         t0 = time.perf_counter()
+        dt, x_new, previous, info = self._accepted_step(t, dt)
+        self.history = [(t + dt, x_new)] + [(h[0], p) for h, p in
+                                           zip(self.history, previous, strict=True)]
+        self.history = self.history[:3]
+        info["step_s"] = time.perf_counter() - t0
+        self._info = info
+        self._fill(ts.getSolution(), x_new)
+        if not self.adaptive:
+            # the start dt/16, dt/16, dt/8, dt/4, dt/2 (together dt, so that the steps then
+            # lie on the dt grid), or after a retried step: double back to dt
+            first = len(self.history) == 2 and not info["failures"] and dt == self.dt / 16
+            self.next_dt = dt if first else min(2 * dt, self.dt)
+        # a python TS advances its own time (and the step it took)
+        ts.setTimeStep(dt)
+        ts.setTime(t + dt)
+
+    def _accepted_step(self, t: float, dt: float
+                       ) -> tuple[float, np.ndarray, list[np.ndarray], dict]:
+        """Attempt steps from ``t``, smaller after each failure, until one is accepted.
+
+        Returns the step taken, the new positions, the transported history and the step
+        information (without its wall time).
+        """
+        failures, notes = 0, []
         while True:
             try:
                 x_new = self._attempt(dt)
@@ -317,8 +342,7 @@ class Stepper:
                         f"the step at t = {self._time_text(t, 6)} failed {failures} times, "
                         f"the last with dt = {self._time_text(dt)}; try a smaller "
                         f"time.dt_s or a finer mesh") from err
-                notes.append(f"{err} at dt = {self._time_text(dt)}; retried with "
-                             f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")
+                notes.append(self._retry_note(err, dt))
                 dt *= FAILED_SOLVE_SCALE
                 continue
             wlte = 0.0
@@ -338,41 +362,33 @@ class Stepper:
             info = {"newton_iterations": snes.getIterationNumber(),
                     "linear_iterations": snes.getLinearSolveIterations(),
                     "residual_norm": snes.getFunctionNorm(),
-                    "residuals": dict(getattr(self.problem, "residuals", {})),
+                    "residuals": dict(self.problem.residuals),
                     "dt": dt, "rejections": notes, "failures": failures,
                     "local_error": wlte}
             previous = [h[1] for h in self.history]
             try:
                 x_new, previous, accepted = self.problem.accept(x_new, dt, previous)
-            except MeshQualityError as err:
-                # even a fresh mesh cannot follow this step's move (the problem is left at
-                # the start of the step): a smaller step moves less.  Without remeshing the
-                # mesh itself is worn out and a smaller step would not help: stop.
+            except StepRejected as err:
+                # e.g. even a fresh mesh cannot follow this step's move (the problem is
+                # left at the start of the step): a smaller step moves less.  Without
+                # remeshing the mesh itself is worn out and a smaller step would not
+                # help, nor where no mesh can be made (err.retry false): stop.
                 failures += 1
                 self.rejected += 1
-                if isinstance(err, CannotRemesh) or failures > self.max_failures \
-                        or not getattr(self.problem, "allow_remesh", False):
+                if not err.retry or failures > self.max_failures \
+                        or not self.problem.allow_remesh:
                     raise
-                notes.append(f"{err} at dt = {self._time_text(dt)}; retried with "
-                             f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")
+                notes.append(self._retry_note(err, dt))
                 dt *= FAILED_SOLVE_SCALE
                 continue
             info["failures"] = failures
-            break
-        self.history = [(t + dt, x_new)] + [(h[0], p) for h, p in
-                                           zip(self.history, previous, strict=True)]
-        self.history = self.history[:3]
-        info.update(accepted, step_s=time.perf_counter() - t0)
-        self._info = info
-        self._fill(ts.getSolution(), x_new)
-        if not self.adaptive:
-            # the start dt/16, dt/16, dt/8, dt/4, dt/2 (together dt, so that the steps then
-            # lie on the dt grid), or after a retried step: double back to dt
-            first = len(self.history) == 2 and not failures and dt == self.dt / 16
-            self.next_dt = dt if first else min(2 * dt, self.dt)
-        # a python TS advances its own time (and the step it took)
-        ts.setTimeStep(dt)
-        ts.setTime(t + dt)
+            info.update(accepted)
+            return dt, x_new, previous, info
+
+    def _retry_note(self, err: Exception, dt: float) -> str:
+        """Return the note of a step retried smaller after ``err``."""
+        return (f"{err} at dt = {self._time_text(dt)}; retried with "
+                f"{self._time_text(FAILED_SOLVE_SCALE * dt)}")
 
     def _choose(self, dt: float, wlte: float, order: int, safety: float) -> float:
         """TSAdaptBasic: the next step from the error estimate (sets :attr:`next_dt`)."""

@@ -31,10 +31,14 @@ from pcaps.fem import assemble as fa
 from pcaps.fem.element import LagrangeTriangle
 from pcaps.mesh import labels
 from pcaps.mesh.quality import signed_areas
+from pcaps.stepping import StepRejected
 
 
-class MeshQualityError(RuntimeError):
-    """Raised before a cell of the moving mesh degenerates or inverts."""
+class MeshQualityError(StepRejected):
+    """Raised before a cell of the moving mesh degenerates or inverts.
+
+    A step the time stepper retries smaller where the mesh can be made anew.
+    """
 
 
 class CannotRemesh(MeshQualityError):
@@ -42,6 +46,8 @@ class CannotRemesh(MeshQualityError):
 
     A smaller step does not help: the run stops (:class:`pcaps.timestepper.Stepper`).
     """
+
+    retry = False
 
 
 def cell_quality(mesh, cell_coords: np.ndarray | None = None) -> dict:
