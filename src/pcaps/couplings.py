@@ -31,6 +31,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
 from petsc4py import PETSc
 
 if TYPE_CHECKING:
@@ -171,6 +172,42 @@ class Partitioned(_Acoustic):
         """Solve the next step's start-of-step field on the final mesh; its moment."""
         pb.load.update()
         pb.flow_measures["moment_acoustic"] = pb.load.moment()
+
+
+def load_balance(pb: CapsuleProblem) -> dict:
+    """``Delta f^a`` on the current shape and its balance with the membrane (collective).
+
+    The first-order field and its stress are solved on the current mesh (one lagged
+    acoustic solve), the membrane held in that shape (one held flow solve) gives the
+    traction jump ``Delta f^a`` (:meth:`pcaps.physics.coupling.AcousticLoad.traction`),
+    and the elastic + bending load of the membrane (3.6) is added to it.  At a steady
+    state the membrane is at rest and the sum vanishes pointwise; away from one it is
+    the viscous traction of the membrane's motion.  Returns the traction curves (all
+    ranks, sorted by the position angle), ``moment_N`` and ``balance_rel`` (max
+    ``|membrane load + Delta f^a|`` over max ``|Delta f^a|``, normal parts without their
+    curve mean), ``membrane_speed_max_m_s`` (the node velocity of the last step) and
+    ``flow_speed_max_m_s`` (that of its mean flow).
+    """
+    if not pb.coupled:
+        raise RuntimeError("CapsuleProblem.load_balance: a scene without sound has no "
+                           "acoustic load")
+    pb.load.update()
+    with pb._timed("membrane_s"):
+        load, _, _ = pb.membrane.load(pb.state)
+    vec = pb.stokes.forcing(curve_load=load)
+    out = pb.load.traction(vec)
+    vec.destroy()
+    jump = np.hypot(out["normal_Pa"], out["tangential_Pa"])
+    rest = np.hypot(out["balance_normal_Pa"], out["balance_tangential_Pa"])
+    out["balance_rel"] = float(rest.max() / jump.max())
+    u = pb.stokes.velocity_scale
+    velocity = pb.state.nodal.get("velocity")
+    out["membrane_speed_max_m_s"] = (pb.state.allmax(np.linalg.norm(velocity, axis=1)) * u
+                                     if velocity is not None else float("nan"))
+    out["flow_speed_max_m_s"] = (pb.stokes.velocity_max(
+        pb.stokes.layout.global_to_local(pb.last_flow))
+        if pb.last_flow is not None else float("nan"))
+    return out
 
 
 #: the strategies by ``time.coupling`` value

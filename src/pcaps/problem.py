@@ -28,16 +28,18 @@ Lagrangian nodes are material points and obey ``X' = V(X)``, ``V`` the interface
 velocity of the Stokes flow loaded by the membrane force ``L(X)`` of (3.6):
 ``V(X) = B A^{-1} (L(X) + lift)``, ``A`` the Stokes operator (3.5)-(3.6), ``B`` the
 trace of the velocity at the membrane nodes.  The time stepper
-(:class:`pcaps.timestepper.Stepper`) drives it through these callbacks:
+(:class:`pcaps.timestepper.Stepper`) drives it through these callbacks
+(:class:`pcaps.stepping.SteppedProblem`), which the problem's
+:class:`~pcaps.membrane_step.MembraneStep` implements:
 
 * :meth:`CapsuleProblem.freeze` -- move the mesh to the geometry of a step (the
   stepper's second-order extrapolation to the end of the step), assemble ``A`` there
   and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
-  the membrane nodes at the stepper's initial guess (reused for :data:`TANGENT_REUSE`
-  steps)
+  the membrane nodes at the stepper's initial guess (reused for
+  :data:`~pcaps.membrane_step.TANGENT_REUSE` steps)
   (:meth:`pcaps.physics.membrane.MembraneModel.nodal_tangent`: the tension part exact,
   the bending part a coloured finite-difference Jacobian in a band of
-  :data:`TANGENT_BAND` nodes) -- the one factorization of a step;
+  :data:`~pcaps.membrane_step.TANGENT_BAND` nodes) -- the one factorization of a step;
 * :meth:`CapsuleProblem.residual` -- the BDF residual ``shift (X - X*) - V(X)`` in its
   preconditioned form ``G(X) = shift (X - X*) - B M^{-1} (L(X) + lift + K0 (X - X*))``
   (the same roots; the membrane load is evaluated on the curve ``X`` itself, only the
@@ -113,30 +115,21 @@ import numpy as np
 from petsc4py import PETSc
 
 from pcaps import observables, solvers
-from pcaps.couplings import coupling_for
+from pcaps.couplings import coupling_for, load_balance
 from pcaps.fem import assemble as fa
 from pcaps.materials import Fluids, Scales
+from pcaps.membrane_step import TANGENT_BAND, MembraneStep
 from pcaps.mesh import build
 from pcaps.mesh.generate import MeshSpec
 from pcaps.physics import membrane as mb
 from pcaps.physics.acoustics import AcousticProblem, problem_from_scene
 from pcaps.physics.coupling import AcousticLoad, peak_frequency
-from pcaps.physics.curve_ale import CurveTransport, equal_arclength_remap
+from pcaps.physics.curve_ale import CurveTransport
 from pcaps.physics.membrane_state import MembraneState
-from pcaps.physics.meshmotion import CannotRemesh, MeshMotion, MeshQualityError
+from pcaps.physics.meshmotion import CannotRemesh, MeshMotion
 from pcaps.physics.stokes import StokesProblem
 from pcaps.physics.streaming import StreamingResult, fixed_capsule_stokes, solve_streaming
-
-#: half-width (in membrane nodes) of the band of the membrane tangent (nodal_tangent)
-TANGENT_BAND = 24
-#: least distance (nodes) between nodes perturbed together in the tangent's colouring
-TANGENT_SPACING = 50
-#: accepted steps for which a membrane tangent is reused: it only preconditions the step
-#: (the roots of :meth:`CapsuleProblem.residual` do not depend on it); a retried step, or
-#: one after a step that needed more than :data:`TANGENT_REUSE_EVALUATIONS` residual
-#: evaluations, gets a fresh one
-TANGENT_REUSE = 4
-TANGENT_REUSE_EVALUATIONS = 3
+from pcaps.problem_checkpoint import checkpoint_of, restore_problem
 
 #: D above which the orientation theta is followed continuously in time
 ORIENTED = 1e-3
@@ -232,10 +225,8 @@ class CapsuleProblem:
         self.timings: dict[str, float] = {}
         self.residual_evaluations = 0
         self.residuals: dict[str, float] = {}
-        #: the membrane tangent of the step operator, its age (accepted steps) and whether
-        #: the next freeze retries a step (:data:`TANGENT_REUSE`)
-        self._kmat: np.ndarray | None = None
-        self._kmat_age, self._retry, self._evaluations_at_freeze = 0, False, 0
+        #: the step operator and the stepper's callbacks (:class:`MembraneStep`)
+        self.step = MembraneStep(self)
         if self.time_dependent:
             self.membrane = mb.MembraneModel(scene["membrane.law"], 1.0,
                                              scene["membrane.bending_modulus_J"]
@@ -453,15 +444,9 @@ class CapsuleProblem:
 
     @contextmanager
     def _curve_at(self, positions: np.ndarray) -> Iterator[None]:
-        """Temporarily place the membrane curve (only its geometry nodes) at ``positions``."""
-        g = self.mesh.geometry
-        loc = self.mesh.coordinates_local
-        saved = loc[g.edge_local].copy()
-        loc[g.edge_local] = self.state.local_slots(positions).reshape(g.edge_local.shape)
-        try:
+        """Temporarily place the membrane curve at ``positions`` (:class:`MembraneStep`)."""
+        with self.step.curve_at(positions):
             yield
-        finally:
-            loc[g.edge_local] = saved
 
     def _tangent_pairs(self) -> np.ndarray:
         """Node pairs within :data:`TANGENT_BAND` along the membrane (the tangent's pattern)."""
@@ -472,217 +457,33 @@ class CapsuleProblem:
         return np.stack([i, j], axis=1)
 
     def _trace(self, x) -> np.ndarray:
-        """Velocity at the membrane nodes (nn, 2) of a global Stokes vector (collective)."""
-        lay = self.stokes.layout
-        return self.state.node_values(lay.fields["v"], lay.global_to_local(x))
+        """Velocity at the membrane nodes of a global Stokes vector (collective)."""
+        return self.step.trace(x)
 
     def freeze(self, geometry: np.ndarray, guess: np.ndarray, shift: float,
                x_star: np.ndarray) -> None:
-        """Assemble and factor the operator of a step (collective; see :meth:`residual`).
-
-        The mesh moves to the membrane ``geometry`` (the extrapolated end of the step;
-        not checked: the bulk operators only), the Stokes operator ``A`` is assembled
-        there, and ``M = A + K0 B / shift`` with the membrane tangent ``K0`` on the
-        curve ``guess`` (that of up to :data:`TANGENT_REUSE` steps ago) is factored: the
-        one factorization of a step.
-        """
-        with self._timed("mesh_s"):
-            self.motion.move(self.state.local_slots(geometry), check=False)
-        with self._timed("stokes_assembly_s"):
-            self.stokes.update_geometry()
-            self._values = self.stokes.boundary_values(
-                self.wall_velocity if self.shear_rate else None)
-        self.couple.freeze(self)
-        self._shift, self._x_star = float(shift), np.asarray(x_star)
-        if self._kmat is None or self._kmat_age >= TANGENT_REUSE or self._retry:
-            with self._timed("membrane_tangent_s"):
-                self._kmat = self.membrane.nodal_tangent(
-                    self.state, guess, self._curve_at, band=TANGENT_BAND,
-                    spacing=TANGENT_SPACING)
-            self._kmat_age = 0
-        self._retry = True                # until accept: a second freeze is a retry
-        self._evaluations_at_freeze = self.residual_evaluations
-        with self._timed("stokes_factorization_s"):
-            self.stokes.assemble_system("step", self._kmat / self._shift,
-                                        self.prefix + "stokes_step_")
+        """Build and factor the operator of a step (:meth:`MembraneStep.freeze`)."""
+        self.step.freeze(geometry, guess, shift, x_star)
 
     def residual(self, positions: np.ndarray) -> np.ndarray:
-        """``G(X) = shift (X - X*) - B M^{-1} (L(X) + lift + K0 (X - X*))`` (collective).
-
-        After :meth:`freeze`.  ``G`` has the roots of the BDF residual
-        ``shift (X - X*) - V(X)``, ``V = B A^{-1} (L + lift)``: with ``B v = shift (X - X*)``,
-        ``M v = L + lift + K0 (X - X*)`` is ``A v = L + lift``.  Its Jacobian
-        ``shift I - B M^{-1} (K0 - K(X))`` is ``shift I`` at the initial guess (to the
-        finite-difference and band error of the bending part of ``K0``), so Newton's
-        first iteration is the linearly implicit step and the next ones converge fast,
-        with one back-substitution each.  The flow of the last evaluation is kept
-        (:attr:`last_flow`; its trace is the node velocity).
-        """
-        d = positions - self._x_star
-        self.couple.iterate(self, positions)
-        with self._timed("membrane_s"), self._curve_at(positions):
-            load, _, _ = self.membrane.load(self.state)
-        with self._timed("stokes_solve_s"):
-            forcing = self.stokes.forcing(curve_load=load)
-            self.stokes.add_nodal(forcing, (self._kmat @ d.ravel()).reshape(-1, 2))
-            self.couple.forcing(self, forcing)
-            rhs = self.stokes.constrain(forcing, self._values)
-            x = self.stokes.solve_rhs(rhs, system="step")
-            self.residuals = {"stokes": self.stokes.relative_residual("step", rhs, x)}
-        self.residual_evaluations += 1
-        self.residuals.update(self.couple.residuals(self))
-        forcing.destroy()
-        rhs.destroy()
-        if self.last_flow is not None:
-            self.last_flow.destroy()
-        self.last_flow = x
-        return self._shift * d - self._trace(x)
+        """Return the step's residual (:meth:`MembraneStep.residual`; collective)."""
+        return self.step.residual(positions)
 
     def accept(self, positions: np.ndarray, dt: float, history: list[np.ndarray]
                ) -> tuple[np.ndarray, list[np.ndarray], dict]:
-        """Take the accepted membrane ``positions`` after a step ``dt`` (collective).
-
-        The node velocity is the trace of :attr:`last_flow`.  The mesh follows (is
-        remeshed when a move would degrade it, or when its quality falls below
-        ``remesh_below``); with ALE nodes the nodes slide back to equal arc length and
-        the material fields and the stepper's ``history`` (node positions of earlier
-        steps) are transported.  Returns the final positions, the history and the step
-        information (mesh quality, remeshes); the time advances only once the mesh has
-        followed, so a :class:`MeshQualityError` leaves a consistent state.
-        """
-        state = self.state
-        state.nodal["velocity"] = self._trace(self.last_flow)
-        self._retry = False
-        self._kmat_age += 1
-        if self.residual_evaluations - self._evaluations_at_freeze > TANGENT_REUSE_EVALUATIONS:
-            self._kmat_age = TANGENT_REUSE        # converging slowly: a fresh tangent
-        # the step's flow on the step's operator (with sound: power in, dissipation out)
-        self.flow_measures = self.couple.flow(self)
-        start = history[0] if history else positions
-        self.area_correction = 0.0
-        positions = self._conserve_area(positions)
-        transported: dict[str, np.ndarray] = {}
-        if self.ale:
-            # the nodes slide back to equal arc length from their Lagrangian positions
-            # (no mesh needed for that); the fields are kept until the mesh has followed,
-            # so that a move that fails leaves the state of the start of the step
-            fields = {"labels": state.nodal["labels"], "velocity": state.nodal["velocity"]}
-            if "h0" in state.nodal:
-                fields["h0"] = state.nodal["h0"]
-            fields.update({f"history{k}": h for k, h in enumerate(history)})
-            positions, transported = equal_arclength_remap(
-                state, self.transport, fields, positions - start, positions=positions)
-            positions = self._conserve_area(positions)
-        with self._timed("mesh_s"):
-            remeshed = self._move(positions, start)
-        if self.ale:
-            for name in ("labels", "velocity", "h0"):
-                if name in transported:
-                    state.nodal[name] = transported[name]
-            history = [transported[f"history{k}"] for k in range(len(history))]
-        self.couple.moved(self, remeshed)
-        quality = self.motion.last_quality
-        if self.allow_remesh and quality["min_scaled_jacobian"] < self.remesh_below:
-            with self._timed("remesh_s"):
-                quality = self.remesh()
-            remeshed += 1
-        self.couple.settled(self)
-        self.time += dt
-        self.steps += 1
-        jc = self.membrane.stretch(state)
-        self.area_correction_total += abs(self.area_correction)
-        return positions, history, {
-            "area_correction": self.area_correction,
-            "max_velocity": float(np.abs(state.nodal["velocity"]).max()),
-            "max_abs_J_minus_1": state.allmax(np.abs(jc - 1)), "remeshed": remeshed,
-            **{k: v for k, v in quality.items() if k != "worst_cell"}}
-
-    def _conserve_area(self, positions: np.ndarray) -> np.ndarray:
-        """With ``time.conserve_area``: ``positions`` dilated to the area of the start.
-
-        Not collective.  The interior is incompressible, so the enclosed area is an
-        invariant of the model, but not of the time step: on the shear scene (Ca = 0.05,
-        tolerance 1e-4) the area grows by 3.2e-5 per step of k dt = 0.12 (about dt^3 per
-        step: a second-order error of its rate), 2.7e-3 over 12 shear times.  It is not
-        BDF2's damping of the revolution of the material points (amplification
-        ``1 - (w dt)^4 / 4`` in modulus: -1.8e-4, the wrong sign and 15x smaller); most
-        likely it is the step's flow, divergence-free on the geometry extrapolated to the
-        end of the step (:meth:`freeze`), not on the curve the nodes move to (issue 15's
-        note).  The correction dilates the curve about its centroid by
-        ``sqrt(A_start / A)``: the shape (D, theta) and the centroid are unchanged, the area
-        is exact; about 1 ms a step.  The relative change ``A_start / A - 1`` is added to
-        :attr:`area_correction`.
-        """
-        if not self.conserve_area:
-            return positions
-        area, centroid = self.state.enclosed_area(positions)
-        ratio = self.area_start / area
-        self.area_correction += ratio - 1.0
-        return centroid + np.sqrt(ratio) * (positions - centroid)
-
-    def _move(self, positions: np.ndarray, start: np.ndarray) -> int:
-        """Move the mesh to ``positions``, remeshing first if the move would degrade it.
-
-        Without remeshing a degrading move raises :class:`MeshQualityError` with the
-        mesh back at ``start`` (the last accepted state, consistent for a checkpoint).
-        """
-        try:
-            self.motion.move(self.state.local_slots(positions))
-            return 0
-        except MeshQualityError:
-            if not self.allow_remesh:
-                self.motion.move(self.state.local_slots(start), check=False)
-                raise
-        # remesh at the current (start-of-move) membrane, then move the new mesh
-        self.remesh()
-        self.motion.move(self.state.local_slots(positions))
-        return 1
+        """Take the accepted membrane (:meth:`MembraneStep.accept`; collective)."""
+        return self.step.accept(positions, dt, history)
 
     def solve_flow(self) -> np.ndarray:
-        """Return the Stokes flow with the membrane load on the current geometry (local).
-
-        Collective; a quasi-static solve of the membrane problem (e.g. a capsule at rest):
-        :meth:`residual` at the current positions with an infinitely small step.
-        """
-        x = self.positions()
-        self.freeze(x, x, 1e300, x)
-        self.residual(x)
-        return self.stokes.layout.global_to_local(self.last_flow)
+        """Return the Stokes flow of the membrane at rest (:meth:`MembraneStep.solve_flow`)."""
+        return self.step.solve_flow()
 
     def load_balance(self) -> dict:
         """``Delta f^a`` on the current shape and its balance with the membrane (collective).
 
-        The first-order field and its stress are solved on the current mesh (one lagged
-        acoustic solve), the membrane held in that shape (one held flow solve) gives the
-        traction jump ``Delta f^a`` (:meth:`pcaps.physics.coupling.AcousticLoad.traction`),
-        and the elastic + bending load of the membrane (3.6) is added to it.  At a steady
-        state the membrane is at rest and the sum vanishes pointwise; away from one it is
-        the viscous traction of the membrane's motion.  Returns the traction curves (all
-        ranks, sorted by the position angle), ``moment_N`` and ``balance_rel`` (max
-        ``|membrane load + Delta f^a|`` over max ``|Delta f^a|``, normal parts without their
-        curve mean), ``membrane_speed_max_m_s`` (the node velocity of the last step) and
-        ``flow_speed_max_m_s`` (that of its mean flow).
+        :func:`pcaps.couplings.load_balance`.
         """
-        if not self.coupled:
-            raise RuntimeError("CapsuleProblem.load_balance: a scene without sound has no "
-                               "acoustic load")
-        self.load.update()
-        with self._timed("membrane_s"):
-            load, _, _ = self.membrane.load(self.state)
-        vec = self.stokes.forcing(curve_load=load)
-        out = self.load.traction(vec)
-        vec.destroy()
-        jump = np.hypot(out["normal_Pa"], out["tangential_Pa"])
-        rest = np.hypot(out["balance_normal_Pa"], out["balance_tangential_Pa"])
-        out["balance_rel"] = float(rest.max() / jump.max())
-        u = self.stokes.velocity_scale
-        velocity = self.state.nodal.get("velocity")
-        out["membrane_speed_max_m_s"] = (self.state.allmax(np.linalg.norm(velocity, axis=1)) * u
-                                         if velocity is not None else float("nan"))
-        out["flow_speed_max_m_s"] = (self.stokes.velocity_max(
-            self.stokes.layout.global_to_local(self.last_flow))
-            if self.last_flow is not None else float("nan"))
-        return out
+        return load_balance(self)
 
     # -- observables ----------------------------------------------------------------
     def observables(self) -> dict:
@@ -734,24 +535,8 @@ class CapsuleProblem:
 
     # -- checkpoints ------------------------------------------------------------------
     def checkpoint(self) -> dict:
-        """Return the time-dependent state (collective): membrane, time, counters."""
-        out: dict = dict(self.state.state())
-        out.update(elements=self.state.elements(out["positions"]),
-                   a_ref=self.membrane.a_ref, time=self.time, steps=self.steps,
-                   remeshes=self.remeshes, area_start=self.area_start,
-                   area_correction_total=self.area_correction_total,
-                   theta=self._theta if self._theta is not None else np.nan,
-                   frequency_Hz=self.frequency_Hz if self.frequency_Hz is not None
-                   else np.nan,
-                   # the mesh as it was made (scene mesh or remesh) and the state of the
-                   # step operator's membrane tangent: an exact restart rebuilds both
-                   scene_mesh=self._scene_mesh, mesh_positions=self._mesh_positions,
-                   mesh_elements=self.state.elements(self._mesh_positions),
-                   tangent=self._kmat if self._kmat is not None else np.zeros((0, 0)),
-                   tangent_age=self._kmat_age,
-                   residual_evaluations=self.residual_evaluations,
-                   evaluations_at_freeze=self._evaluations_at_freeze)
-        return out
+        """Return the time-dependent state (collective; :func:`checkpoint_of`)."""
+        return checkpoint_of(self)
 
     def refresh_solvers(self) -> int:
         """Make every lagged factorization refactorize at its next solve (not collective).
@@ -766,41 +551,9 @@ class CapsuleProblem:
 
     @classmethod
     def restore(cls, scene, saved: dict, comm=None, **options) -> CapsuleProblem:
-        """Rebuild a problem from :meth:`checkpoint` (a new mesh around the membrane).
+        """Rebuild a problem from :meth:`checkpoint` (collective; :func:`restore_problem`).
 
-        Collective.  The node numbering, the per-node fields and the counters are those
-        of the checkpoint.
+        A new mesh around the membrane; the node numbering, the per-node fields and the
+        counters are those of the checkpoint.
         """
-        comm = build.petsc_comm(comm)
-        frequency = float(saved.get("frequency_Hz", np.nan))
-        positions = np.asarray(saved["positions"], float)
-        if "mesh_positions" in saved:
-            # the mesh as the run made it, moved to the checkpoint's membrane
-            if bool(saved["scene_mesh"]):
-                mesh, _ = build.scene_mesh(scene, comm)
-            else:
-                mesh = cls._mesh_around(scene, np.asarray(saved["mesh_elements"], float), comm)
-            made = np.asarray(saved["mesh_positions"], float)
-        else:                                  # an older checkpoint: a mesh around it
-            mesh = cls._mesh_around(scene, np.asarray(saved["elements"], float), comm)
-            made = positions
-        pb = cls(scene, comm, mesh=mesh, positions=made,
-                 frequency_Hz=frequency if np.isfinite(frequency) else None, **options)
-        pb._scene_mesh = bool(saved.get("scene_mesh", False))
-        if made is not positions:
-            pb.motion.move(pb.state.local_slots(positions), check=False)
-        if saved.get("tangent") is not None and np.size(saved["tangent"]):
-            pb._kmat = np.asarray(saved["tangent"], float)
-            pb._kmat_age = int(saved["tangent_age"])
-        pb.residual_evaluations = int(saved.get("residual_evaluations", 0))
-        pb._evaluations_at_freeze = int(saved.get("evaluations_at_freeze", 0))
-        theta = float(saved.get("theta", np.nan))
-        pb._theta = theta if np.isfinite(theta) else None
-        pb.state.restore_fields(saved)
-        pb.membrane.a_ref = float(saved["a_ref"])
-        pb.time, pb.steps = float(saved["time"]), int(saved["steps"])
-        pb.remeshes = int(saved["remeshes"])
-        if "area_start" in saved:
-            pb.area_start = float(saved["area_start"])
-            pb.area_correction_total = float(saved["area_correction_total"])
-        return pb
+        return restore_problem(cls, scene, saved, comm, **options)
