@@ -39,6 +39,18 @@ def _init_petsc():
     return PETSc
 
 
+def _scene_arguments(parser: argparse.ArgumentParser, default_outdir: str,
+                     set_help: str) -> None:
+    """Add the arguments of a command on one scene: the file, -o, --set, --force."""
+    parser.add_argument("scene", type=Path, help="scene TOML file")
+    parser.add_argument("-o", "--outdir", type=Path,
+                        help=f"output directory (default {default_outdir})")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help=set_help)
+    parser.add_argument("--force", action="store_true",
+                        help="reuse an existing output directory")
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pcaps",
@@ -51,22 +63,12 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("info", help="versions, PETSc configuration, MPI size, kernels built")
 
     m = sub.add_parser("mesh", help="mesh a scene: write mesh.msh and print its statistics")
-    m.add_argument("scene", type=Path, help="scene TOML file")
-    m.add_argument("-o", "--outdir", type=Path, help="output directory "
-                   "(default runs/<scene>-mesh-<timestamp>)")
-    m.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
-    m.add_argument("--force", action="store_true", help="reuse an existing output directory")
-
+    _scene_arguments(m, "runs/<scene>-mesh-<timestamp>",
+                     "override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
     r = sub.add_parser("run", help="run a scene (physics: acoustics; acoustics + streaming "
                        "around a fixed or rigid capsule; membrane + mesh_motion; all four: "
                        "the capsule in the sound field)")
-    r.add_argument("scene", type=Path, help="scene TOML file")
-    r.add_argument("-o", "--outdir", type=Path, help="output directory "
-                   "(default runs/<scene>-<timestamp>)")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scene key")
-    r.add_argument("--force", action="store_true", help="reuse an existing output directory")
+    _scene_arguments(r, "runs/<scene>-<timestamp>", "override a scene key")
     r.add_argument("--resume", action="store_true",
                    help="continue a time-dependent run from OUTDIR/checkpoint (needs -o)")
 

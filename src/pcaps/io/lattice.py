@@ -48,10 +48,7 @@ def lagrange_lattice(k: int) -> NDArray[np.float64]:
 def subtriangulation(k: int) -> NDArray[np.int64]:
     """Split the degree-``k`` Lagrange lattice into ``k**2`` P1 triangles.
 
-    Parameters
-    ----------
-    k : int
-        Polynomial degree, 1, 2 or 3.
+    ``k``: the polynomial degree, 1, 2 or 3 (as for :func:`lagrange_lattice`).
 
     Returns
     -------
@@ -108,10 +105,7 @@ def _vtk_lagrange_triangle_pcoords(k: int) -> NDArray[np.float64]:
 def vtk_lagrange_triangle_permutation(k: int) -> NDArray[np.int64]:
     """Permutation from pcaps' node ordering to VTK's Lagrange triangle ordering.
 
-    Parameters
-    ----------
-    k : int
-        Polynomial degree, 1, 2 or 3.
+    ``k``: the polynomial degree, 1, 2 or 3 (as for :func:`lagrange_lattice`).
 
     Returns
     -------

@@ -44,14 +44,17 @@ class EllipseCurve:
         return np.stack([self.center[0] + c * u - s * v, self.center[1] + s * u + c * v],
                         axis=-1)
 
-    def parameter(self, x: np.ndarray) -> np.ndarray:
-        """Parameter ``t`` in (-pi, pi] of points on (or near) the curve, shape x.shape[:-1]."""
+    def _axes_frame(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Coordinates ``(u, v)`` of points along the major and minor axes, from the centre."""
         x = np.asarray(x, dtype=float)
         dx = x[..., 0] - self.center[0]
         dy = x[..., 1] - self.center[1]
         c, s = np.cos(self.theta), np.sin(self.theta)
-        u = c * dx + s * dy
-        v = -s * dx + c * dy
+        return c * dx + s * dy, -s * dx + c * dy
+
+    def parameter(self, x: np.ndarray) -> np.ndarray:
+        """Parameter ``t`` in (-pi, pi] of points on (or near) the curve, shape x.shape[:-1]."""
+        u, v = self._axes_frame(x)
         return np.arctan2(v / self.a2, u / self.a1)
 
     def interpolate_between(self, xa: np.ndarray, xb: np.ndarray,
@@ -79,12 +82,7 @@ class EllipseCurve:
 
     def contains(self, x: np.ndarray) -> np.ndarray:
         """Return True for points strictly inside the ellipse."""
-        x = np.asarray(x, dtype=float)
-        dx = x[..., 0] - self.center[0]
-        dy = x[..., 1] - self.center[1]
-        c, s = np.cos(self.theta), np.sin(self.theta)
-        u = c * dx + s * dy
-        v = -s * dx + c * dy
+        u, v = self._axes_frame(x)
         return (u / self.a1) ** 2 + (v / self.a2) ** 2 < 1.0
 
     @property

@@ -60,10 +60,7 @@ def signed_areas(xy: ArrayLike) -> NDArray[np.float64]:
 def edge_lengths(xy: ArrayLike) -> NDArray[np.float64]:
     """Lengths of the three edges of each triangle.
 
-    Parameters
-    ----------
-    xy : array_like, shape (ncells, 3, 2)
-        Vertex coordinates.
+    ``xy``: the vertex coordinates, shape ``(ncells, 3, 2)``, as for :func:`signed_areas`.
 
     Returns
     -------
@@ -79,10 +76,7 @@ def edge_lengths(xy: ArrayLike) -> NDArray[np.float64]:
 def triangle_quality(xy: ArrayLike) -> NDArray[np.float64]:
     """Compute the normalized shape measure of each triangle.
 
-    Parameters
-    ----------
-    xy : array_like, shape (ncells, 3, 2)
-        Vertex coordinates.
+    ``xy``: the vertex coordinates, shape ``(ncells, 3, 2)``, as for :func:`signed_areas`.
 
     Returns
     -------
