@@ -151,6 +151,30 @@ def test_reuse_lagged_factorization(cavity):
     assert diff.norm() <= 1e-11 * ref.norm()             # measured 2.5e-12
 
 
+def test_real_form_blocks_are_named_by_field():
+    """The twelve blocks of the real form, keyed (test, trial) as the pattern is.
+
+    A complex coefficient ``z`` on a form ``F`` is ``[[Re z F, -Im z F], [Im z F,
+    Re z F]]`` on ``(re, im)``: the viscous term ``i nu K`` and the pressure term
+    ``(beta - g) G``, ``beta = 1 + i b``, checked block by block on random cells.
+    """
+    from pcaps.physics.acoustics_operator import BLOCKS, real_form
+
+    rng = np.random.default_rng(3)
+    unit = {k: rng.standard_normal((5, 4)) for k in ("M", "K", "G", "D", "Mp", "V")}
+    co = {k: rng.uniform(0.5, 2.0, 5) for k in ("m", "nu", "b", "s")}
+    on, g = np.ones((5, 1)), 0.7
+    form = real_form(unit, co, on, g)
+    assert tuple(form) == BLOCKS and len(set(BLOCKS)) == 12
+    nu, b = co["nu"][:, None], co["b"][:, None]
+    np.testing.assert_array_equal(form[("xi_re", "xi_im")], -nu * unit["K"])
+    np.testing.assert_array_equal(form[("xi_im", "xi_re")], nu * unit["K"])
+    np.testing.assert_array_equal(form[("xi_re", "p_re")], form[("xi_im", "p_im")])
+    np.testing.assert_array_equal(form[("xi_re", "p_re")], (1 - g) * unit["G"])
+    np.testing.assert_array_equal(form[("xi_re", "p_im")], -form[("xi_im", "p_re")])
+    np.testing.assert_array_equal(form[("xi_im", "p_re")], b * unit["G"])
+
+
 @pytest.mark.slow
 def test_resonance_wall_layer_convergence():
     cases, _ = va.resonance_cases(PETSc.COMM_SELF, wall_cells=(2, 4, 8))

@@ -135,3 +135,51 @@ def test_condensed_lu_is_exact_and_refactors_only_the_changing_block():
     assert solvers.mumps_memory(None) == {}
     condensed.destroy()
     full.destroy()
+
+
+def test_the_flow_solver_owns_the_pressure_levels():
+    """The LU preset constrains the pins; the Schur presets leave the levels free.
+
+    A fixed membrane around a fluid capsule isolates two levels (outer, inner), each
+    pinned at one node.  :class:`~pcaps.physics.flow_solver.DirectFlowSolver` makes the
+    pins rows of the constrained system; :class:`FieldSplitFlowSolver` leaves them to
+    the null space and shifts each level to its pin's value after the solve: the pins
+    take their values and the two flows agree.  The weak-form blocks are named, and a
+    refill missing one is refused naming it.
+    """
+    import numpy as np
+    import pytest
+
+    from pcaps.physics.blocks import BlockMatrix
+    from pcaps.physics.flow_solver import DirectFlowSolver, FieldSplitFlowSolver
+    from pcaps.physics.stokes import StokesProblem
+    from pcaps.verify.fem import disk_mesh
+
+    mesh = disk_mesh(0.2, order=3, comm=PETSc.COMM_SELF)
+
+    def body(x):
+        return np.stack([np.sin(x[..., 1]) + x[..., 0], np.cos(x[..., 0]) * x[..., 1]], -1)
+
+    flows = {}
+    for name, kind in (("lu", DirectFlowSolver), ("schur", FieldSplitFlowSolver)):
+        st = StokesProblem(mesh, 1.0, 1.0, 3.0, interface="fixed", solver=name,
+                           prefix=f"test_flow_{name}_")
+        assert type(st.flow) is kind
+        pins = st.flow.levels.pins
+        assert len(pins) == len(st.flow.levels.levels) == 2
+        assert np.array_equal(st.flow.pinned, pins if name == "lu" else pins[:0])
+        res = st.solve(body_force=body,
+                       pressure_value=lambda x, inside: 0.5 + 0.25 * inside[..., None])
+        np.testing.assert_allclose(res.local[pins], [0.5, 0.75], rtol=1e-12)
+        assert (res.iterations > 0) == (name == "schur")
+        flows[name] = res.local
+        res.destroy()
+        if name == "lu":
+            v = st.layout.fields["v"].cell_global
+            blocks = BlockMatrix(st.layout, {("v", "v"): (v, v)})
+            with pytest.raises(ValueError, match=r"missing \[\('v', 'v'\)\]"):
+                blocks.assemble({("p", "p"): np.zeros(0)})
+            blocks.destroy()
+        st.destroy()
+    scale = np.abs(flows["lu"]).max()
+    assert np.abs(flows["lu"] - flows["schur"]).max() < 1e-8 * scale

@@ -58,9 +58,9 @@ and ``g`` the grad-div factor (1 by default: ``gamma = rho0 c0^2``).
 
 Real form
 ---------
-PETSc is real: a complex coefficient ``z = zr + i zi`` acting on a form ``F`` becomes
-``[[zr F, -zi F], [zi F, zr F]]`` on ``(re, im)``.  The layout has four fields, in
-section order ``xi_re, xi_im`` (vector P3) and ``p_re, p_im`` (scalar P2).
+PETSc is real: the four fields ``xi_re, xi_im`` (vector P3) and ``p_re, p_im`` (scalar
+P2), twelve blocks named by their (test, trial) fields
+(:mod:`pcaps.physics.acoustics_operator`).
 
 Walls (3.2)-(3.3) and corners
 -----------------------------
@@ -75,8 +75,9 @@ cell at each corner, an area of order ``h_wall^2`` (``~1e-16 m^2``).
 Solver
 ------
 MUMPS LU (options prefix ``acoustics_``).  :class:`AcousticProblem` keeps the unit
-element matrices, the constrained operator (assembled in place, rows and columns of the
-wall DOFs replaced by the identity) and the lift, the small rectangular block
+element matrices and its :class:`~pcaps.physics.acoustics_operator.AcousticOperator`,
+the constrained operator (assembled in place, rows and columns of the wall DOFs
+replaced by the identity) and the lift, the small rectangular block
 ``A[:, wall DOFs]`` of the unconstrained operator, so that a new phase only needs a new
 right-hand side, a new frequency or geometry only a refill
 (``MatSetValuesCOO``) and a numerical refactorization with the symbolic analysis kept,
@@ -100,6 +101,7 @@ from pcaps.fem.points import PointLocator
 from pcaps.fem.space import FieldSpec, Layout
 from pcaps.materials import Fluid
 from pcaps.mesh import labels
+from pcaps.physics.acoustics_operator import AcousticOperator, real_form, unit_matrices
 
 #: the fields of the acoustic layout, in section order
 FIELDS = ("xi_re", "xi_im", "p_re", "p_im")
@@ -201,19 +203,13 @@ class AcousticProblem:
         self.integrator = fa.CellIntegrator(self.layout, 2 * degree + 2)
         self.inner_cells = mesh.cell_region == labels.INNER
         self.active = (~self.inner_cells if self.rigid else np.ones(mesh.num_cells, bool))
-        f = self.layout.fields
-        xr, xi_, pr, pi_ = (f[n].cell_global for n in FIELDS)
-        self._blocks = [(xr, xr), (xr, xi_), (xi_, xr), (xi_, xi_),
-                        (xr, pr), (xr, pi_), (xi_, pr), (xi_, pi_),
-                        (pr, xr), (pi_, xi_), (pr, pr), (pi_, pi_)]
-        self._coo = fa.CooMatrix(self.layout, self._blocks, prefix=prefix)
-        # the constrained operator, refilled in place (factorized); only the columns of
-        # the constrained DOFs of the unconstrained one are kept, as the lift
-        self.matrix: PETSc.Mat = self._coo.mat
-        self._lift: PETSc.Mat | None = None
         self.lu: solvers.Factorization | None = None
         self.relative_residual = float("nan")
         self._setup_constraints()
+        #: the real form by named blocks: the constrained matrix (refilled in place,
+        #: factorized) and the lift of the constraints
+        self.op = AcousticOperator(self.layout, prefix, self._bc_local)
+        self.matrix: PETSc.Mat = self.op.matrix
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
         self.ksp_iterations = 0
         self.solution: PETSc.Vec | None = None
@@ -259,15 +255,7 @@ class AcousticProblem:
         ``reuse_factorization``, uses the lagged factorization as a preconditioner).
         """
         t0 = time.perf_counter()
-        ci = self.integrator
-        self._unit = {
-            "M": ci.matrix(fa.MASS, "xi_re", "xi_re"),      # xi . eta
-            "K": ci.matrix(fa.SYMGRAD, "xi_re", "xi_re"),   # 2 eps(xi) : eps(eta)
-            "G": ci.matrix(fa.GRAD, "xi_re", "p_re"),       # -p div(eta)
-            "D": ci.matrix(fa.DIV, "p_re", "xi_re"),        # -q div(xi)
-            "Mp": ci.matrix(fa.MASS, "p_re", "p_re"),       # p q
-            "V": ci.matrix(fa.DIVDIV, "xi_re", "xi_re"),    # div(xi) div(eta)
-        }
+        self._unit = unit_matrices(self.integrator)
         self.timings["assembly_s"] += time.perf_counter() - t0
         self._refill()
 
@@ -282,29 +270,8 @@ class AcousticProblem:
 
     def _refill(self, everything: bool = False) -> None:
         t0 = time.perf_counter()
-        co = self.coefficients()
-        u = self._unit
-        m, nu, b, s = (co[k][:, None] for k in ("m", "nu", "b", "s"))
-        on = self.active.astype(float)[:, None]
-        g = self.grad_div * on
-        # grad-div factor gamma/(rho_ref c_ref^2) = g/s (zero where s = 0: removed cells)
-        gs = np.divide(g, s, out=np.zeros_like(s), where=s > 0)
-        # eq (3.1): rho0 (i omega)^2 xi . eta -> -m M; P1 : grad eta with
-        # P1 = -beta p1 I + i omega mu (grad xi + grad xi^T), beta = 1 + i b (point 0);
-        # plus the consistent grad-div term gamma (div xi + p1/(rho0 c0^2)) div eta
-        values = [-m * u["M"] + gs * u["V"], -nu * u["K"], nu * u["K"],
-                  -m * u["M"] + gs * u["V"],
-                  (on - g) * u["G"], -b * u["G"], b * u["G"], (on - g) * u["G"],
-                  # eq (2.6): div(xi) + p1 / (rho0 c0^2) = 0, tested with -q
-                  on * u["D"], on * u["D"], -s * u["Mp"], -s * u["Mp"]]
-        self._coo.assemble(values)
-        mat = self.matrix
-        mat.assemble()
-        if self._lift is None:
-            self._lift = mat.createSubMatrix(self._owned_is, self._bc_is)
-        else:
-            mat.createSubMatrix(self._owned_is, self._bc_is, submat=self._lift)
-        mat.zeroRowsColumns(self._rows, 1.0)
+        self.op.refill(real_form(self._unit, self.coefficients(),
+                                 self.active.astype(float)[:, None], self.grad_div))
         if self.lu is not None:
             self.lu.changed(everything=everything)
         self.timings["assembly_s"] += time.perf_counter() - t0
@@ -342,14 +309,7 @@ class AcousticProblem:
             for name in ("p_re", "p_im"):
                 cl = lay.fields[name].cell_local
                 parts.append(np.setdiff1d(cl[inside].ravel(), cl[~inside].ravel()))
-        dofs = np.unique(np.concatenate(parts)).astype(np.int32)
-        owned = np.zeros(lay.local_size, dtype=bool)
-        owned[lay.owned_local] = True
-        self._bc_local = dofs
-        self._rows = lay.local_to_global[dofs[owned[dofs]]].astype(np.int32)
-        r0, r1 = self._coo.mat.getOwnershipRange()
-        self._owned_is = PETSc.IS().createStride(r1 - r0, r0, 1, comm=self.comm)
-        self._bc_is = PETSc.IS().createGeneral(np.sort(self._rows), comm=self.comm)
+        self._bc_local = np.unique(np.concatenate(parts)).astype(np.int32)
 
     def wall_displacement(self, x: np.ndarray) -> np.ndarray:
         """Scaled complex wall displacement (3.2)-(3.3) at points ``x`` (..., 2).
@@ -381,17 +341,9 @@ class AcousticProblem:
 
     def rhs(self) -> PETSc.Vec:
         """Right-hand side: the lift ``-A x_bc`` and ``x_bc`` on constrained rows (collective)."""
-        assert self._lift is not None
         xbc = self._boundary_vector()
-        b = self.layout.create_vec()
-        r0 = b.getOwnershipRange()[0]
-        idx = self._bc_is.getIndices() - r0
-        wall, _ = self._lift.createVecs()
-        wall.setArray(xbc.getArray(readonly=True)[idx])
-        self._lift.mult(wall, b)
-        b.scale(-1.0)
-        b.getArray()[idx] = xbc.getArray(readonly=True)[idx]
-        solvers.destroy(xbc, wall)
+        b = self.op.lifted(xbc)
+        xbc.destroy()
         return b
 
     # -- solve ------------------------------------------------------------------------
@@ -583,10 +535,10 @@ class AcousticProblem:
 
     def destroy(self) -> None:
         """Free the factorization, the matrices and the layout (collective)."""
-        solvers.destroy(self.lu, self._lift, self.solution, self._owned_is, self._bc_is)
-        self._coo.destroy()
+        solvers.destroy(self.lu, self.solution)
+        self.op.destroy()
         self.layout.destroy()
-        self.lu = self._lift = self.solution = None
+        self.lu = self.solution = None
 
 
 def problem_from_scene(scene, mesh, length_scale_m: float, prefix: str = "acoustics_",

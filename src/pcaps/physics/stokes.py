@@ -29,10 +29,9 @@ no-slip (3.10) by default, or any ``boundary_velocity`` (e.g. the imposed simple
 ``(k (y - y_c), 0)``).  The interface is ``"fixed"`` (its velocity prescribed: zero, a
 rigid rotation) or ``"free"`` (loaded).  The pressure is pinned at the lower-left corner
 of B' (3.11); a fixed membrane isolates the inner fluid, whose level is pinned at the
-inner node nearest to the centre.  The LU preset imposes the pins as constraints; the
-Krylov presets use the null space of the pressure levels instead (a point pin is a
-weak, local constraint that leaves the level ill-conditioned) and shift the levels to
-the pinned values after the solve.
+inner node nearest to the centre.  How the pins are imposed is the flow solver's
+(:mod:`pcaps.physics.flow_solver`): constraints for the LU preset, the null space of
+the levels and a shift after the solve for the Krylov presets.
 
 Fixed membrane and the reaction
 -------------------------------
@@ -48,12 +47,15 @@ Lengths in the mesh unit ``l = length_scale_m``, stresses in ``S0 = stress_scale
 viscosities in ``mu_ref`` (the outer fluid), velocities in ``U = S0 l / mu_ref``; the
 capsule problems use the :class:`pcaps.materials.Scales` (``l = a0``, ``S0 = Es / a0``).
 
-Solver
-------
-A preset of :data:`pcaps.solvers.STOKES_PRESETS` (:func:`pcaps.solvers.stokes_solver`),
-options prefix ``prefix`` (splits ``<prefix>fieldsplit_v_``, ``..._p_``).  A second
-system with the membrane tangent (:meth:`StokesProblem.assemble` with ``system``) has its
-own direct solver under ``<system prefix>``.
+Weak-form blocks and solver
+---------------------------
+The element matrices are named by block (``("v", "p")``: velocity tests, pressure
+trials; :class:`pcaps.physics.blocks.BlockMatrix`).  The linear solver of the flow is a
+:class:`pcaps.physics.flow_solver.FlowSolver` of a preset of
+:data:`pcaps.solvers.STOKES_PRESETS`, options prefix ``prefix`` (splits
+``<prefix>fieldsplit_v_``, ``..._p_``).  A system with the membrane tangent
+(:meth:`StokesProblem.assemble_system`) has its own direct solver under its prefix
+(:mod:`pcaps.physics.stokes_systems`).
 """
 
 from __future__ import annotations
@@ -70,7 +72,10 @@ from pcaps import solvers
 from pcaps.fem import assemble as fa
 from pcaps.fem.space import FieldSpec, Layout
 from pcaps.mesh import labels
+from pcaps.physics.flow_solver import FlowSolver, flow_solver, pressure_levels
 from pcaps.physics.membrane import outward_normal
+from pcaps.physics.stokes_operator import StokesOperator
+from pcaps.physics.stokes_systems import MembraneTangent, NamedSystems
 
 
 @dataclass
@@ -118,9 +123,16 @@ class StokesSolution:
 class StokesProblem:
     """Stokes (3.4)-(3.6) on a mesh (collective on the mesh's communicator).
 
-    Attributes ``operator`` (the unconstrained flow operator), ``matrix`` (constrained)
-    and ``schur_pre`` (the Schur preconditioner's matrix) hold the current geometry's
-    assembly (:meth:`update_geometry`).
+    The problem owns the regions, the constraints, the loads and the observables; it
+    composes ``op`` (:class:`~pcaps.physics.stokes_operator.StokesOperator`: the named
+    element blocks and the matrices), ``flow`` (its
+    :class:`~pcaps.physics.flow_solver.FlowSolver`: the pressure pins or null space and
+    level shift, the KSP or factorization, the iteration counts), ``tangent`` and
+    ``systems`` (:mod:`pcaps.physics.stokes_systems`: the membrane tangent's block and
+    the systems with it).  Attributes ``operator`` (the unconstrained flow operator),
+    ``matrix`` (constrained) and ``schur_pre`` (the Schur preconditioner's matrix) are
+    ``op``'s, refilled in place with the current geometry's assembly
+    (:meth:`update_geometry`).
 
     Parameters
     ----------
@@ -208,12 +220,6 @@ class StokesProblem:
         self.solver = solver
         #: the solver preset (:data:`pcaps.solvers.STOKES_PRESETS`)
         self.preset = preset
-        self.refine = bool(refine)
-        self.reuse_factorization = bool(reuse_factorization) and preset.direct
-        self.lu: solvers.Factorization | None = None
-        self.moving_cells = (None if moving_cells is None or not preset.direct
-                             else np.asarray(moving_cells, bool))
-        self._last_x: PETSc.Vec | None = None
         self.layout = Layout(mesh, [FieldSpec("v", degree, 2),
                                     FieldSpec("p", degree - 1, 1,
                                               discontinuous=discontinuous_pressure)])
@@ -233,19 +239,29 @@ class StokesProblem:
         self.center = self._center(center_m)
         self.timings = {"assembly_s": 0.0, "factorization_s": 0.0, "solve_s": 0.0}
         self.membrane = membrane_nodes is not None
-        self._membrane_nodes = membrane_nodes
-        self._membrane_pairs = membrane_pairs
-        self._owned = self._owned_mask()
-        self._constraints()
-        self._pattern()
-        self._element: list[np.ndarray] = []
-        self.ksp: PETSc.KSP | None = None
-        #: named systems (matrix, lagged LU, membrane tangent): :meth:`assemble_system`
-        self._systems: dict[str, tuple[PETSc.Mat, solvers.Factorization,
-                                       np.ndarray]] = {}
-        self._inner = {"solves": 0, "iterations": 0}
-        self._aux: list = []
+        self._owned = np.zeros(self.layout.local_size, dtype=bool)
+        self._owned[self.layout.owned_local] = True
+        self._velocity_constraints()
+        isolated = self.interface == "fixed" and self.has_capsule and not self.rigid
+        #: the flow's linear solver: the pressure pins or null space, the KSP, the counts
+        self.flow: FlowSolver = flow_solver(
+            self.layout, preset, prefix,
+            pressure_levels(self.integrator, active, self.inner_cells, self.center,
+                            self.interface == "fixed", isolated), self.center,
+            refine=refine, reuse_factorization=reuse_factorization, moving_cells=moving_cells)
+        self._bc_local = np.unique(np.concatenate([self._velocity_bc, self.flow.pinned]))
+        self._rows = self.layout.local_to_global[
+            self._bc_local[self._owned[self._bc_local]]].astype(np.int32)
+        #: the membrane tangent's block and node DOFs (None without membrane nodes)
+        self.tangent = (None if membrane_nodes is None else MembraneTangent(
+            self.comm, self.curve, degree, membrane_nodes, membrane_pairs))
+        #: the weak form's element blocks and matrices (:meth:`update_geometry`)
+        self.op = StokesOperator(self.layout, self.integrator, active, self._rows, self.tangent)
+        #: named systems with a membrane tangent (:meth:`assemble_system`)
+        self.systems = NamedSystems(self.op.constrained, self.flow.direct_solver)
         self.update_geometry()
+        self.operator, self.matrix, self.schur_pre = (self.op.operator, self.op.matrix,
+                                                      self.op.schur_pre)
 
     # -- set-up -----------------------------------------------------------------------
     def _center(self, center_m) -> np.ndarray:
@@ -265,38 +281,9 @@ class StokesProblem:
         mu = np.where(self.inner_cells, self.viscosity_inner, self.viscosity_outer)
         return mu / self.mu_ref * self.active
 
-    def _owned_mask(self) -> np.ndarray:
-        owned = np.zeros(self.layout.local_size, dtype=bool)
-        owned[self.layout.owned_local] = True
-        return owned
-
-    def _used_dofs(self) -> np.ndarray:
-        """Local flags of the DOFs touched by an active cell on any rank (collective)."""
+    def _velocity_constraints(self) -> None:
+        """Constrained velocity DOFs: the boundary of B' and the fixed interface."""
         lay = self.layout
-        used = np.zeros(lay.local_size)
-        for name in ("v", "p"):
-            used[lay.fields[name].cell_local[self.active].ravel()] = 1.0
-        vec = lay.create_vec()
-        lay.local_to_global_add(used, vec)
-        out = lay.global_to_local(vec) > 0
-        vec.destroy()
-        return out
-
-    def _global_corner(self) -> np.ndarray:
-        """Lower-left corner of the active region (the pressure point P of (3.11))."""
-        xn = self.integrator.node_coordinates("p")[self.active].reshape(-1, 2)
-        loc = xn.min(axis=0) if len(xn) else np.full(2, np.inf)
-        out = np.zeros(2)
-        self.comm.tompi4py().Allreduce(loc, out, op=MPI.MIN)
-        return out
-
-    def _constraints(self) -> None:
-        """Constrained DOFs: boundary of B', fixed interface, pressure pins and levels."""
-        lay = self.layout
-        act = self.active
-        owned = self._owned
-        used = self._used_dofs()
-        self._idle_local = np.flatnonzero(owned & ~used)
         # no-slip (or given velocity) on the boundary of B' (3.10), the fixed interface
         tags = list(labels.WALLS)
         if not self.include_wall_strip:
@@ -306,82 +293,11 @@ class StokesProblem:
             vdofs.append(lay.boundary_dofs("v", [labels.INTERFACE]))
         self._velocity_bc = np.unique(np.concatenate(vdofs)).astype(np.int32)
         self._interface_v = np.unique(lay.boundary_dofs("v", [labels.INTERFACE]))
-        outer_cells = act & ~self.inner_cells
-        pins = [fa.nearest_dof(self.integrator, "p", self._global_corner(), outer_cells)]
-        if self.interface == "fixed" and self.has_capsule and not self.rigid:
-            pins.append(fa.nearest_dof(self.integrator, "p", self.center,
-                                        act & self.inner_cells))
-        self._pressure_pins = np.concatenate(pins).astype(np.int32)
-        # pressure levels: one per region the fixed velocity isolates
-        p_cells = lay.fields["p"].cell_local
-        if self.interface == "fixed":
-            regions = [act & ~self.inner_cells]
-            if self.has_capsule and not self.rigid:
-                regions.append(act & self.inner_cells)
-        else:
-            regions = [act]
-        self._levels = []
-        for cells in regions:
-            ind = np.zeros(lay.local_size)
-            ind[p_cells[cells].ravel()] = 1.0
-            self._levels.append(ind)
-        pinned = self._pressure_pins if self.preset.direct else np.zeros(0, np.int32)
-        self._bc_local = np.unique(np.concatenate([self._velocity_bc, pinned]))
-        self._rows = lay.local_to_global[self._bc_local[owned[self._bc_local]]].astype(np.int32)
-
-    def _pattern(self) -> None:
-        """Return the COO patterns of the operator and of the Schur preconditioner."""
-        lay = self.layout
-        v, p = lay.fields["v"], lay.fields["p"]
-        act = self.active
-        vg, pg = v.cell_global[act], p.cell_global[act]
-        idle_g = lay.local_to_global[self._idle_local].astype(np.int32)[:, None]
-        blocks = [(vg, vg), (vg, pg), (pg, vg), (pg, pg), (idle_g, idle_g)]
-        if self.membrane:
-            blocks.append(self._membrane_pattern())
-        self._coo = fa.CooMatrix(lay, blocks)
-        diag_l = lay.owned_local
-        diag_g = lay.local_to_global[diag_l].astype(np.int32)[:, None]
-        self._diag_v = np.zeros((len(diag_l), 1))
-        self._diag_v[np.isin(diag_l, self._idle_local), 0] = 1.0
-        self._schur_coo = fa.CooMatrix(lay, [(pg, pg), (diag_g, diag_g)])
-
-    def _membrane_pattern(self) -> tuple[np.ndarray, np.ndarray]:
-        """Node-pair blocks of the membrane tangent; the node DOFs (collective).
-
-        Sets :attr:`node_dofs` (nn, 2): the global velocity DOFs of every membrane node
-        (replicated), and the pairs this rank inserts: those whose first node is held
-        by it (the lowest rank with an owned element at the node).
-        """
-        mcomm = self.comm.tompi4py()
-        nodes = np.asarray(self._membrane_nodes, np.int64)
-        nodes = nodes.reshape(len(nodes), self.degree + 1)
-        udof = self.curve.dofmap("v").reshape(len(nodes), self.degree + 1, 2)
-        nn = mcomm.allreduce(int(nodes.max()) + 1 if nodes.size else 0, op=MPI.MAX)
-        node_dofs = np.full((nn, 2), -1, np.int64)
-        node_dofs[nodes.ravel()] = udof.reshape(-1, 2)
-        self.node_dofs = np.empty_like(node_dofs)
-        mcomm.Allreduce(node_dofs, self.node_dofs, op=MPI.MAX)
-        holder = np.full(nn, mcomm.size, np.int64)
-        holder[nodes.ravel()] = mcomm.rank
-        first = np.empty_like(holder)
-        mcomm.Allreduce(holder, first, op=MPI.MIN)
-        self._held_nodes = np.flatnonzero(first == mcomm.rank)
-        pairs = np.asarray(self._membrane_pairs, np.int64)
-        pairs = pairs[first[pairs[:, 0]] == mcomm.rank]
-        self._pairs = pairs
-        self._pair_rows = 2 * pairs[:, :1] + np.array([0, 0, 1, 1])
-        self._pair_cols = 2 * pairs[:, 1:] + np.array([0, 1, 0, 1])
-        self._curve_zero = np.zeros((len(pairs), 4))
-        return (self.node_dofs[pairs[:, 0]].astype(np.int32),
-                self.node_dofs[pairs[:, 1]].astype(np.int32))
 
     def add_nodal(self, vec: PETSc.Vec, values: np.ndarray) -> None:
         """Add per-membrane-node vectors (nn, 2) (replicated) to a global vector (collective)."""
-        held = self._held_nodes
-        vec.setValues(self.node_dofs[held].ravel().astype(np.int32),
-                      np.asarray(values, float)[held].ravel(), addv=PETSc.InsertMode.ADD_VALUES)
-        vec.assemble()
+        assert self.tangent is not None, "StokesProblem.add_nodal: no membrane nodes"
+        self.tangent.add_nodal(vec, values)
 
     def update_geometry(self) -> None:
         """Recompute the element matrices on the mesh's current geometry and reassemble.
@@ -390,54 +306,8 @@ class StokesProblem:
         pattern) and the next solve refactorizes.
         """
         t0 = time.perf_counter()
-        ci, act = self.integrator, self.active
-        mu = self._viscosity()
-        # (3.5): 2 mu eps(v) : eps(w) - p div w; (3.4): -q div v (sign kept symmetric)
-        self._element = [ci.matrix(fa.SYMGRAD, "v", "v", mu)[act],
-                         ci.matrix(fa.GRAD, "v", "p")[act], ci.matrix(fa.DIV, "p", "v")[act],
-                         ci.matrix(fa.MASS, "p", "p", 0.0)[act],
-                         np.ones((len(self._idle_local), 1))]
-        # Schur preconditioner: -M_p / mu of the phase (docs/design.md 3); constrained rows
-        # become identity rows; its pressure block is extracted for the solver
-        inv_mu = np.divide(1.0, mu, out=np.zeros_like(mu), where=mu > 0)
-        schur = self._schur_coo.assemble([ci.matrix(fa.MASS, "p", "p", -inv_mu)[act],
-                                          self._diag_v])
-        if hasattr(self, "schur_pre"):
-            schur.copy(self.schur_pre, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        else:
-            self.schur_pre = schur.copy()
-        self.schur_pre.zeroRowsColumns(self._rows, 1.0)
-        if self.ksp is not None and not self.preset.direct:
-            # the Schur sub-matrix and the AMG hierarchy belong to the old geometry
-            solvers.destroy(self.ksp, *self._aux)
-            self.ksp, self._aux = None, []
-        self.timings["assembly_s"] += time.perf_counter() - t0
-        self._assemble_flow()
-
-    def _fill(self, tangent: np.ndarray | None) -> PETSc.Mat:
-        values = list(self._element)
-        if self.membrane:
-            values.append(self._curve_zero if tangent is None
-                          else np.asarray(tangent)[self._pair_rows, self._pair_cols])
-        elif tangent is not None:
-            raise ValueError("StokesProblem: a membrane tangent needs membrane=True")
-        return self._coo.assemble(values)
-
-    def _assemble_flow(self) -> None:
-        t0 = time.perf_counter()
-        mat = self._fill(None)
-        if not hasattr(self, "operator"):
-            self.operator = mat.duplicate(copy=True)
-            self.matrix = mat.duplicate(copy=True)
-        else:
-            same = PETSc.Mat.Structure.SAME_NONZERO_PATTERN
-            mat.copy(self.operator, structure=same)
-            mat.copy(self.matrix, structure=same)
-        self.matrix.zeroRowsColumns(self._rows, 1.0)
-        if self.lu is not None:
-            self.lu.changed()
-        elif self.ksp is not None:
-            self.ksp.setOperators(self.matrix)
+        self.op.update(self._viscosity())
+        self.flow.changed()
         self.timings["assembly_s"] += time.perf_counter() - t0
 
     def assemble_system(self, name: str, tangent: np.ndarray, prefix: str) -> PETSc.Mat:
@@ -448,18 +318,7 @@ class StokesProblem:
         the time step; the system ``name`` gets a MUMPS LU solver with options prefix
         ``prefix`` (built once, refactored on each call).
         """
-        old = self._systems.get(name)
-        if old is None:
-            m = self._fill(tangent).duplicate(copy=True)
-            m.zeroRowsColumns(self._rows, 1.0)
-            lu = self._direct_solver(m, prefix)
-            self._systems[name] = (m, lu, tangent)
-        else:
-            self._systems[name] = (old[0], old[1], tangent)
-            self.refill_system(name)
-            lu = old[1]
-        lu.factor()                       # factor now (the solves are back-substitutions)
-        return self._systems[name][0]
+        return self.systems.assemble(name, tangent, prefix)
 
     def refill_system(self, name: str) -> None:
         """Refill system ``name`` on the current geometry, keeping its factorization.
@@ -469,59 +328,11 @@ class StokesProblem:
         matrix, preconditioned by the factorization of the geometry it was assembled on
         (:class:`pcaps.solvers.LaggedLU`), so they solve the current geometry's system.
         """
-        m, lu, tangent = self._systems[name]
-        self._fill(tangent).copy(m, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
-        m.zeroRowsColumns(self._rows, 1.0)
-        lu.changed()
-
-    # -- solver -----------------------------------------------------------------------
-    def _direct_solver(self, mat: PETSc.Mat, prefix: str, refine: bool = False
-                       ) -> solvers.Factorization:
-        """Return an LU of ``mat``, condensed on the cells that never move (collective)."""
-        return solvers.layout_lu(mat, self.layout, self.moving_cells, prefix, self.comm,
-                                 refine=refine)
+        self.systems.refill(name)
 
     def flow_solver(self) -> PETSc.KSP:
         """Return the KSP of the flow system, built (and for Krylov presets set up) on first use."""
-        if self.preset.direct:
-            if self.lu is None:
-                self.lu = self._direct_solver(self.matrix, self.prefix, refine=self.refine)
-            self.ksp = self.lu.ksp         # a CondensedLU's exists once it has factored
-            return self.ksp
-        if self.ksp is not None:
-            return self.ksp
-        vecs = []
-        for ind in self._levels:
-            vec = self.layout.create_vec()
-            vec.zeroEntries()
-            self.layout.local_to_global_insert(ind, vec)
-            vec.normalize()
-            vecs.append(vec)
-        nullspace = PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
-        for vec in vecs:
-            vec.destroy()
-        is_v = self.layout.field_is("v")
-        is_v.setBlockSize(2)
-        is_p = self.layout.field_is("p")
-        near = (solvers.rigid_body_modes(self.layout, "v", self.integrator.node_coordinates("v"),
-                                         self.center, is_v)
-                if self.preset.velocity_amg else None)
-        schur_sub = self.schur_pre.createSubMatrix(is_p, is_p)
-        self._aux = [nullspace, is_v, is_p, near, schur_sub]
-        self._inner = {"solves": 0, "iterations": 0}
-        ksp = solvers.stokes_solver(self.matrix, self.solver, self.prefix, self.comm,
-                                    is_v=is_v, is_p=is_p, schur_pre=schur_sub,
-                                    nullspace=nullspace, near_nullspace=near)
-        sub = ksp.getPC().getFieldSplitSubKSP()[0]
-        if self.preset.velocity_amg:
-            def count(k, it, rnorm, state=self._inner):
-                if it == 0:
-                    state["solves"] += 1
-                else:
-                    state["iterations"] += 1
-            sub.setMonitor(count)
-        self.ksp = ksp
-        return ksp
+        return self.flow.ksp(self.op)
 
     # -- right-hand side ------------------------------------------------------------
     def forcing(self, stress_Pa=None, body_force=None, interface_traction=None,
@@ -569,12 +380,13 @@ class StokesProblem:
         if interface_velocity is not None and self.interface == "fixed":
             tmp = ci.interpolate("v", lambda x: np.asarray(interface_velocity(x * ell)) / U)
             vals[self._interface_v] = tmp[self._interface_v]
-        if pressure_value is not None and len(self._pressure_pins):
+        pins = self.flow.levels.pins
+        if pressure_value is not None and len(pins):
             inside = np.repeat(self.inner_cells[:, None], lay.fields["p"].cell_local.shape[1],
                                axis=1)
             tmp = ci.interpolate("p", lambda x: np.asarray(
                 pressure_value(x * ell, inside.astype(float))) / self.stress_scale)
-            vals[self._pressure_pins] = tmp[self._pressure_pins]
+            vals[pins] = tmp[pins]
         return vals
 
     def constrain(self, forcing: PETSc.Vec, values_local: np.ndarray | None = None
@@ -590,9 +402,7 @@ class StokesProblem:
             forcing.copy(rhs)
             rhs.getArray()[self._rows - r0] = 0.0
             return rhs
-        lift = values_local.copy()
-        if not self.preset.direct:            # levels are set after the solve, not lifted
-            lift[self._pressure_pins] = 0.0
+        lift = self.flow.lift(values_local)
         xbc = self.layout.create_vec()
         xbc.zeroEntries()
         self.layout.local_to_global_insert(lift, xbc)
@@ -615,13 +425,11 @@ class StokesProblem:
     # -- solve ------------------------------------------------------------------------
     def system_lu(self, name: str) -> solvers.Factorization | None:
         """Return the factorization of the assembled system ``name`` (None if not assembled)."""
-        entry = self._systems.get(name)
-        return entry[1] if entry is not None else None
+        return self.systems.lu(name)
 
     def factorizations(self) -> list[solvers.Factorization]:
         """Return the factorizations this problem keeps: the flow's and its systems'."""
-        return ([self.lu] if self.lu is not None else []) + [
-            lu for _, lu, _ in self._systems.values()]
+        return self.flow.factorizations() + self.systems.factorizations()
 
     def solve_rhs(self, rhs: PETSc.Vec, system: str | None = None,
                   values_local: np.ndarray | None = None) -> PETSc.Vec:
@@ -633,24 +441,11 @@ class StokesProblem:
         t0 = time.perf_counter()
         x = self.layout.create_vec()
         if system is not None:
-            lu = self._systems[system][1]
-            lu.solve(rhs, x, reuse=True, detail=f"Stokes system {system}")
-        elif self.preset.direct:
-            self.flow_solver()
-            assert self.lu is not None
-            if self.reuse_factorization and self._last_x is not None:    # initial guess
-                self._last_x.copy(x)
-            factor0 = self.lu.timings["factorization_s"]
-            self.lu.solve(rhs, x, reuse=self.reuse_factorization, detail="Stokes flow")
-            self.timings["factorization_s"] += self.lu.timings["factorization_s"] - factor0
-            if self.reuse_factorization:
-                if self._last_x is None:
-                    self._last_x = x.duplicate()
-                x.copy(self._last_x)
+            self.systems.solve(system, rhs, x)
         else:
-            solvers.solve(self.flow_solver(), rhs, x, detail="Stokes flow")
-            self._shift_levels(x, np.zeros(self.layout.local_size)
-                               if values_local is None else values_local)
+            factor0 = self.flow.factorization_s
+            self.flow.solve(self.op, rhs, x, values_local)
+            self.timings["factorization_s"] += self.flow.factorization_s - factor0
         self.timings["solve_s"] += time.perf_counter() - t0
         return x
 
@@ -685,8 +480,8 @@ class StokesProblem:
         values = self.boundary_values(boundary_velocity, interface_velocity, pressure_value)
         rhs = self.constrain(forcing, values)
         self.timings["assembly_s"] += time.perf_counter() - t0
-        ksp = self.flow_solver()
-        inner0 = dict(self._inner)
+        self.flow_solver()                       # built (and set up) before the timed solve
+        inner0 = (self.flow.inner_solves, self.flow.inner_iterations)
         t0 = time.perf_counter()
         x = self.solve_rhs(rhs, values_local=values)
         elapsed = time.perf_counter() - t0
@@ -699,12 +494,10 @@ class StokesProblem:
         local = self.layout.global_to_local(x)
         res = StokesSolution(local=local, v_max_m_s=self.velocity_max(local),
                              moment_N=0.0, force_N_m=np.zeros(2),
-                             iterations=ksp.getIterationNumber() if not self.preset.direct
-                             else (self.lu.iterations if self.lu is not None else 0),
-                     solve_s=elapsed, reaction=reaction,
-                             inner_iterations=self._inner["iterations"]
-                             - inner0["iterations"],
-                             inner_solves=self._inner["solves"] - inner0["solves"])
+                             iterations=self.flow.iterations, solve_s=elapsed,
+                             reaction=reaction,
+                             inner_iterations=self.flow.inner_iterations - inner0[1],
+                             inner_solves=self.flow.inner_solves - inner0[0])
         if reaction is not None:
             res.moment_N, res.force_N_m = self._moment_and_force(reaction)
         solvers.destroy(forcing, rhs, x)
@@ -712,7 +505,7 @@ class StokesProblem:
 
     def relative_residual(self, system: str | None, rhs: PETSc.Vec, x: PETSc.Vec) -> float:
         """``|| K x - rhs || / || rhs ||`` of the flow system or of ``system`` (collective)."""
-        mat = self.matrix if system is None else self._systems[system][0]
+        mat = self.matrix if system is None else self.systems.matrix(system)
         r = rhs.duplicate()
         mat.mult(x, r)
         r.axpy(-1.0, rhs)
@@ -731,27 +524,6 @@ class StokesProblem:
         eps = 0.5 * (grad + np.swapaxes(grad, -1, -2))
         mu = self._viscosity()[:, None]
         return self.integrator.integrate(2.0 * mu * np.einsum("cqab,cqab->cq", eps, eps))
-
-    def _shift_levels(self, x: PETSc.Vec, targets_local: np.ndarray) -> None:
-        """Shift each pressure level so that its pin takes its prescribed value."""
-        lay = self.layout
-        loc = lay.global_to_local(x)
-        owned = self._owned
-        shift = np.zeros(lay.local_size)
-        mcomm = self.comm.tompi4py()
-        for ind in self._levels:
-            pins = [d for d in self._pressure_pins if ind[d] > 0 and owned[d]]
-            mine = np.array([targets_local[pins[0]] - loc[pins[0]], 1.0]) if pins \
-                else np.zeros(2)
-            tot = np.zeros(2)
-            mcomm.Allreduce(mine, tot, op=MPI.SUM)
-            if tot[1] > 0:
-                shift += ind * tot[0] / tot[1]
-        vec = lay.create_vec()
-        vec.zeroEntries()
-        lay.local_to_global_insert(shift, vec)
-        x.axpy(1.0, vec)
-        vec.destroy()
 
     def velocity_max(self, local: np.ndarray) -> float:
         """Max ``|<v2>|`` over the velocity nodes of the active cells (m/s, collective)."""
@@ -782,16 +554,7 @@ class StokesProblem:
 
     def destroy(self) -> None:
         """Free the solvers, matrices and index sets (collective)."""
-        for mat, lu, _ in self._systems.values():
-            solvers.destroy(lu, mat)
-        self._systems = {}
-        solvers.destroy(self.lu, self._last_x)
-        self.lu = self._last_x = None
-        solvers.destroy(None if self.preset.direct else self.ksp,
-                        *(self.__dict__.pop(n, None)
-                                    for n in ("matrix", "operator", "schur_pre")), *self._aux)
-        self._aux = []
-        self.ksp = None
-        self._coo.destroy()
-        self._schur_coo.destroy()
+        self.systems.destroy()
+        self.flow.destroy()
+        self.op.destroy()
         self.layout.destroy()
