@@ -21,7 +21,9 @@ contract of docs/design.md section 5 into ``outdir``:
   ``time.end_s``.
 
 The time-dependent runs use :class:`pcaps.timestepper.Stepper`, the same object that
-``pcaps verify`` drives.  With ``mesh_motion.remesh = false`` a step that would degrade
+``pcaps verify`` drives, with the run's services as its monitors (:mod:`pcaps.monitors`:
+rows, fields, steady and state criteria, interrupts, checkpoints, progress; a script adds
+its own with ``monitors=[...]``).  With ``mesh_motion.remesh = false`` a step that would degrade
 a cell, and a step whose solves keep failing, stop the run with a checkpoint and
 :class:`pcaps.RunStopped` (``pcaps run`` exits with status 3).
 
@@ -38,10 +40,10 @@ function is also ``pcaps.run``.)
 from __future__ import annotations
 
 import signal
-import sys
-import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 from mpi4py import MPI
@@ -49,11 +51,30 @@ from mpi4py import MPI
 import pcaps
 from pcaps import RunInterrupted, RunStopped, io, plot
 from pcaps.mesh import build
+from pcaps.monitors import (
+    Checkpointer,
+    FieldWriter,
+    Interrupt,
+    InterruptPoll,
+    Monitor,
+    Monitors,
+    Progress,
+    RejectionLog,
+    RowRecorder,
+    RunState,
+    StateCriterion,
+    SteadyCriterion,
+    step_row,
+    write_fields_step,
+)
+from pcaps.monitors import scene_values as _scene_values
+from pcaps.monitors import state_group as _state_group
 from pcaps.physics.meshmotion import CannotRemesh, MeshQualityError
-from pcaps.physics.streaming import background_velocity, nodal_flow, traction_curve
+from pcaps.physics.streaming import nodal_flow
 from pcaps.problem import ORIENTED, SUPPORTED, CapsuleProblem
 from pcaps.provenance import write_resolved_scene
-from pcaps.solvers import STOKES_PRESETS, ConvergenceError
+from pcaps.run_outputs import acoustics_outputs, p1_plots, streaming_outputs
+from pcaps.solvers import ConvergenceError
 from pcaps.timestepper import Stepper
 
 #: scene keys a resumed run may change (they do not change the state it continues)
@@ -107,7 +128,8 @@ def scene_warnings(scene) -> list[str]:
     return out
 
 
-def run(scene, outdir, comm=None, *, resume: bool = False, command_line=()) -> dict:
+def run(scene, outdir, comm=None, *, resume: bool = False, command_line=(),
+        monitors: Sequence[Monitor] = ()) -> dict:
     """Run ``scene`` and write its outputs into ``outdir`` (collective on ``comm``).
 
     Parameters
@@ -122,6 +144,12 @@ def run(scene, outdir, comm=None, *, resume: bool = False, command_line=()) -> d
         Continue a time-dependent run from ``outdir/checkpoint``.
     command_line : sequence of str
         Recorded in ``scene.resolved.toml``.
+    monitors : sequence of pcaps.monitors.Monitor
+        More monitors of a time-dependent run: each called as ``monitor(problem, info,
+        run)`` after every accepted step, after the runner's row recorder, field writer
+        and stop criteria and before its interrupt poll, checkpointer and progress line
+        (:mod:`pcaps.monitors`), so that a stop one asks for (``run.stop(name)``) is
+        checkpointed at that step.  A quasi-static run takes no step and calls none.
 
     Returns
     -------
@@ -134,7 +162,7 @@ def run(scene, outdir, comm=None, *, resume: bool = False, command_line=()) -> d
     outdir = Path(outdir)
     t_start = time.perf_counter()
     if "membrane" in scene.physics:
-        summary = _time_dependent(scene, outdir, pcomm, resume)
+        summary = _time_dependent(scene, outdir, pcomm, resume, monitors)
     else:
         if resume:
             from pcaps.scene import SceneError
@@ -171,9 +199,9 @@ def _quasi_static(scene, outdir: Path, pcomm) -> dict:
             + ac.timings["solve_s"]
         phases["streaming_s"] = time.perf_counter() - t0 - phases["acoustics_s"]
         t0 = time.perf_counter()
-        summary = {"steps": 0, **_acoustics_outputs(scene, outdir, pb, res is None)}
+        summary = {"steps": 0, **acoustics_outputs(scene, outdir, pb, res is None)}
         if res is not None:
-            summary.update(_streaming_outputs(scene, outdir, pb, res))
+            summary.update(streaming_outputs(scene, outdir, pb, res))
         summary["mesh"] = {"cells": stats.ncells, "min_edge_m": stats.min_edge,
                            "max_edge_m": stats.max_edge, "worst_quality": stats.worst_quality}
         summary["solver"] = {"acoustics_ksp": "preonly+lu(mumps)",
@@ -192,128 +220,10 @@ def _quasi_static(scene, outdir: Path, pcomm) -> dict:
     return summary
 
 
-def _acoustics_outputs(scene, outdir: Path, pb: CapsuleProblem, write_fields: bool) -> dict:
-    """Fields, plots and the ``acoustics`` group of the first-order field."""
-    ac = pb.acoustics
-    lx, ly = scene.derived["Lx_m"], scene.derived["Ly_m"]
-    centre = list(scene["capsule.center_m"] or [lx / 2, ly / 2])
-    xi, p1 = ac.point_values([[0.0, ly / 2], centre])
-    nodes, fields = ac.nodal_fields()
-    comm = pb.comm.tompi4py()
-    if write_fields and scene["output.fields"]:
-        names = ("xi_re", "xi_im", "v1_re", "v1_im", "p1_re", "p1_im", "p1_rms",
-                 "energy_density")
-        io.write_fields(outdir, comm, ac.degree, nodes, {n: fields[n] for n in names},
-                        cell_region=pb.mesh.cell_region)
-    if scene["output.plots"]:
-        _p1_plots(scene, outdir, comm, ac.degree, nodes, fields["p1_rms"], centre)
-    v1c = 1j * ac.omega * xi[1]
-    group = {"p1_max_Pa": ac.pressure_max(exclude_wall_strip=True),
-             "p1_wall_mid_left_Pa": float(abs(p1[0])), "p1_center_Pa": float(abs(p1[1])),
-             "v1_center_m_s": [[float(v1c[0].real), float(v1c[0].imag)],
-                               [float(v1c[1].real), float(v1c[1].imag)]],
-             "energy_density_mean_J_m3": ac.mean_energy_density(), "dofs": ac.dofs,
-             "solve_time_s": ac.timings["factorization_s"] + ac.timings["solve_s"]}
-    # p1_max_Pa is the max over B' (the wall strip, where the corners carry a local spike
-    # of the conflicting wall conditions (3.2)/(3.3), excluded)
-    details = {"p1_max_with_corners_Pa": ac.pressure_max(),
-               "frequency_Hz": ac.omega / (2 * np.pi), "amplitude_m": ac.amplitude,
-               "phase_rad": ac.phase,
-               "xi_center_m": [[float(xi[1][0].real), float(xi[1][0].imag)],
-                               [float(xi[1][1].real), float(xi[1][1].imag)]]}
-    return {"acoustics": group, "acoustics_details": details}
-
-
-def _p1_plots(scene, outdir: Path, comm, k: int, nodes, p_rms, centre) -> None:
-    """RMS pressure around the capsule (figures 6a/7a) and in the whole cavity."""
-    curve = build.scene_curve(scene)
-    curves = [curve.point(np.linspace(0, 2 * np.pi, 400))] if curve is not None else None
-    c = np.asarray(centre, float)
-    win = 6.0 * scene["capsule.radius_m"]
-    centroid = nodes[:, :3].mean(axis=1)
-    shown = (np.abs(centroid - c) < win).all(axis=1)
-    lo = p_rms[shown].min() if shown.any() else np.inf
-    hi = p_rms[shown].max() if shown.any() else -np.inf
-    lo, hi = comm.allreduce(lo, op=MPI.MIN), comm.allreduce(hi, op=MPI.MAX)
-    phi = scene["drive.phase_rad"]
-    plot.plot_field(outdir / "plots" / "p1_rms.png", k, nodes, p_rms,
-                    f"RMS acoustic pressure around the capsule, phi = {phi:.3g} rad",
-                    "p1 RMS (Pa)", curves=curves, comm=comm,
-                    xlim=(c[0] - win, c[0] + win), ylim=(c[1] - win, c[1] + win),
-                    vmin=lo, vmax=hi)
-    plot.plot_field(outdir / "plots" / "p1_rms_cavity.png", k, nodes, p_rms,
-                    f"RMS acoustic pressure in the cavity, phi = {phi:.3g} rad",
-                    "p1 RMS (Pa)", curves=curves, comm=comm)
-
-
-def _streaming_outputs(scene, outdir: Path, pb: CapsuleProblem, res) -> dict:
-    """Fields, plots and the ``streaming`` group of the fixed-capsule streaming."""
-    st, comm = pb.stokes, pb.comm.tompi4py()
-    rigid = scene["capsule.kind"] == "rigid"
-    centre = list(scene["capsule.center_m"])
-    curve_data = traction_curve(st, res.fixed)
-    v_nodes = st.integrator.node_coordinates("v") * pb.length
-    v2, p2 = nodal_flow(st, res.fixed.local)
-    fields = {"v2": v2, "p2": p2}
-    if res.free_local is not None:
-        fields["v2_free"], fields["p2_free"] = nodal_flow(st, res.free_local)
-    if scene["output.fields"]:
-        io.write_fields(outdir, comm, st.degree, v_nodes, fields,
-                        cell_region=pb.mesh.cell_region)
-    if scene["output.plots"]:
-        _streaming_plots(scene, outdir, comm, st.degree, v_nodes, fields, centre, curve_data)
-    preset = STOKES_PRESETS[scene["solver.stokes"]]
-    streaming = {"v2_max_m_s": res.fixed.v_max_m_s,
-                 "moment_acoustic_N": None if rigid else res.moment_N,
-                 "torque_N": res.moment_N if rigid else None,
-                 "omega_rigid_rad_s": res.omega_rad_s,
-                 "schur_iterations": None if preset.direct else res.fixed.iterations,
-                 "velocity_inner_iterations": res.fixed.inner_iterations
-                 if preset.velocity_amg else None,
-                 "dofs": st.layout.global_size,
-                 "solve_time_s": st.timings["solve_s"]}
-    details = {"interface": "rigid particle" if rigid else "membrane held fixed",
-               "force_N_m": [float(f) for f in res.fixed.force_N_m],
-               "acoustic_stress_max_Pa": res.stress_max_Pa,
-               "traction_jump_normal_max_Pa": float(np.max(np.abs(curve_data["normal_Pa"]))),
-               "traction_jump_tangential_max_Pa":
-                   float(np.max(np.abs(curve_data["tangential_Pa"]))),
-               "solver_preset": preset}
-    if rigid:
-        u_bg = background_velocity(pb.acoustics, centre, 3.0 * pb.length)
-        details.update({"torque_per_rate_N_s": res.torque_per_rate_N_s,
-                        "rotation_rev_s": res.omega_rad_s / (2 * np.pi),
-                        "v2_max_free_m_s": st.velocity_max(res.free_local),
-                        "background_v1_m_s": [[float(u.real), float(u.imag)] for u in u_bg]})
-    return {"streaming": streaming, "streaming_details": details}
-
-
-def _streaming_plots(scene, outdir: Path, comm, k: int, nodes, fields, centre,
-                     curve_data) -> None:
-    """Streamlines over the speed around the capsule (fig. 6b) and ``Delta f^a`` (fig. 17)."""
-    plots = outdir / "plots"
-    curve = build.scene_curve(scene)
-    outline = curve.point(np.linspace(0, 2 * np.pi, 400)) if curve is not None else None
-    phi = scene["drive.phase_rad"]
-    name = "v2_free" if "v2_free" in fields else "v2"
-    plot.plot_streamlines(plots / "streaming_speed.png", comm, nodes, fields[name], centre,
-                          3.0 * scene["capsule.radius_m"], outline,
-                          f"Mean Lagrangian velocity <v2>, phi = {phi:.3g} rad"
-                          + (" (free rigid particle)" if name == "v2_free" else ""))
-    plot.plot_field(plots / "streaming_speed_cavity.png", k, nodes, fields["v2"],
-                    f"|<v2>| in the cavity, phi = {phi:.3g} rad", "|<v2>| (m/s)",
-                    curves=[outline] if outline is not None else None, comm=comm)
-    if comm.rank == 0:
-        plot.plot_traction_jump(plots / "traction_jump.png", curve_data,
-                                f"Acoustic stress jump on the fixed interface, "
-                                f"phi = {phi:.3g} rad")
-    comm.Barrier()
-
-
 # -- time-dependent scenes -------------------------------------------------------------
 def _resumable(scene, saved_scene: dict) -> list[str]:
     """Return the keys in which ``scene`` differs from a checkpoint's, except :data:`RESUMABLE`."""
-    now = {k: scene[k] for k in scene}
+    now = _scene_values(scene)
     return [f"{k}: checkpoint {saved_scene.get(k)!r}, scene {v!r}" for k, v in now.items()
             if k not in RESUMABLE and saved_scene.get(k) != v]
 
@@ -347,45 +257,54 @@ def _keep_derived_defaults(scene, saved_scene: dict):
     return scene.with_overrides(keep) if keep else scene
 
 
-def _scene_values(scene) -> dict:
-    return {k: scene[k] for k in scene}
+def _time_dependent(scene, outdir: Path, pcomm, resume: bool, extra: Sequence = ()) -> dict:
+    """Integrate the membrane of a scene and write the time series (collective).
+
+    The stepper's monitors (:mod:`pcaps.monitors`) record the rows, write the fields,
+    decide the stops and checkpoint; ``extra`` monitors run after the stop criteria.
+    """
+    scene, pb, stepper, run = _start(scene, outdir, pcomm, resume)
+    interrupt = Interrupt()
+    checkpointer = Checkpointer(outdir, scene, stepper, first=pb.time + 0.1 * run.t_end,
+                                every=0.1 * run.t_end)
+    chain: list[Monitor] = [RowRecorder(), RejectionLog()]
+    if scene["output.fields"]:
+        chain.append(FieldWriter(outdir, scene["output.every"]))
+    chain.append(SteadyCriterion.from_scene(scene, pb.scales))
+    if scene["time.until_state"]:
+        chain.append(StateCriterion.from_scene(scene, pb.scales))
+    chain += [*extra, InterruptPoll(interrupt), checkpointer, Progress()]
+    stepper.callback = Monitors(stepper, run, chain)
+    try:
+        with interrupt:
+            records = stepper.solve(run.t_end)
+    except (MeshQualityError, ConvergenceError) as err:
+        _stopped(outdir, pb, stepper, run, checkpointer, err)
+    run.log("\n")
+    checkpointer.write(pb, run)
+    io.write_timeseries(outdir, run.comm, run.rows)
+    if interrupt.signum is not None:
+        _interrupted(outdir, pb, stepper, run, interrupt.signum)
+    return _finish(scene, outdir, pb, stepper, run, records, resume)
 
 
-def _scene_hash(scene) -> str:
-    """SHA-256 of the scene's resolved values (recorded in checkpoints)."""
-    import hashlib
-    import json
+def _start(scene, outdir: Path, pcomm, resume: bool) -> tuple:
+    """Return ``(scene, problem, stepper, run state)`` of a new or resumed run (collective).
 
-    text = json.dumps(_scene_values(scene), sort_keys=True, default=repr)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
-    """Integrate the membrane of a scene and write the time series (collective)."""
-    from pcaps.scene import SceneError
-
-    mcomm = pcomm.tompi4py()
-    start_meta: dict = {}
+    A new run solves a coupled scene's field at t = 0 (:func:`_coupled_start`), records
+    the row at t = 0 and writes the fields there; a resumed one continues the checkpoint's
+    problem, stepper and rows (the scene with the checkpoint's derived defaults).
+    """
+    start: dict = {}
     if resume:
-        try:
-            saved, meta = io.read_checkpoint(outdir)
-        except (FileNotFoundError, ValueError) as err:
-            raise SceneError([f"--resume: {err}"]) from None
-        scene = _keep_derived_defaults(scene, meta["scene"])
-        diff = _resumable(scene, meta["scene"])
-        if diff:
-            raise SceneError([f"--resume: the scene differs from the checkpoint "
-                              f"{outdir / io.CHECKPOINT} (only {', '.join(RESUMABLE)} may "
-                              f"change): " + "; ".join(diff)])
+        scene, saved, meta = _read_checkpoint(scene, outdir)
         pb = CapsuleProblem.restore(scene, saved, pcomm)
         rows = _rows_from(saved["rows"], meta["row_columns"], meta["row_int_columns"])
-        start_meta = meta.get("start", {})
+        start = meta.get("start", {})
     else:
         pb = CapsuleProblem(scene, pcomm)
         rows = []
-    scales = pb.scales
-    ts_ = scales.time_s
-    interrupt = Interrupt()
+    ts_ = pb.scales.time_s
     stepper = Stepper(pb, scene["time.dt_s"] / ts_, scheme=scene["time.scheme"],
                       adaptive=scene["time.adaptive"], tolerance=scene["time.tolerance"],
                       dt_max=scene["time.dt_max_s"] / ts_,
@@ -394,125 +313,96 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
         stepper.restore(saved)
     else:
         if pb.coupled:
-            start_meta = _coupled_start(scene, outdir, pb)
-        rows.append(_row(pb, {}, 0.0))
-    t_end = scene["time.end_s"] / ts_
-    wall0 = time.perf_counter()
-    marks = {"save": pb.time + 0.1 * t_end, "show": 0.0}
-    steady_at: list[float] = [start_meta.get("t_steady_s", float("nan"))]
-    write_fields = bool(scene["output.fields"])
-    if write_fields and not resume:
-        _fields_step(outdir, pb)
+            start = _coupled_start(scene, outdir, pb)
+        rows.append(step_row(pb, {}, 0.0))
+    run = RunState(rows, scene["time.end_s"] / ts_, ts_, pcomm.tompi4py(), start,
+                   steady_at=start.get("t_steady_s", float("nan")))
+    if scene["output.fields"] and not resume:
+        write_fields_step(outdir, pb)
+    return scene, pb, stepper, run
 
-    def checkpoint() -> None:
-        # the union of the columns (a run resumed from an older pcaps's checkpoint has new
-        # columns only in its later rows; the earlier ones hold NaN there)
-        columns = list(dict.fromkeys(c for r in rows for c in r))
-        arrays = {**pb.checkpoint(), **stepper.checkpoint(),
-                  "rows": np.array([[r.get(c, np.nan) for c in columns] for r in rows],
-                                   float)}
-        io.write_checkpoint(outdir, mcomm, arrays, {
-            "scene": _scene_values(scene), "row_columns": columns,
-            "row_int_columns": [c for c in columns if isinstance(rows[-1].get(c), int)],
-            "start": {**start_meta, "t_steady_s": steady_at[0]},
-            "scene_sha256": _scene_hash(scene), "pcaps_version": pcaps.__version__})
-        pb.refresh_solvers()            # as a run continued from here starts: exact restart
 
-    def log(text: str) -> None:
-        if mcomm.rank == 0:
-            sys.stderr.write(text)
-            sys.stderr.flush()
+def _read_checkpoint(scene, outdir: Path) -> tuple:
+    """Return ``(scene, arrays, meta)`` of the checkpoint a resumed run continues.
 
-    def record(problem, info) -> None:
-        rows.append(_row(problem, info, info["step_s"]))
-        if problem.coupled and len(rows) >= 3:
-            rows[-1]["energy_balance_rel"] = _energy_balance(rows[-3:])
-        for note in info["rejections"]:
-            log(f"\n  step rejected at t = {(problem.time - info['dt']) * ts_:.6g} s: {note}\n")
-        if write_fields and problem.steps % scene["output.every"] == 0:
-            _fields_step(outdir, problem)
-        if _is_steady(scene, rows, scales):
-            if not np.isfinite(steady_at[0]):
-                steady_at[0] = rows[-1]["t_s"]
-            if scene["time.until_steady"]:
-                stepper.stop()
-        else:
-            steady_at[0] = float("nan")
-        if scene["time.until_state"] and _state(scene, rows, scales)["state"] != "undecided":
-            stepper.stop()
-        if interrupt.received(mcomm):
-            stepper.stop()
-        if problem.time >= marks["save"] - 1e-12 * t_end or stepper.stopped:
-            checkpoint()
-            marks["save"] += 0.1 * t_end
-        now = time.perf_counter()
-        if now - marks["show"] > 0.5 or problem.time >= t_end - 1e-12 * t_end:
-            # the steps left at the current step size, at the recent wall time per step
-            recent = [r["step_s"] for r in rows[-5:] if r["step_s"] > 0] or [now - wall0]
-            eta = max(t_end - problem.time, 0.0) / info["dt"] * float(np.mean(recent))
-            log(f"\r  t = {problem.time * ts_:.4g} / {t_end * ts_:.4g} s  "
-                f"D = {rows[-1]['D']:.4f}  theta = {rows[-1]['theta_rad']:.4f}  "
-                f"dt = {info['dt'] * ts_:.3g} s  Newton {info['newton_iterations']}  "
-                f"ETA {eta:6.1f} s ")
-            marks["show"] = now
+    The scene keeps the checkpoint's derived defaults (:func:`_keep_derived_defaults`);
+    a missing or unreadable checkpoint, or a scene that differs from the checkpoint's in
+    more than :data:`RESUMABLE`, raises SceneError (collective: every rank reads).
+    """
+    from pcaps.scene import SceneError
 
-    stepper.callback = record
     try:
-        with interrupt:
-            records = stepper.solve(t_end)
-    except (MeshQualityError, ConvergenceError) as err:
-        # stop before a cell degenerates / after repeated failures: keep what was computed
-        log("\n")
-        checkpoint()
-        io.write_timeseries(outdir, mcomm, rows)
-        if isinstance(err, CannotRemesh):
-            what = "a larger domain (the capsule cannot be meshed where it is)"
-        elif isinstance(err, MeshQualityError):
-            what = "--resume and --set mesh_motion.remesh=true"
-        else:
-            what = "--resume after changing what the message suggests"
-        stepper.destroy()
-        pb.destroy()
-        raise RunStopped(f"stopped at t = {pb.time * ts_:.6g} s: {err}. The state of the last "
-                         f"step is in {outdir / io.CHECKPOINT} and the rows so far in "
-                         f"{outdir / 'timeseries.csv'}; continue with {what}") from err
-    log("\n")
-    checkpoint()
-    io.write_timeseries(outdir, mcomm, rows)
-    if interrupt.signum is not None:
-        stepper.destroy()
-        pb.destroy()
-        name = signal.Signals(interrupt.signum).name
-        raise RunInterrupted(
-            f"{name} at t = {pb.time * ts_:.6g} s (step {pb.steps}): the state of that step "
-            f"is in {outdir / io.CHECKPOINT} and the rows so far in "
-            f"{outdir / 'timeseries.csv'}; continue with pcaps run SCENE -o {outdir} "
-            f"--resume", interrupt.signum)
-    if write_fields and pb.steps % scene["output.every"] != 0:
-        _fields_step(outdir, pb)
-    if scene["output.plots"] and mcomm.rank == 0:
-        t = np.array([r["t_s"] for r in rows])
-        k = pb.shear_rate
-        plot.plot_time_series(outdir / "plots" / "shape.png", t * k if k else t,
-                              [("D", [r["D"] for r in rows]),
-                               # the orientation of a (nearly) circular shape means nothing
-                               ("theta / pi", [r["theta_rad"] / np.pi if r["D"] >= ORIENTED
-                                               else np.nan for r in rows])],
-                              "k t" if k else "t (s)")
+        saved, meta = io.read_checkpoint(outdir)
+    except (FileNotFoundError, ValueError) as err:
+        raise SceneError([f"--resume: {err}"]) from None
+    scene = _keep_derived_defaults(scene, meta["scene"])
+    diff = _resumable(scene, meta["scene"])
+    if diff:
+        raise SceneError([f"--resume: the scene differs from the checkpoint "
+                          f"{outdir / io.CHECKPOINT} (only {', '.join(RESUMABLE)} may "
+                          f"change): " + "; ".join(diff)])
+    return scene, saved, meta
+
+
+def _stopped(outdir: Path, pb: CapsuleProblem, stepper: Stepper, run: RunState,
+             checkpointer: Checkpointer, err: Exception) -> NoReturn:
+    """Keep what a failed run computed (checkpoint, rows) and raise RunStopped (collective).
+
+    For a step that would degrade a cell, and for solves that keep failing: the message
+    says how to continue.
+    """
+    run.log("\n")
+    checkpointer.write(pb, run)
+    io.write_timeseries(outdir, run.comm, run.rows)
+    if isinstance(err, CannotRemesh):
+        what = "a larger domain (the capsule cannot be meshed where it is)"
+    elif isinstance(err, MeshQualityError):
+        what = "--resume and --set mesh_motion.remesh=true"
+    else:
+        what = "--resume after changing what the message suggests"
+    stepper.destroy()
+    pb.destroy()
+    raise RunStopped(f"stopped at t = {pb.time * run.time_unit_s:.6g} s: {err}. The state of "
+                     f"the last step is in {outdir / io.CHECKPOINT} and the rows so far in "
+                     f"{outdir / 'timeseries.csv'}; continue with {what}") from err
+
+
+def _interrupted(outdir: Path, pb: CapsuleProblem, stepper: Stepper, run: RunState,
+                 signum: int) -> NoReturn:
+    """Raise RunInterrupted after a signal (the checkpoint and rows are written; collective)."""
+    stepper.destroy()
+    pb.destroy()
+    name = signal.Signals(signum).name
+    raise RunInterrupted(
+        f"{name} at t = {pb.time * run.time_unit_s:.6g} s (step {pb.steps}): the state of that "
+        f"step is in {outdir / io.CHECKPOINT} and the rows so far in "
+        f"{outdir / 'timeseries.csv'}; continue with pcaps run SCENE -o {outdir} "
+        f"--resume", signum)
+
+
+def _finish(scene, outdir: Path, pb: CapsuleProblem, stepper: Stepper, run: RunState,
+            records: list[dict], resume: bool) -> dict:
+    """End a run: the last fields, ``shape.png``, the summary groups (collective)."""
+    rows = run.rows
+    if scene["output.fields"] and pb.steps % scene["output.every"] != 0:
+        write_fields_step(outdir, pb)
+    if scene["output.plots"] and run.comm.rank == 0:
+        _shape_plot(outdir, rows, pb.shear_rate)
     final = rows[-1]
-    steps = np.array([r["dt"] for r in records]) * ts_          # this run's accepted steps
+    steps = np.array([r["dt"] for r in records]) * run.time_unit_s  # this run's steps
     keys = [c for c in OBSERVABLE_COLUMNS if c in final]
     summary = {"steps": pb.steps, "resumed": resume,
                "observables": {key: final[key] for key in keys}}
     run_group = {**_run_group(scene, pb, stepper, rows, steps),
-                 **_state_group(_state(scene, rows, scales))}
+                 **_state_group(_state(scene, rows, pb.scales))}
     if pb.coupled:
+        steady_at = run.steady_at
         capsule: dict = {
-            "steady": bool(np.isfinite(steady_at[0])),
-            "t_steady_s": steady_at[0] if np.isfinite(steady_at[0]) else None,
+            "steady": bool(np.isfinite(steady_at)),
+            "t_steady_s": steady_at if np.isfinite(steady_at) else None,
             "steady_criterion": {"tolerance": scene["time.steady_tolerance"],
                                  "window_s": scene["time.steady_window_s"]},
-            **start_meta, **_coupled_end(scene, outdir, pb, final),
+            **run.start, **_coupled_end(scene, outdir, pb, final),
             **{k: v for k, v in run_group.items() if k not in SHEAR_ONLY}}
         capsule.pop("t_steady_s_start", None)
         summary["capsule"] = capsule
@@ -521,6 +411,18 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool) -> dict:
     stepper.destroy()
     pb.destroy()
     return summary
+
+
+def _shape_plot(outdir: Path, rows: list[dict], shear_rate: float) -> None:
+    """``plots/shape.png``: D and theta against ``k t`` (or t without a shear; rank 0)."""
+    t = np.array([r["t_s"] for r in rows])
+    k = shear_rate
+    plot.plot_time_series(outdir / "plots" / "shape.png", t * k if k else t,
+                          [("D", [r["D"] for r in rows]),
+                           # the orientation of a (nearly) circular shape means nothing
+                           ("theta / pi", [r["theta_rad"] / np.pi if r["D"] >= ORIENTED
+                                           else np.nan for r in rows])],
+                          "k t" if k else "t (s)")
 
 
 #: the ``observables`` group: the final values of these time-series columns
@@ -533,100 +435,9 @@ OBSERVABLE_COLUMNS = ("t_s", "D", "theta_rad", "omega_tt_rad_s", "area_m2", "per
 SHEAR_ONLY = ("capillary_number",)
 
 
-class Interrupt:
-    """SIGINT and SIGTERM during a run: end it after the current step, with a checkpoint.
-
-    Within ``with interrupt:`` the first SIGINT or SIGTERM is recorded (``signum``) and the
-    default handlers come back, so that a second signal ends the process at once.
-    :meth:`received` (collective) tells every rank whether any rank got one, so all ranks
-    stop after the same step.  Outside the main thread no handler is installed.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._previous: dict = {}
-
-    def _handle(self, signum, frame) -> None:
-        self.signum = signum
-        self._restore()
-
-    def _restore(self) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous = {}
-
-    def __enter__(self) -> Interrupt:
-        if threading.current_thread() is threading.main_thread():
-            self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._restore()
-
-    def received(self, comm) -> bool:
-        """Whether any rank of ``comm`` got a signal; then all agree on it (collective)."""
-        got = comm.allreduce(self.signum or 0, op=MPI.MAX)
-        if got and self.signum is None:
-            self.signum = got
-            self._restore()
-        return bool(got)
-
-
-def _is_steady(scene, rows: list, scales) -> bool:
-    """Apply the ``time.until_steady`` test (:func:`pcaps.observables.steady`) to the rows."""
-    from pcaps import observables
-
-    if len(rows) < 3:
-        return False
-    window = scene["time.steady_window_s"]
-    t_last = rows[-1]["t_s"]
-    recent = [r for r in rows if r["t_s"] >= t_last - 1.5 * window]
-    return observables.steady([r["t_s"] for r in recent], [r["D"] for r in recent],
-                              [r["theta_rad"] for r in recent],
-                              [r["omega_tt_rad_s"] for r in recent], window,
-                              scene["time.steady_tolerance"], 1e-5 / scales.time_s)
-
-
 def _state(scene, rows: list, scales) -> dict:
-    """Return the dynamical state of the rows so far (:func:`pcaps.observables.dynamical_state`)."""
-    from pcaps import observables
-
-    def column(*names):
-        return np.array([[r[n] for n in names] for r in rows], float)
-
-    return observables.dynamical_state(
-        column("t_s")[:, 0], column("D")[:, 0], column("theta_rad")[:, 0],
-        column("centroid_x_m", "centroid_y_m"), column("marker1_x_m", "marker1_y_m"),
-        circular=scene["capsule.aspect_ratio"] >= 1.0, window=scene["time.steady_window_s"],
-        tolerance=scene["time.steady_tolerance"], omega=column("omega_tt_rad_s")[:, 0],
-        omega_floor=1e-5 / scales.time_s)
-
-
-def _state_group(state: dict) -> dict:
-    """Return the summary keys of a dynamical state, in SI units."""
-    return {"state": state["state"], "state_decided_at_s": state["decided_at"],
-            "state_period_s": state["period"],
-            "theta_amplitude_rad": state["theta_amplitude_rad"],
-            "marker_circulation_rad_s": state["marker_circulation_rate"]}
-
-
-def _fields_step(outdir: Path, pb: CapsuleProblem) -> None:
-    """Append the flow (and the acoustic RMS pressure) at the current time to the series."""
-    st = pb.stokes
-    comm = pb.comm.tompi4py()
-    nodes = st.integrator.node_coordinates("v") * pb.length
-    if pb.last_flow is not None:
-        v2, p2 = nodal_flow(st, st.layout.global_to_local(pb.last_flow))
-    else:                                   # before the first step: no flow solved yet
-        v2, p2 = np.zeros(nodes.shape), np.zeros(nodes.shape[:2])
-    fields = {"v2": v2, "p2": p2}
-    if pb.coupled and pb.acoustics.solution is not None:
-        _, ac_fields = pb.acoustics.nodal_fields()
-        fields["p1_rms"] = ac_fields["p1_rms"]
-    io.write_fields(outdir, comm, st.degree, nodes, fields, cell_region=pb.mesh.cell_region,
-                    time=pb.time * pb.scales.time_s)
+    """Return the dynamical state of the rows (:meth:`pcaps.monitors.StateCriterion.state`)."""
+    return StateCriterion.from_scene(scene, scales).state(rows)
 
 
 def _membrane_outline(pb: CapsuleProblem, samples: int = 8) -> np.ndarray:
@@ -648,7 +459,7 @@ def _coupled_start(scene, outdir: Path, pb: CapsuleProblem) -> dict:
     _, p1 = ac.point_values([[0.0, ly / 2]])
     if scene["output.plots"]:
         nodes, fields = ac.nodal_fields()
-        _p1_plots(scene, outdir, pb.comm.tompi4py(), ac.degree, nodes, fields["p1_rms"],
+        p1_plots(scene, outdir, pb.comm.tompi4py(), ac.degree, nodes, fields["p1_rms"],
                   list(scene["capsule.center_m"]))
     out = {"p1_wall_mid_left_Pa": float(abs(p1[0])),
            "p1_max_start_Pa": ac.pressure_max(exclude_wall_strip=True),
@@ -760,53 +571,3 @@ def _energy_balance_summary(rows: list[dict]) -> dict:
         return {}
     return {"energy_balance_max_rel": float(np.abs(values).max()),
             "energy_balance_end_rel": float(values[-1])}
-
-
-def _energy_balance(rows: list[dict]) -> float:
-    """``(P_a - Phi - dE/dt) / P_a`` at the last of three rows (eq. of the power balance)."""
-    from pcaps import observables
-
-    col = {c: np.array([r[c] for r in rows]) for c in
-           ("t_s", "energy_elastic_J", "energy_bending_J")}
-    return observables.energy_balance(col["t_s"], col["energy_elastic_J"]
-                                      + col["energy_bending_J"],
-                                      rows[-1]["power_acoustic_W_m"],
-                                      rows[-1]["dissipation_W_m"])
-
-
-def _row(pb: CapsuleProblem, info: dict, step_s: float) -> dict:
-    """One ``timeseries.csv`` row in SI units (per unit length in 2-D) (collective)."""
-    ob = pb.observables()
-    sc = pb.scales
-    a0, ts_ = sc.length_m, sc.time_s
-    (m1x, m1y), (m2x, m2y) = ob["markers"] * a0
-    row = {"t_s": ob["t"] * ts_, "D": ob["D"], "theta_rad": ob["theta"],
-           "omega_tt_rad_s": ob["omega_tt"] / ts_, "area_m2": ob["area"] * a0**2,
-           "perimeter_m": ob["perimeter"] * a0,
-           "centroid_x_m": ob["centroid"][0] * a0, "centroid_y_m": ob["centroid"][1] * a0,
-           "marker1_x_m": m1x, "marker1_y_m": m1y, "marker2_x_m": m2x, "marker2_y_m": m2y}
-    if pb.coupled:
-        watts = sc.energy_J_m / ts_                 # W per unit length
-        row.update({"moment_acoustic_N": ob["moment_acoustic"],
-                    "power_acoustic_W_m": ob["power_acoustic"] * watts,
-                    "dissipation_W_m": ob["dissipation"] * watts,
-                    "p1_max_Pa": ob["p1_max"],
-                    # filled in by the run once three steps are known (_energy_balance)
-                    "energy_balance_rel": float("nan")})
-    row.update({
-        "energy_elastic_J": ob["energy_elastic"] * sc.energy_J_m,
-        "energy_bending_J": ob["energy_bending"] * sc.energy_J_m,
-        "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
-        "newton_iterations": info.get("newton_iterations", 0),
-        "linear_iterations": info.get("linear_iterations", 0),
-        "residual_membrane": info.get("residual_norm", 0.0)})
-    res = info.get("residuals", {})
-    row["residual_stokes"] = res.get("stokes", 0.0)
-    if pb.coupled:
-        row["residual_acoustics"] = res.get("acoustics", 0.0)
-    row["area_correction"] = info.get("area_correction", 0.0)
-    row.update({"remeshed": int(info.get("remeshed", 0)),
-                "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
-                "dt_s": info.get("dt", 0.0) * ts_, "local_error": info.get("local_error", 0.0),
-                "step_s": step_s})
-    return row

@@ -1,0 +1,478 @@
+"""Monitors of a time-dependent run: what happens after each accepted step.
+
+As a PETSc ``TS`` carries a list of monitors (``TSMonitorSet``), a run of
+:func:`pcaps.runner.run` carries a list of small objects, each called as
+``monitor(problem, info, run)`` after every accepted step of its
+:class:`~pcaps.timestepper.Stepper`, in the order of the list: ``problem`` the
+:class:`~pcaps.problem.CapsuleProblem` at the end of the step, ``info`` the stepper's
+record of the step (``dt``, ``step_s``, ``rejections``, ``newton_iterations``, ...; scaled
+units) and ``run`` the :class:`RunState` they all share (the time-series rows, the time
+the run became steady, the stop request).  :class:`Monitors` composes them into the one
+callable :attr:`Stepper.callback <pcaps.timestepper.Stepper>` takes; a stop that a
+monitor asks for (:meth:`RunState.stop`) ends the integration after the step.
+
+The runner's chain, in this order (:func:`pcaps.runner.run`; the stop decisions before
+the checkpoint, so that a run that stops has its last step checkpointed):
+
+1. :class:`RowRecorder` -- the step's ``timeseries.csv`` row (:func:`step_row`) and, in
+   a coupled run, its power balance ``energy_balance_rel``;
+2. :class:`RejectionLog` -- the step's rejected tries, on stderr;
+3. :class:`FieldWriter` -- the flow every ``output.every`` steps (``output.fields``);
+4. :class:`SteadyCriterion` -- the time the run became steady; a stop with
+   ``time.until_steady``;
+5. :class:`StateCriterion` -- with ``time.until_state``: a stop once the dynamical state
+   is decided;
+6. the caller's own monitors (``pcaps.runner.run(..., monitors=[...])``);
+7. :class:`InterruptPoll` -- SIGINT / SIGTERM on any rank (:class:`Interrupt`): a stop;
+8. :class:`Checkpointer` -- ``checkpoint/state.npz`` every tenth of the run and at a stop;
+9. :class:`Progress` -- the progress line with the ETA, on stderr.
+
+A monitor is collective when what it does is (the row, the fields, the interrupt poll,
+the checkpoint): every rank calls the chain after the same steps.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from mpi4py import MPI
+
+import pcaps
+from pcaps import io
+from pcaps.physics.streaming import nodal_flow
+
+
+@dataclass
+class RunState:
+    """What the monitors of one run share (not collective).
+
+    Attributes
+    ----------
+    rows : list of dict
+        The ``timeseries.csv`` rows so far, SI units (a resumed run's start with the
+        checkpoint's).
+    t_end : float
+        The end time of the run (scaled units).
+    time_unit_s : float
+        The time scale: seconds per scaled time unit.
+    comm : mpi4py communicator
+        The run's ranks (rank 0 writes the log).
+    start : dict
+        The start's summary keys (a coupled run's field at t = 0), kept in checkpoints.
+    steady_at : float
+        The time (s) since which the run is steady; NaN while it is not.
+    stopped_by : str or None
+        The first monitor that asked the run to stop after this step.
+    """
+
+    rows: list[dict]
+    t_end: float
+    time_unit_s: float
+    comm: Any = None
+    start: dict = field(default_factory=dict)
+    steady_at: float = float("nan")
+    stopped_by: str | None = None
+
+    @property
+    def stopped(self) -> bool:
+        """Whether a monitor asked the run to stop after the current step."""
+        return self.stopped_by is not None
+
+    def stop(self, by: str) -> None:
+        """End the run after the current step (``by`` names who asked; the first is kept)."""
+        if self.stopped_by is None:
+            self.stopped_by = by
+
+    def log(self, text: str) -> None:
+        """Write ``text`` to stderr on rank 0 (not collective)."""
+        if self.comm is None or self.comm.rank == 0:
+            sys.stderr.write(text)
+            sys.stderr.flush()
+
+
+class Monitor(Protocol):
+    """A monitor: called after each accepted step (see the module docstring)."""
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Act on the step that ended at ``problem.time`` (``info``: the stepper's record)."""
+
+
+class Monitors:
+    """The monitors of a run composed into the stepper's one callback.
+
+    Parameters
+    ----------
+    stepper : pcaps.timestepper.Stepper
+        Stopped (:meth:`~pcaps.timestepper.Stepper.stop`) when a monitor asks for it.
+    run : RunState
+        Shared by the monitors.
+    monitors : sequence of Monitor
+        Called in this order after each accepted step.
+    """
+
+    def __init__(self, stepper: Any, run: RunState, monitors: Sequence[Monitor]) -> None:
+        self.stepper = stepper
+        self.run = run
+        self.monitors = list(monitors)
+
+    def __call__(self, problem: Any, info: dict) -> None:
+        """Call the monitors in order; stop the stepper if one asked (collective)."""
+        for monitor in self.monitors:
+            monitor(problem, info, self.run)
+        if self.run.stopped:
+            self.stepper.stop()
+
+
+# -- the monitors ----------------------------------------------------------------------
+class RowRecorder:
+    """Append the step's row to ``run.rows``; a coupled run's power balance (collective)."""
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Append the step's row (collective)."""
+        rows = run.rows
+        rows.append(step_row(problem, info, info["step_s"]))
+        if problem.coupled and len(rows) >= 3:
+            rows[-1]["energy_balance_rel"] = energy_balance(rows[-3:])
+
+
+class RejectionLog:
+    """Write the rejected tries of the step to stderr (rank 0)."""
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Log the step's rejected tries (rank 0)."""
+        for note in info["rejections"]:
+            t = (problem.time - info["dt"]) * run.time_unit_s
+            run.log(f"\n  step rejected at t = {t:.6g} s: {note}\n")
+
+
+class FieldWriter:
+    """Append the fields to the series every ``every`` steps (collective)."""
+
+    def __init__(self, outdir: Path, every: int) -> None:
+        self.outdir = Path(outdir)
+        self.every = int(every)
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Write the fields of every ``every``-th step (collective)."""
+        if problem.steps % self.every == 0:
+            write_fields_step(self.outdir, problem)
+
+
+class SteadyCriterion:
+    """Track since when the rows are steady (:func:`is_steady`); stop there if asked.
+
+    Sets ``run.steady_at`` to the time of the first steady row of the current steady
+    stretch (NaN when the last row is not steady); with ``stop`` the run ends there.
+    """
+
+    def __init__(self, window_s: float, tolerance: float, omega_floor: float,
+                 stop: bool) -> None:
+        self.window_s, self.tolerance = window_s, tolerance
+        self.omega_floor, self.stop = omega_floor, stop
+
+    @classmethod
+    def from_scene(cls, scene: Any, scales: Any) -> SteadyCriterion:
+        """Return the ``time.until_steady`` criterion of ``scene`` (``scales``: its Scales)."""
+        return cls(scene["time.steady_window_s"], scene["time.steady_tolerance"],
+                   1e-5 / scales.time_s, bool(scene["time.until_steady"]))
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Update ``run.steady_at``; stop a steady run if asked."""
+        if is_steady(run.rows, self.window_s, self.tolerance, self.omega_floor):
+            if not np.isfinite(run.steady_at):
+                run.steady_at = run.rows[-1]["t_s"]
+            if self.stop:
+                run.stop("steady")
+        else:
+            run.steady_at = float("nan")
+
+
+class StateCriterion:
+    """Stop once the dynamical state of the rows is decided (``time.until_state``)."""
+
+    def __init__(self, window_s: float, tolerance: float, omega_floor: float,
+                 circular: bool) -> None:
+        self.window_s, self.tolerance = window_s, tolerance
+        self.omega_floor, self.circular = omega_floor, circular
+
+    @classmethod
+    def from_scene(cls, scene: Any, scales: Any) -> StateCriterion:
+        """Return the ``time.until_state`` criterion of ``scene`` (``scales``: its Scales)."""
+        return cls(scene["time.steady_window_s"], scene["time.steady_tolerance"],
+                   1e-5 / scales.time_s, scene["capsule.aspect_ratio"] >= 1.0)
+
+    def state(self, rows: list[dict]) -> dict:
+        """Return the dynamical state of ``rows`` (:func:`rows_state`)."""
+        return rows_state(rows, window=self.window_s, tolerance=self.tolerance,
+                          omega_floor=self.omega_floor, circular=self.circular)
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Stop once the state of ``run.rows`` is decided."""
+        if self.state(run.rows)["state"] != "undecided":
+            run.stop("state")
+
+
+class InterruptPoll:
+    """Stop when any rank got SIGINT or SIGTERM (:meth:`Interrupt.received`; collective)."""
+
+    def __init__(self, interrupt: Interrupt) -> None:
+        self.interrupt = interrupt
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Stop when any rank got a signal (collective)."""
+        if self.interrupt.received(run.comm):
+            run.stop("interrupt")
+
+
+class Checkpointer:
+    """Write ``checkpoint/state.npz`` at the marks ``first, first + every, ...`` and at a stop.
+
+    A step that ends at or past the next mark (to ``1e-12`` of ``run.t_end``), or after
+    which the run stops, is checkpointed and the mark moves on by ``every``.
+    :meth:`write` is also what the runner calls at the end and on a failure (collective).
+
+    Parameters
+    ----------
+    outdir : path
+        The run's folder.
+    scene : pcaps.scene.Scene
+        The run's scene (its values and their hash go into the checkpoint).
+    stepper : pcaps.timestepper.Stepper
+        Its :meth:`~pcaps.timestepper.Stepper.checkpoint` goes into the checkpoint.
+    first, every : float
+        The first mark and the spacing (scaled time).
+    """
+
+    def __init__(self, outdir: Path, scene: Any, stepper: Any, first: float,
+                 every: float) -> None:
+        self.outdir, self.scene, self.stepper = Path(outdir), scene, stepper
+        self.next, self.every = first, every
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Checkpoint at a mark or a stop (collective)."""
+        if problem.time >= self.next - 1e-12 * run.t_end or run.stopped:
+            self.write(problem, run)
+            self.next += self.every
+
+    def write(self, problem: Any, run: RunState) -> None:
+        """Write the checkpoint of ``problem`` and the rows now (collective)."""
+        rows = run.rows
+        # the union of the columns (a run resumed from an older pcaps's checkpoint has new
+        # columns only in its later rows; the earlier ones hold NaN there)
+        columns = list(dict.fromkeys(c for r in rows for c in r))
+        arrays = {**problem.checkpoint(), **self.stepper.checkpoint(),
+                  "rows": np.array([[r.get(c, np.nan) for c in columns] for r in rows],
+                                   float)}
+        io.write_checkpoint(self.outdir, run.comm, arrays, {
+            "scene": scene_values(self.scene), "row_columns": columns,
+            "row_int_columns": [c for c in columns if isinstance(rows[-1].get(c), int)],
+            "start": {**run.start, "t_steady_s": run.steady_at},
+            "scene_sha256": scene_hash(self.scene), "pcaps_version": pcaps.__version__})
+        problem.refresh_solvers()       # as a run continued from here starts: exact restart
+
+
+class Progress:
+    """The progress line on stderr (rank 0): time, D, theta, step, Newton, ETA.
+
+    Shown at most every half second of wall time, and at the end of the run.
+    """
+
+    def __init__(self) -> None:
+        self.shown = 0.0
+        self.wall0 = time.perf_counter()
+
+    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
+        """Show the progress line (rank 0; at most every 0.5 s and at the end)."""
+        now = time.perf_counter()
+        t_end, unit = run.t_end, run.time_unit_s
+        if now - self.shown > 0.5 or problem.time >= t_end - 1e-12 * t_end:
+            # the steps left at the current step size, at the recent wall time per step
+            rows = run.rows
+            recent = [r["step_s"] for r in rows[-5:] if r["step_s"] > 0] or [now - self.wall0]
+            eta = max(t_end - problem.time, 0.0) / info["dt"] * float(np.mean(recent))
+            run.log(f"\r  t = {problem.time * unit:.4g} / {t_end * unit:.4g} s  "
+                    f"D = {rows[-1]['D']:.4f}  theta = {rows[-1]['theta_rad']:.4f}  "
+                    f"dt = {info['dt'] * unit:.3g} s  Newton {info['newton_iterations']}  "
+                    f"ETA {eta:6.1f} s ")
+            self.shown = now
+
+
+class Interrupt:
+    """SIGINT and SIGTERM during a run: end it after the current step, with a checkpoint.
+
+    Within ``with interrupt:`` the first SIGINT or SIGTERM is recorded (``signum``) and the
+    default handlers come back, so that a second signal ends the process at once.
+    :meth:`received` (collective) tells every rank whether any rank got one, so all ranks
+    stop after the same step.  Outside the main thread no handler is installed.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        self.signum = signum
+        self._restore()
+
+    def _restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+    def __enter__(self) -> Interrupt:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._restore()
+
+    def received(self, comm) -> bool:
+        """Whether any rank of ``comm`` got a signal; then all agree on it (collective)."""
+        got = comm.allreduce(self.signum or 0, op=MPI.MAX)
+        if got and self.signum is None:
+            self.signum = got
+            self._restore()
+        return bool(got)
+
+
+# -- what the monitors compute ---------------------------------------------------------
+def is_steady(rows: list[dict], window_s: float, tolerance: float,
+              omega_floor: float) -> bool:
+    """Apply the ``time.until_steady`` test (:func:`pcaps.observables.steady`) to the rows.
+
+    Not collective.  Fewer than three rows are never steady; the test sees the rows of
+    the last ``1.5 window_s``.
+    """
+    from pcaps import observables
+
+    if len(rows) < 3:
+        return False
+    t_last = rows[-1]["t_s"]
+    recent = [r for r in rows if r["t_s"] >= t_last - 1.5 * window_s]
+    return observables.steady([r["t_s"] for r in recent], [r["D"] for r in recent],
+                              [r["theta_rad"] for r in recent],
+                              [r["omega_tt_rad_s"] for r in recent], window_s,
+                              tolerance, omega_floor)
+
+
+def rows_state(rows: list[dict], *, window: float, tolerance: float, omega_floor: float,
+               circular: bool) -> dict:
+    """Return the dynamical state of the rows (:func:`pcaps.observables.dynamical_state`).
+
+    Not collective.
+    """
+    from pcaps import observables
+
+    def column(*names):
+        return np.array([[r[n] for n in names] for r in rows], float)
+
+    return observables.dynamical_state(
+        column("t_s")[:, 0], column("D")[:, 0], column("theta_rad")[:, 0],
+        column("centroid_x_m", "centroid_y_m"), column("marker1_x_m", "marker1_y_m"),
+        circular=circular, window=window, tolerance=tolerance,
+        omega=column("omega_tt_rad_s")[:, 0], omega_floor=omega_floor)
+
+
+def state_group(state: dict) -> dict:
+    """Return the summary keys of a dynamical state, in SI units (not collective)."""
+    return {"state": state["state"], "state_decided_at_s": state["decided_at"],
+            "state_period_s": state["period"],
+            "theta_amplitude_rad": state["theta_amplitude_rad"],
+            "marker_circulation_rad_s": state["marker_circulation_rate"]}
+
+
+def energy_balance(rows: list[dict]) -> float:
+    """``(P_a - Phi - dE/dt) / P_a`` at the last of three rows (eq. of the power balance).
+
+    Not collective.
+    """
+    from pcaps import observables
+
+    col = {c: np.array([r[c] for r in rows]) for c in
+           ("t_s", "energy_elastic_J", "energy_bending_J")}
+    return observables.energy_balance(col["t_s"], col["energy_elastic_J"]
+                                      + col["energy_bending_J"],
+                                      rows[-1]["power_acoustic_W_m"],
+                                      rows[-1]["dissipation_W_m"])
+
+
+def step_row(pb: Any, info: dict, step_s: float) -> dict:
+    """One ``timeseries.csv`` row in SI units (per unit length in 2-D) (collective)."""
+    ob = pb.observables()
+    sc = pb.scales
+    a0, ts_ = sc.length_m, sc.time_s
+    (m1x, m1y), (m2x, m2y) = ob["markers"] * a0
+    row = {"t_s": ob["t"] * ts_, "D": ob["D"], "theta_rad": ob["theta"],
+           "omega_tt_rad_s": ob["omega_tt"] / ts_, "area_m2": ob["area"] * a0**2,
+           "perimeter_m": ob["perimeter"] * a0,
+           "centroid_x_m": ob["centroid"][0] * a0, "centroid_y_m": ob["centroid"][1] * a0,
+           "marker1_x_m": m1x, "marker1_y_m": m1y, "marker2_x_m": m2x, "marker2_y_m": m2y}
+    if pb.coupled:
+        watts = sc.energy_J_m / ts_                 # W per unit length
+        row.update({"moment_acoustic_N": ob["moment_acoustic"],
+                    "power_acoustic_W_m": ob["power_acoustic"] * watts,
+                    "dissipation_W_m": ob["dissipation"] * watts,
+                    "p1_max_Pa": ob["p1_max"],
+                    # filled in by RowRecorder once three steps are known (energy_balance)
+                    "energy_balance_rel": float("nan")})
+    row.update({
+        "energy_elastic_J": ob["energy_elastic"] * sc.energy_J_m,
+        "energy_bending_J": ob["energy_bending"] * sc.energy_J_m,
+        "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
+        "newton_iterations": info.get("newton_iterations", 0),
+        "linear_iterations": info.get("linear_iterations", 0),
+        "residual_membrane": info.get("residual_norm", 0.0)})
+    res = info.get("residuals", {})
+    row["residual_stokes"] = res.get("stokes", 0.0)
+    if pb.coupled:
+        row["residual_acoustics"] = res.get("acoustics", 0.0)
+    row["area_correction"] = info.get("area_correction", 0.0)
+    row.update({"remeshed": int(info.get("remeshed", 0)),
+                "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
+                "dt_s": info.get("dt", 0.0) * ts_, "local_error": info.get("local_error", 0.0),
+                "step_s": step_s})
+    return row
+
+
+def write_fields_step(outdir: Path, pb: Any) -> None:
+    """Append the flow (and the acoustic RMS pressure) at the current time to the series.
+
+    Collective.
+    """
+    st = pb.stokes
+    comm = pb.comm.tompi4py()
+    nodes = st.integrator.node_coordinates("v") * pb.length
+    if pb.last_flow is not None:
+        v2, p2 = nodal_flow(st, st.layout.global_to_local(pb.last_flow))
+    else:                                   # before the first step: no flow solved yet
+        v2, p2 = np.zeros(nodes.shape), np.zeros(nodes.shape[:2])
+    fields = {"v2": v2, "p2": p2}
+    if pb.coupled and pb.acoustics.solution is not None:
+        _, ac_fields = pb.acoustics.nodal_fields()
+        fields["p1_rms"] = ac_fields["p1_rms"]
+    io.write_fields(outdir, comm, st.degree, nodes, fields, cell_region=pb.mesh.cell_region,
+                    time=pb.time * pb.scales.time_s)
+
+
+def scene_values(scene: Any) -> dict:
+    """Return the resolved values of ``scene`` by key (recorded in checkpoints)."""
+    return {k: scene[k] for k in scene}
+
+
+def scene_hash(scene: Any) -> str:
+    """SHA-256 of the scene's resolved values (recorded in checkpoints)."""
+    text = json.dumps(scene_values(scene), sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
