@@ -149,7 +149,12 @@ def test_runner_outputs(fixed_run):
 
 
 def test_resume_equals_the_uninterrupted_run(fixed_run, tmp_path_factory):
-    """A run stopped at 2 ms (its checkpoint) and continued to 3 ms: the same rows."""
+    """A run stopped at 2 ms (its checkpoint) and continued to 3 ms: the same rows.
+
+    Serially bit for bit but for 1e-12 in the acoustic moment (the resumed step starts
+    from fresh factorizations); 2-rank runs are not bitwise repeatable (two identical
+    runs differ by up to 4e-10 relative), so there the rows agree to :data:`REL_FIXED`.
+    """
     summary, full = fixed_run
     out = shared_dir(tmp_path_factory, "resumed")
     first = pcaps.run(fixed_scene("time.end_s=2e-3"), out)
@@ -159,6 +164,7 @@ def test_resume_equals_the_uninterrupted_run(fixed_run, tmp_path_factory):
     assert_values(resumed["observables"], FIXED_3MS, REL_FIXED)
     if MPI.COMM_WORLD.rank != 0:
         return
+    rows_rel = 1e-11 if MPI.COMM_WORLD.size == 1 else REL_FIXED
     a, b = read_timeseries(full / "timeseries.csv"), read_timeseries(out / "timeseries.csv")
     assert len(a["t_s"]) == len(b["t_s"]) == 8
     # the wall time of a step, and the solvers' final residuals: round-off, which on
@@ -172,8 +178,7 @@ def test_resume_equals_the_uninterrupted_run(fixed_run, tmp_path_factory):
         scale = np.nanmax(np.abs(a[col])) or 1.0
         diff = np.abs(a[col] - b[col])
         assert np.array_equal(np.isnan(a[col]), np.isnan(b[col])), col
-        # the moment of the resumed step is solved on refreshed factorizations: round-off
-        assert np.nanmax(diff, initial=0.0) <= 1e-10 * scale, col
+        assert np.nanmax(diff, initial=0.0) <= rows_rel * scale, col
 
 
 def test_a_remesh_keeps_its_numbers():
