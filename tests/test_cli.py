@@ -11,8 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mpi4py import MPI
 
 ROOT = Path(__file__).resolve().parents[1]
+
+# The commands run as processes of their own: under mpirun each rank would run the same
+# ones again (no 2-rank coverage, only time); the CLI on 2 ranks is
+# test_run_shear_on_two_ranks_matches_serial, which starts its own mpirun.
+pytestmark = pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
+                                reason="runs commands as processes (serial suite)")
 
 
 def _clean_env():

@@ -32,7 +32,7 @@ from mpi4py import MPI
 
 import pcaps
 from pcaps.io import read_timeseries
-from pcaps.problem import CapsuleProblem
+from pcaps.problem import ORIENTED, CapsuleProblem
 from pcaps.timestepper import Stepper
 
 #: fixed steps (measured 2 ranks against serial: <= 1.2e-10 relative)
@@ -161,6 +161,9 @@ def test_resume_equals_the_uninterrupted_run(fixed_run, tmp_path_factory):
     assert first["steps"] == 6
     resumed = pcaps.run(fixed_scene("time.end_s=3e-3"), out, resume=True)
     assert resumed["resumed"] and resumed["steps"] == summary["steps"]
+    # not steady: the resumed run says so as the whole one does (it reported the
+    # checkpoint's NaN before)
+    assert resumed["capsule"]["t_steady_s"] is summary["capsule"]["t_steady_s"] is None
     assert_values(resumed["observables"], FIXED_3MS, REL_FIXED)
     if MPI.COMM_WORLD.rank != 0:
         return
@@ -174,9 +177,16 @@ def test_resume_equals_the_uninterrupted_run(fixed_run, tmp_path_factory):
     for col, bound in (("residual_membrane", 2e-8), ("residual_stokes", 1e-10),
                        ("residual_acoustics", 1e-10)):
         assert np.nanmax(np.abs(np.r_[a[col], b[col]])) < bound, col
+    # the orientation of a circle (D < ORIENTED, the first row) is round-off: two 2-rank
+    # runs differ by 4e-4 rad there (pcaps.verify.reliability.differences does the same)
+    oriented = (a["D"] >= ORIENTED) & (b["D"] >= ORIENTED)
     for col in set(a) - noise:
-        scale = np.nanmax(np.abs(a[col])) or 1.0
+        # energy_balance_rel is a relative residual already (a difference of nearly
+        # equal powers, ~1e-4): compared absolutely
+        scale = 1.0 if col == "energy_balance_rel" else (np.nanmax(np.abs(a[col])) or 1.0)
         diff = np.abs(a[col] - b[col])
+        if col == "theta_rad":
+            diff = diff[oriented]
         assert np.array_equal(np.isnan(a[col]), np.isnan(b[col])), col
         assert np.nanmax(diff, initial=0.0) <= rows_rel * scale, col
 

@@ -402,7 +402,10 @@ def _finish(scene, outdir: Path, pb: CapsuleProblem, stepper: Stepper, run: RunS
             "t_steady_s": steady_at if np.isfinite(steady_at) else None,
             "steady_criterion": {"tolerance": scene["time.steady_tolerance"],
                                  "window_s": scene["time.steady_window_s"]},
-            **run.start, **_coupled_end(scene, outdir, pb, final),
+            # the start's values (a resumed run's are the checkpoint's): not its steady time,
+            # which this run has followed since
+            **{k: v for k, v in run.start.items() if k != "t_steady_s"},
+            **_coupled_end(scene, outdir, pb, final),
             **{k: v for k, v in run_group.items() if k not in SHEAR_ONLY}}
         capsule.pop("t_steady_s_start", None)
         summary["capsule"] = capsule
