@@ -69,9 +69,12 @@ def test_physics_in_another_order(shared_outdir):
         for key, value in ref.items():
             if isinstance(value, float | list):
                 # p1 at the centre (a node of the phi = pi/4 field, 0.08 Pa) varies by 1e-7
-                # Pa between runs on 2 ranks: pressures to 1e-9 of max |p1| too
+                # Pa between runs on 2 ranks: pressures to 1e-9 of max |p1| too; two 2-rank
+                # runs are not bitwise repeatable (the acoustic moment, a small difference
+                # of large stresses, by 4e-9): 5e-8 there, 1e-9 serially (bit for bit)
                 atol = 1e-9 * default["acoustics"]["p1_max_Pa"] if key.endswith("_Pa") else 0
-                np.testing.assert_allclose(ours[key], value, rtol=1e-9, atol=atol,
+                rtol = 1e-9 if MPI.COMM_WORLD.size == 1 else 5e-8
+                np.testing.assert_allclose(ours[key], value, rtol=rtol, atol=atol,
                                            err_msg=key)
             else:
                 assert ours[key] == value, (section, key)
