@@ -99,7 +99,7 @@ def _step_power_balance(coupled):
     assert all(r["newton_iterations"] <= 5 for r in records)
     fm = coupled.flow_measures
     v = coupled.last_flow
-    with coupled._curve_at(coupled.positions()):
+    with coupled.step.curve_at(coupled.positions()):
         load, _, _ = coupled.membrane.load(coupled.state)
     # the membrane's power on the accepted (Lagrangian) nodes
     lay = coupled.stokes.layout

@@ -224,7 +224,7 @@ def test_step_flow_conserves_the_area_of_its_own_geometry():
 
         def accept(positions, dt, history):
             solved_on = pb.state.positions()          # the mesh of the step's last solve
-            velocity = pb._trace(pb.last_flow)
+            velocity = pb.step.trace(pb.last_flow)
             area = pb.state.enclosed_area(solved_on)[0]
             seen.append((abs(pb.state.area_rate(solved_on, velocity)) * dt / area,
                          abs(pb.state.area_rate(positions, velocity)) * dt / area,

@@ -442,12 +442,6 @@ class CapsuleProblem:
         yc = self.scene["capsule.center_m"][1]
         return np.stack([self.shear_rate * (x_m[..., 1] - yc), 0.0 * x_m[..., 0]], axis=-1)
 
-    @contextmanager
-    def _curve_at(self, positions: np.ndarray) -> Iterator[None]:
-        """Temporarily place the membrane curve at ``positions`` (:class:`MembraneStep`)."""
-        with self.step.curve_at(positions):
-            yield
-
     def _tangent_pairs(self) -> np.ndarray:
         """Node pairs within :data:`TANGENT_BAND` along the membrane (the tangent's pattern)."""
         where = self.state.traversal.astype(np.int64)
@@ -455,10 +449,6 @@ class CapsuleProblem:
         gap = np.abs(where[:, None] - where[None, :])
         i, j = np.nonzero(np.minimum(gap, nn - gap) <= TANGENT_BAND)
         return np.stack([i, j], axis=1)
-
-    def _trace(self, x) -> np.ndarray:
-        """Velocity at the membrane nodes of a global Stokes vector (collective)."""
-        return self.step.trace(x)
 
     def freeze(self, geometry: np.ndarray, guess: np.ndarray, shift: float,
                x_star: np.ndarray) -> None:
