@@ -110,7 +110,9 @@ def test_run_refuses_physics_not_implemented(tmp_path):
     res = pcaps("run", "scenes/capsule.toml", "-o", str(out),
                 "--set", 'scene.physics=["acoustics", "membrane", "mesh_motion"]')
     assert res.returncode == 2
-    assert "scene.physics" in res.stderr and "acoustics" in res.stderr
+    # the component that is missing its piece, the piece and who provides it
+    assert ("'membrane' needs the acoustic stress (add streaming to scene.physics)"
+            in res.stderr), res.stderr
     assert not out.exists()
 
 
@@ -163,11 +165,16 @@ def test_run_shear_small(tmp_path):
     out = tmp_path / "shear"
     res = pcaps("run", "scenes/shear.toml", "-o", str(out), "--set", "time.end_s=2e-3",
                 "--set", "time.dt_s=5e-4", "--set", "mesh.interface_size_m=0.5e-6",
-                "--set", "mesh.bulk_size_m=4e-6", *COARSE_LAYERS, "--", "-capsule_snes_monitor")
+                "--set", "mesh.bulk_size_m=4e-6", *COARSE_LAYERS, "--", "-capsule_snes_monitor",
+                "-log_view")
     assert res.returncode == 0, res.stderr[-3000:]
     # the PETSc options after '--' reach the solvers (they did not: PETSc was imported
     # by the scene check before petsc4py.init saw them)
     assert "SNES Function norm" in res.stdout
+    # the run's log stages (pcaps.stages): a membrane run has no acoustics
+    for name in ("membrane", "mesh", "streaming", "output"):
+        assert f"pcaps: {name}:" in res.stdout, name
+    assert "pcaps: acoustics" not in res.stdout
     lines = (out / "timeseries.csv").read_text().splitlines()
     header = lines[0].split(",")
     assert all(c in header for c in SHEAR_COLUMNS)

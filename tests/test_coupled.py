@@ -187,16 +187,16 @@ def test_a_run_whose_last_step_remeshed_ends_with_its_plots(tmp_path, monkeypatc
     954 s).  Here the mesh is rebuilt between the last step and the end of the run, the
     state a run is in when its last accepted step remeshed.
     """
-    from pcaps import runner
+    from pcaps.components import streaming
 
-    end = runner._coupled_end
+    end = streaming.final_load
 
-    def end_after_a_remesh(scene, outdir, pb, final):
+    def end_after_a_remesh(pb, ctx, final):
         pb.remesh()
         assert pb.last_flow is None
-        return end(scene, outdir, pb, final)
+        return end(pb, ctx, final)
 
-    monkeypatch.setattr(runner, "_coupled_end", end_after_a_remesh)
+    monkeypatch.setattr(streaming, "final_load", end_after_a_remesh)
     scene = coarse_scene("output.plots=true", "output.fields=false", "time.end_s=1e-3")
     summary = pcaps.run(scene, tmp_path / "run")
     assert 0 < summary["capsule"]["flow_speed_max_m_s"] < 1e-3

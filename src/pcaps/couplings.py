@@ -188,7 +188,7 @@ def load_balance(pb: CapsuleProblem) -> dict:
     curve mean), ``membrane_speed_max_m_s`` (the node velocity of the last step) and
     ``flow_speed_max_m_s`` (that of its mean flow).
     """
-    if not pb.coupled:
+    if not pb.has("membrane", "acoustic stress"):
         raise RuntimeError("CapsuleProblem.load_balance: a scene without sound has no "
                            "acoustic load")
     pb.load.update()

@@ -49,7 +49,7 @@ from mpi4py import MPI
 
 import pcaps
 from pcaps import io
-from pcaps.physics.streaming import nodal_flow
+from pcaps.stages import stage
 
 
 @dataclass
@@ -135,14 +135,11 @@ class Monitors:
 
 # -- the monitors ----------------------------------------------------------------------
 class RowRecorder:
-    """Append the step's row to ``run.rows``; a coupled run's power balance (collective)."""
+    """Append the step's row to ``run.rows`` (:func:`step_row`; collective)."""
 
     def __call__(self, problem: Any, info: dict, run: RunState) -> None:
         """Append the step's row (collective)."""
-        rows = run.rows
-        rows.append(step_row(problem, info, info["step_s"]))
-        if problem.coupled and len(rows) >= 3:
-            rows[-1]["energy_balance_rel"] = energy_balance(rows[-3:])
+        run.rows.append(step_row(problem, info, info["step_s"], run.rows))
 
 
 class RejectionLog:
@@ -270,14 +267,15 @@ class Checkpointer:
         # the union of the columns (a run resumed from an older pcaps's checkpoint has new
         # columns only in its later rows; the earlier ones hold NaN there)
         columns = list(dict.fromkeys(c for r in rows for c in r))
-        arrays = {**problem.checkpoint(), **self.stepper.checkpoint(),
-                  "rows": np.array([[r.get(c, np.nan) for c in columns] for r in rows],
-                                   float)}
-        io.write_checkpoint(self.outdir, run.comm, arrays, {
-            "scene": scene_values(self.scene), "row_columns": columns,
-            "row_int_columns": [c for c in columns if isinstance(rows[-1].get(c), int)],
-            "start": {**run.start, "t_steady_s": run.steady_at},
-            "scene_sha256": scene_hash(self.scene), "pcaps_version": pcaps.__version__})
+        with stage("output"):
+            arrays = {**problem.checkpoint(), **self.stepper.checkpoint(),
+                      "rows": np.array([[r.get(c, np.nan) for c in columns] for r in rows],
+                                       float)}
+            io.write_checkpoint(self.outdir, run.comm, arrays, {
+                "scene": scene_values(self.scene), "row_columns": columns,
+                "row_int_columns": [c for c in columns if isinstance(rows[-1].get(c), int)],
+                "start": {**run.start, "t_steady_s": run.steady_at},
+                "scene_sha256": scene_hash(self.scene), "pcaps_version": pcaps.__version__})
         problem.refresh_solvers()       # as a run continued from here starts: exact restart
 
 
@@ -409,62 +407,43 @@ def energy_balance(rows: list[dict]) -> float:
                                       rows[-1]["dissipation_W_m"])
 
 
-def step_row(pb: Any, info: dict, step_s: float) -> dict:
-    """One ``timeseries.csv`` row in SI units (per unit length in 2-D) (collective)."""
+def step_row(pb: Any, info: dict, step_s: float, previous: Sequence[dict] = ()) -> dict:
+    """One ``timeseries.csv`` row in SI units (per unit length in 2-D) (collective).
+
+    ``t_s``, every component's columns (:meth:`pcaps.components.Component.row`, in attach
+    order) and the step's own: Newton and linear iterations, remeshing, mesh quality,
+    step, local error, wall time.  ``previous``: the rows before (for the columns that
+    look back, such as the power balance).
+    """
     ob = pb.observables()
-    sc = pb.scales
-    a0, ts_ = sc.length_m, sc.time_s
-    (m1x, m1y), (m2x, m2y) = ob["markers"] * a0
-    row = {"t_s": ob["t"] * ts_, "D": ob["D"], "theta_rad": ob["theta"],
-           "omega_tt_rad_s": ob["omega_tt"] / ts_, "area_m2": ob["area"] * a0**2,
-           "perimeter_m": ob["perimeter"] * a0,
-           "centroid_x_m": ob["centroid"][0] * a0, "centroid_y_m": ob["centroid"][1] * a0,
-           "marker1_x_m": m1x, "marker1_y_m": m1y, "marker2_x_m": m2x, "marker2_y_m": m2y}
-    if pb.coupled:
-        watts = sc.energy_J_m / ts_                 # W per unit length
-        row.update({"moment_acoustic_N": ob["moment_acoustic"],
-                    "power_acoustic_W_m": ob["power_acoustic"] * watts,
-                    "dissipation_W_m": ob["dissipation"] * watts,
-                    "p1_max_Pa": ob["p1_max"],
-                    # filled in by RowRecorder once three steps are known (energy_balance)
-                    "energy_balance_rel": float("nan")})
+    row: dict = {"t_s": ob["t"] * pb.scales.time_s}
+    for component in pb.components:
+        component.row(pb, ob, info, row, previous)
     row.update({
-        "energy_elastic_J": ob["energy_elastic"] * sc.energy_J_m,
-        "energy_bending_J": ob["energy_bending"] * sc.energy_J_m,
-        "max_abs_J_minus_1": ob["max_abs_J_minus_1"],
         "newton_iterations": info.get("newton_iterations", 0),
         "linear_iterations": info.get("linear_iterations", 0),
-        "residual_membrane": info.get("residual_norm", 0.0)})
-    res = info.get("residuals", {})
-    row["residual_stokes"] = res.get("stokes", 0.0)
-    if pb.coupled:
-        row["residual_acoustics"] = res.get("acoustics", 0.0)
-    row["area_correction"] = info.get("area_correction", 0.0)
-    row.update({"remeshed": int(info.get("remeshed", 0)),
-                "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
-                "dt_s": info.get("dt", 0.0) * ts_, "local_error": info.get("local_error", 0.0),
-                "step_s": step_s})
+        "remeshed": int(info.get("remeshed", 0)),
+        "min_scaled_jacobian": info.get("min_scaled_jacobian", 1.0),
+        "dt_s": info.get("dt", 0.0) * pb.scales.time_s,
+        "local_error": info.get("local_error", 0.0),
+        "step_s": step_s})
     return row
 
 
 def write_fields_step(outdir: Path, pb: Any) -> None:
-    """Append the flow (and the acoustic RMS pressure) at the current time to the series.
+    """Append every component's fields at the current time to the series (collective).
 
-    Collective.
+    The series' space is the first component's that defines one
+    (:meth:`pcaps.components.Component.field_space`: the membrane's flow).
     """
-    st = pb.stokes
-    comm = pb.comm.tompi4py()
-    nodes = st.integrator.node_coordinates("v") * pb.length
-    if pb.last_flow is not None:
-        v2, p2 = nodal_flow(st, st.layout.global_to_local(pb.last_flow))
-    else:                                   # before the first step: no flow solved yet
-        v2, p2 = np.zeros(nodes.shape), np.zeros(nodes.shape[:2])
-    fields = {"v2": v2, "p2": p2}
-    if pb.coupled and pb.acoustics.solution is not None:
-        _, ac_fields = pb.acoustics.nodal_fields()
-        fields["p1_rms"] = ac_fields["p1_rms"]
-    io.write_fields(outdir, comm, st.degree, nodes, fields, cell_region=pb.mesh.cell_region,
-                    time=pb.time * pb.scales.time_s)
+    with stage("output"):
+        degree, nodes = next(space for c in pb.components
+                             if (space := c.field_space(pb)) is not None)
+        fields: dict = {}
+        for component in pb.components:
+            fields.update(component.fields(pb))
+        io.write_fields(outdir, pb.comm.tompi4py(), degree, nodes, fields,
+                        cell_region=pb.mesh.cell_region, time=pb.time * pb.scales.time_s)
 
 
 def scene_values(scene: Any) -> dict:

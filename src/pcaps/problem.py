@@ -1,6 +1,10 @@
-"""CapsuleProblem: the physics a scene switches on, composed into one problem.
+"""CapsuleProblem: the components of a scene's physics, composed into one problem.
 
-One object for every scene (``scene.physics``, in any order):
+One object for every scene.  Each physics of ``scene.physics`` (in any order) is a
+component (:mod:`pcaps.components`) that declares what it needs and provides and builds
+its part of the problem; the problem checks the set, attaches the parts to the mesh and
+asks each for its observables, columns, fields and checkpoint entries.  The sets of the
+built-in components:
 
 ============================================  =========================================
 physics                                       what :class:`CapsuleProblem` solves
@@ -108,57 +112,53 @@ operators and factorizations before it builds the new ones.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 
 import numpy as np
 from petsc4py import PETSc
 
-from pcaps import observables, solvers
-from pcaps.couplings import coupling_for, load_balance
+from pcaps import solvers
+from pcaps.components import Component, for_scene
+from pcaps.components.membrane import MARKER_LABELS, ORIENTED  # noqa: F401 (re-exported)
+from pcaps.couplings import Uncoupled, load_balance
 from pcaps.fem import assemble as fa
 from pcaps.materials import Fluids, Scales
-from pcaps.membrane_step import TANGENT_BAND, MembraneStep
 from pcaps.mesh import build
 from pcaps.mesh.generate import MeshSpec
 from pcaps.physics import membrane as mb
-from pcaps.physics.acoustics import AcousticProblem, problem_from_scene
+from pcaps.physics.acoustics import AcousticProblem
 from pcaps.physics.coupling import AcousticLoad, peak_frequency
 from pcaps.physics.curve_ale import CurveTransport
 from pcaps.physics.membrane_state import MembraneState
 from pcaps.physics.meshmotion import CannotRemesh, MeshMotion
 from pcaps.physics.stokes import StokesProblem
-from pcaps.physics.streaming import StreamingResult, fixed_capsule_stokes, solve_streaming
+from pcaps.physics.streaming import StreamingResult, solve_streaming
 from pcaps.problem_checkpoint import checkpoint_of, restore_problem
+from pcaps.stages import stage
 
-#: D above which the orientation theta is followed continuously in time
-ORIENTED = 1e-3
-
-#: material labels (reference angle Theta) of the two markers of figure 12c-e
-MARKER_LABELS = (0.0, 0.5 * np.pi)
-
-#: the physics sets a CapsuleProblem composes (module docstring)
-SUPPORTED = (frozenset({"acoustics"}), frozenset({"acoustics", "streaming"}),
-             frozenset({"membrane", "mesh_motion"}),
-             frozenset({"acoustics", "streaming", "membrane", "mesh_motion"}))
+#: the log stage of a timed block, by the first word of its name (the rest: the word)
+_STAGE_OF = {"remesh": "mesh", "stokes": "streaming"}
 
 
 class CapsuleProblem:
-    """The active fields of a scene: one state, one residual (collective).
+    """The components of a scene composed into one problem: one state, one residual.
 
-    The parts exist for the physics that need them (accessing another one raises
-    AttributeError): ``acoustics`` (:class:`~pcaps.physics.acoustics.AcousticProblem`)
-    with "acoustics"; ``stokes`` (:class:`~pcaps.physics.stokes.StokesProblem`) with
-    "streaming" or "membrane"; ``state``, ``membrane`` (the membrane's nodes and
-    mechanics) with "membrane"; ``motion`` (:class:`MeshMotion`) with "mesh_motion";
-    ``transport`` with ALE membrane nodes; ``held`` (the flow with the membrane held in
-    place) and ``load`` (:class:`~pcaps.physics.coupling.AcousticLoad`) with acoustics
-    and a membrane.
+    The components (:mod:`pcaps.components`) of ``scene.physics`` and of ``components``
+    build the parts; a part exists for the physics that needs it (accessing another one
+    raises AttributeError): ``acoustics``
+    (:class:`~pcaps.physics.acoustics.AcousticProblem`) with "acoustics"; ``stokes``
+    (:class:`~pcaps.physics.stokes.StokesProblem`) with "streaming" or "membrane";
+    ``state``, ``membrane`` (the membrane's nodes and mechanics) and ``step`` with
+    "membrane"; ``motion`` (:class:`MeshMotion`) with "mesh_motion"; ``transport`` with
+    ALE membrane nodes; ``held`` (the flow with the membrane held in place) and ``load``
+    (:class:`~pcaps.physics.coupling.AcousticLoad`) with acoustics and a membrane.
 
     Parameters
     ----------
     scene : pcaps.scene.Scene
-        The resolved scene; ``scene.physics`` must be one of :data:`SUPPORTED`.
+        The resolved scene; a set of ``scene.physics`` whose components' needs are not
+        met raises SceneError naming the missing piece, before anything is built.
     comm : PETSc or mpi4py communicator, optional
         Communicator of the run (default ``PETSc.COMM_WORLD``); the bulk is
         distributed over it, the membrane replicated on every rank.
@@ -171,6 +171,11 @@ class CapsuleProblem:
         :meth:`restore`); the rest-shape labels are then not set.
     min_scaled_jacobian, remesh_below : float
         Quality threshold of the mesh motion, and the quality below which to remesh.
+    frequency_Hz : float, optional
+        The drive frequency, when it differs from the scene's (a peak found earlier).
+    components : sequence of pcaps.components.Component
+        More components (a script's diagnostics, a new physics), composed with the
+        scene's.
     """
 
     acoustics: AcousticProblem
@@ -184,13 +189,14 @@ class CapsuleProblem:
 
     def __init__(self, scene, comm=None, *, prefix: str = "capsule_", mesh=None,
                  positions: np.ndarray | None = None, min_scaled_jacobian: float = 0.1,
-                 remesh_below: float = 0.3, frequency_Hz: float | None = None):
-        physics = frozenset(scene.physics)
-        if physics not in SUPPORTED:
-            raise ValueError(f"CapsuleProblem: scene.physics = {sorted(physics)} is not one "
-                             f"of {[sorted(s) for s in SUPPORTED]}")
+                 remesh_below: float = 0.3, frequency_Hz: float | None = None,
+                 components: Sequence[Component] = ()):
+        #: the components, in attach order, and the pieces they provide
+        self.components = for_scene(scene, components)
+        self.provided = frozenset(p for c in self.components for p in c.provides)
         self.scene = scene
-        self.physics = physics
+        self.physics = frozenset(scene.physics)
+        self.time_dependent = any(c.owns_state for c in self.components)
         self.prefix = prefix
         self.comm = build.petsc_comm(comm)
         self.scales = Scales.from_scene(scene)
@@ -207,50 +213,44 @@ class CapsuleProblem:
         self.remesh_below = float(remesh_below)
         self.allow_remesh = bool(scene["mesh_motion.remesh"])
         self.ale = scene["mesh_motion.interface_nodes"] == "ale"
-        self.time_dependent = "membrane" in physics
-        self.coupled = {"acoustics", "membrane"} <= physics
         #: time.coupling: "implicit", "extrapolated" or "partitioned" (module docstring)
         self.coupling = scene["time.coupling"]
-        #: its strategy (:mod:`pcaps.couplings`; :class:`~pcaps.couplings.Uncoupled`
-        #: without sound), chosen once
-        self.couple = coupling_for(self.coupled, self.coupling)
+        #: its strategy (:mod:`pcaps.couplings`), chosen once by the component that
+        #: loads the membrane with the sound; :class:`~pcaps.couplings.Uncoupled` without
+        self.couple = Uncoupled()
         self.last_flow: PETSc.Vec | None = None
         #: drive frequency (Hz) when it differs from the scene's (a peak search)
         self.frequency_Hz: float | None = frequency_Hz
         self.frequency_search: dict | None = None
         #: flow measures of the last accepted step (scaled units)
         self.flow_measures: dict[str, float] = {}
-        self._theta: float | None = None
         #: wall time (s) of the parts of the time steps, and residual evaluations
         self.timings: dict[str, float] = {}
         self.residual_evaluations = 0
         self.residuals: dict[str, float] = {}
-        #: the step operator and the stepper's callbacks (:class:`MembraneStep`)
-        self.step = MembraneStep(self)
-        if self.time_dependent:
-            self.membrane = mb.MembraneModel(scene["membrane.law"], 1.0,
-                                             scene["membrane.bending_modulus_J"]
-                                             / self.scales.bending_J)
         self.shear_rate = float(scene["flow.shear_rate_1_s"])
+        #: time.conserve_area: the enclosed area of the start, restored after every step,
+        #: and the relative corrections made (last step, sum); set by the membrane
+        self.conserve_area = False
+        self.area_start = float("nan")
+        self.area_correction, self.area_correction_total = 0.0, 0.0
+        self._theta: float | None = None
+        self._mesh_positions: np.ndarray | None = None
         self.mesh_stats = None
+        for component in self.components:
+            component.configure(self)
         #: whether the mesh is the scene's own (not a remesh around the membrane), and the
         #: membrane node positions it was made with: what a checkpoint needs to rebuild it
         self._scene_mesh = mesh is None
         if mesh is None:
             mesh, self.mesh_stats = build.scene_mesh(scene, self.comm)
         self._attach(mesh, positions)
-        self._mesh_positions = self.state.positions() if self.time_dependent else None
-        #: time.conserve_area: the enclosed area of the start, restored after every step
-        #: (:meth:`_conserve_area`), and the relative corrections made (last step, sum)
-        self.conserve_area = bool(scene["time.conserve_area"]) and self.time_dependent
-        self.area_start = (self.state.enclosed_area(self.state.positions())[0]
-                           if self.time_dependent else float("nan"))
-        self.area_correction, self.area_correction_total = 0.0, 0.0
-        if self.time_dependent and positions is None:
-            self.membrane.rest_shape(self.state, self.curve, scene["membrane.prestretch"])
-        if "acoustics" in physics and self.frequency_Hz is None \
-                and scene.requested("drive.frequency_Hz") == "peak":
-            self.tune_to_peak()
+        for component in self.components:
+            component.begin(self, fresh=positions is None)
+
+    def has(self, *pieces: str) -> bool:
+        """Whether the components provide every one of ``pieces`` (not collective)."""
+        return all(p in self.provided for p in pieces)
 
     # -- mesh and its operators ---------------------------------------------------------
     @staticmethod
@@ -260,79 +260,36 @@ class CapsuleProblem:
                             comm, order=3, scale=build.scene_length_scale(scene))
 
     def _attach(self, mesh, positions: np.ndarray | None = None) -> None:
-        """Build everything that depends on the mesh (collective)."""
-        scene, pre = self.scene, self.prefix
+        """Build everything that depends on the mesh: each component's part (collective)."""
         self.mesh = mesh
-        moving = None
-        if "mesh_motion" in self.physics:
-            # built first, on the reference geometry: a motion confined to a disc tells
-            # the operators which cells never move (their condensation, CondensedLU)
-            radius = scene["mesh_motion.disc_radius_m"]
-            self.motion = MeshMotion(
-                mesh, self.min_scaled_jacobian, prefix=pre + "mesh_",
-                radius=radius / self.length if radius > 0 else None,
-                center=np.asarray(scene["capsule.center_m"], float) / self.length)
-            if radius > 0:
-                moving = self.motion.moving_cells
-        if "acoustics" in self.physics:
-            self.acoustics = problem_from_scene(scene, mesh, self.length,
-                                                prefix=pre + "acoustics_",
-                                                moving_cells=moving)
-            if self.frequency_Hz is not None:
-                self.acoustics.set_frequency(2 * np.pi * self.frequency_Hz)
-        if "streaming" in self.physics and not self.time_dependent:
-            self.stokes = fixed_capsule_stokes(self.acoustics, scene["capsule.center_m"],
-                                               solver=scene["solver.stokes"],
-                                               prefix=pre + "stokes_")
-        if self.time_dependent:
-            fl = self.fluids
-            if not hasattr(self, "state"):
-                self.state = MembraneState(mesh, positions)
-            else:
-                self.state.attach(mesh, positions)
-            self.stokes = StokesProblem(mesh, self.length, fl.outer.viscosity,
-                                        fl.inner.viscosity, interface="free",
-                                        stress_scale_Pa=self.scales.stress_Pa,
-                                        membrane_nodes=self.state.own_nodes,
-                                        membrane_pairs=self._tangent_pairs(),
-                                        solver=scene["solver.stokes"], prefix=pre + "stokes_",
-                                        center_m=scene["capsule.center_m"],
-                                        moving_cells=moving)
-            self.membrane.attach(mesh, self.stokes.curve, pre + "membrane_")
-            if self.ale:
-                self.transport = CurveTransport(self.state.edge_nodes)
-        if self.coupled:
-            fl = self.fluids
-            self.held = StokesProblem(mesh, self.length, fl.outer.viscosity,
-                                      fl.inner.viscosity, interface="fixed",
-                                      stress_scale_Pa=self.scales.stress_Pa, solver="lu",
-                                      reuse_factorization=True, prefix=pre + "stokes_held_",
-                                      center_m=scene["capsule.center_m"],
-                                      moving_cells=moving)
-            self.load = AcousticLoad(self.acoustics, self.stokes, self.held, self.timings)
+        #: the cells a mesh motion confined to a disc moves (None: all), for the operators
+        self.moving_cells = None
+        #: the membrane node positions the mesh was made with (None: the scene's)
+        self.attach_positions = positions
+        for component in self.components:
+            component.attach(self)
         self._geometry = fa.CellIntegrator(mesh.geometry_layout, 8)
         self._geometry_curve = fa.CurveIntegrator(mesh.geometry_layout, 10)
 
     @contextmanager
     def _timed(self, name: str) -> Iterator[None]:
-        """Add the wall time of a block to :attr:`timings` [name]."""
+        """Add the wall time of a block to :attr:`timings` [name], in its log stage.
+
+        The stage (:mod:`pcaps.stages`) is the name's first word: ``mesh``, ``remesh``
+        -> mesh, ``membrane`` -> membrane, ``stokes`` -> streaming (the mean flow).
+        """
+        head = name.split("_")[0]
         t0 = time.perf_counter()
         try:
-            yield
+            with stage(_STAGE_OF.get(head, head)):
+                yield
         finally:
             self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
 
     def _detach(self) -> None:
-        """Free the mesh and everything built on it (collective)."""
-        if self.last_flow is not None:
-            self.last_flow.destroy()
-            self.last_flow = None
-        for name in ("load", "held", "stokes", "acoustics", "motion"):
-            part = self.__dict__.pop(name, None)
-            if part is not None:
-                part.destroy()
-        if self.time_dependent:
-            self.membrane.detach()
+        """Free the mesh and everything built on it, the components last to first (collective)."""
+        for component in reversed(self.components):
+            component.detach(self)
         self.mesh.destroy()
 
     def destroy(self) -> None:
@@ -442,14 +399,6 @@ class CapsuleProblem:
         yc = self.scene["capsule.center_m"][1]
         return np.stack([self.shear_rate * (x_m[..., 1] - yc), 0.0 * x_m[..., 0]], axis=-1)
 
-    def _tangent_pairs(self) -> np.ndarray:
-        """Node pairs within :data:`TANGENT_BAND` along the membrane (the tangent's pattern)."""
-        where = self.state.traversal.astype(np.int64)
-        nn = self.state.nn
-        gap = np.abs(where[:, None] - where[None, :])
-        i, j = np.nonzero(np.minimum(gap, nn - gap) <= TANGENT_BAND)
-        return np.stack([i, j], axis=1)
-
     def freeze(self, geometry: np.ndarray, guess: np.ndarray, shift: float,
                x_star: np.ndarray) -> None:
         """Build and factor the operator of a step (:meth:`MembraneStep.freeze`)."""
@@ -477,51 +426,16 @@ class CapsuleProblem:
 
     # -- observables ----------------------------------------------------------------
     def observables(self) -> dict:
-        """D, theta, area, centroid, perimeter, energies, max |J_c - 1|, omega_tt, t.
+        """Return the time ``t`` and every component's observables (scaled units; collective).
 
-        Scaled units (collective).
+        With a membrane: D, theta, area, centroid, perimeter, energies, max |J_c - 1|,
+        omega_tt, markers; with its acoustic load the moment, powers and ``p1_max``.
         """
-        out = observables.shape(self.mesh, self._geometry)
-        jc = self.membrane.stretch(self.state)
-        out["perimeter"] = observables.perimeter(self._geometry_curve)
-        out["energy_elastic"] = observables.elastic_energy(self._geometry_curve, jc,
-                                                           self.membrane.es, self.membrane.law)
-        out["energy_bending"] = self.membrane.bending_energy(self.state)
-        out["max_abs_J_minus_1"] = self.state.allmax(np.abs(jc - 1))
-        out["omega_tt"] = observables.tank_treading_rate(
-            self.state, self.state.nodal.get("velocity"), out["centroid"],
-            self.transport if self.ale else None)
+        out: dict = {}
+        for component in self.components:
+            component.observables(self, out)
         out["t"] = self.time
-        out["theta"] = self._unwrapped_theta(out["theta"], out["D"])
-        out["markers"] = observables.material_points(self.state, self.state.positions(),
-                                                     MARKER_LABELS)
-        if self.coupled:
-            fm = self.flow_measures
-            nan = float("nan")
-            out["moment_acoustic"] = fm.get("moment_acoustic", nan)
-            out["power_acoustic"] = fm.get("power_acoustic", nan)
-            out["dissipation"] = fm.get("dissipation", nan)
-            out["p1_max"] = self.acoustics.pressure_max(exclude_wall_strip=True) \
-                if self.acoustics.solution is not None else nan
         return out
-
-    def _unwrapped_theta(self, theta: float, deformation: float) -> float:
-        """``theta`` continuous in time while the shape has an orientation (collective-free).
-
-        While ``D`` < :data:`ORIENTED` (a circle: ``theta`` is ill-defined) it is taken in
-        ``(theta0 - pi/2, theta0 + pi/2]``, ``theta0`` the scene's
-        ``capsule.orientation_rad``; afterwards the branch nearest to the previous value.
-        """
-        if self._theta is None or deformation < ORIENTED:
-            ref = self.scene["capsule.orientation_rad"]
-            theta = theta + np.pi * np.ceil((ref - np.pi / 2 - theta) / np.pi)
-            if theta <= ref - np.pi / 2:
-                theta += np.pi
-        else:
-            theta = theta + np.pi * np.round((self._theta - theta) / np.pi)
-        if deformation >= ORIENTED:
-            self._theta = float(theta)
-        return float(theta)
 
     # -- checkpoints ------------------------------------------------------------------
     def checkpoint(self) -> dict:
@@ -535,9 +449,7 @@ class CapsuleProblem:
         fresh factors) and the uninterrupted run take the same path.  Returns the number
         of factorizations marked.
         """
-        owners = (self.__dict__.get(name) for name in ("acoustics", "stokes", "held"))
-        return solvers.invalidate(f for owner in owners if owner is not None
-                                  for f in owner.factorizations())
+        return solvers.invalidate(f for c in self.components for f in c.factorizations(self))
 
     @classmethod
     def restore(cls, scene, saved: dict, comm=None, **options) -> CapsuleProblem:

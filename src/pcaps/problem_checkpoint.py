@@ -19,24 +19,22 @@ if TYPE_CHECKING:
 
 
 def checkpoint_of(pb: CapsuleProblem) -> dict:
-    """Return the time-dependent state of ``pb`` (collective): membrane, time, counters."""
-    out: dict = dict(pb.state.state())
-    out.update(elements=pb.state.elements(out["positions"]),
-               a_ref=pb.membrane.a_ref, time=pb.time, steps=pb.steps,
-               remeshes=pb.remeshes, area_start=pb.area_start,
-               area_correction_total=pb.area_correction_total,
-               theta=pb._theta if pb._theta is not None else np.nan,
-               frequency_Hz=pb.frequency_Hz if pb.frequency_Hz is not None
-               else np.nan,
-               # the mesh as it was made (scene mesh or remesh) and the state of the
-               # step operator's membrane tangent: an exact restart rebuilds both
+    """Return the time-dependent state of ``pb`` (collective).
+
+    The time, the counters, the drive frequency and the mesh as it was made, and every
+    component's entries (:meth:`pcaps.components.Component.checkpoint`: the membrane's
+    nodes, fields and tangent).
+    """
+    out: dict = {}
+    for component in pb.components:
+        out.update(component.checkpoint(pb))
+    out.update(time=pb.time, steps=pb.steps, remeshes=pb.remeshes,
+               frequency_Hz=pb.frequency_Hz if pb.frequency_Hz is not None else np.nan,
+               # the mesh as it was made (scene mesh or remesh): an exact restart
+               # rebuilds it
                scene_mesh=pb._scene_mesh, mesh_positions=pb._mesh_positions,
                mesh_elements=pb.state.elements(pb._mesh_positions),
-               tangent=(pb.step.tangent if pb.step.tangent is not None
-                        else np.zeros((0, 0))),
-               tangent_age=pb.step.tangent_age,
-               residual_evaluations=pb.residual_evaluations,
-               evaluations_at_freeze=pb.step.evaluations_at_freeze)
+               residual_evaluations=pb.residual_evaluations)
     return out
 
 
@@ -65,18 +63,9 @@ def restore_problem(cls: type[CapsuleProblem], scene, saved: dict, comm=None,
     pb._scene_mesh = bool(saved.get("scene_mesh", False))
     if made is not positions:
         pb.motion.move(pb.state.local_slots(positions), check=False)
-    if saved.get("tangent") is not None and np.size(saved["tangent"]):
-        pb.step.tangent = np.asarray(saved["tangent"], float)
-        pb.step.tangent_age = int(saved["tangent_age"])
     pb.residual_evaluations = int(saved.get("residual_evaluations", 0))
-    pb.step.evaluations_at_freeze = int(saved.get("evaluations_at_freeze", 0))
-    theta = float(saved.get("theta", np.nan))
-    pb._theta = theta if np.isfinite(theta) else None
-    pb.state.restore_fields(saved)
-    pb.membrane.a_ref = float(saved["a_ref"])
+    for component in pb.components:
+        component.restore(pb, saved)
     pb.time, pb.steps = float(saved["time"]), int(saved["steps"])
     pb.remeshes = int(saved["remeshes"])
-    if "area_start" in saved:
-        pb.area_start = float(saved["area_start"])
-        pb.area_correction_total = float(saved["area_correction_total"])
     return pb

@@ -40,6 +40,7 @@ from pcaps import solvers
 from pcaps.physics.stokes import StokesProblem
 from pcaps.physics.streaming import curve_traction, gathered_curve, traction_curve
 from pcaps.physics.stress import acoustic_stress_of
+from pcaps.stages import stage
 
 
 class AcousticLoad:
@@ -99,20 +100,22 @@ class AcousticLoad:
         t0 = time.perf_counter()
         ac = self.acoustics
         if solve_acoustics:
-            ac.update_geometry()
-            before = ac.lu.refactorizations if ac.lu is not None else 0
-            skipped = ac.lu.skipped_lags if ac.lu is not None else 0
-            ac.solve(reuse_factorization=True)
+            with stage("acoustics"):
+                ac.update_geometry()
+                before = ac.lu.refactorizations if ac.lu is not None else 0
+                skipped = ac.lu.skipped_lags if ac.lu is not None else 0
+                ac.solve(reuse_factorization=True)
             self.timings["acoustic_gmres_iterations"] += ac.ksp_iterations
             self.timings["acoustic_refactorizations"] += ac.lu.refactorizations - before
             self.timings["acoustic_skipped_lags"] += ac.lu.skipped_lags - skipped
         t1 = time.perf_counter()
-        stress = acoustic_stress_of(ac, self.stokes.integrator)
-        local = float(np.max(np.abs(stress))) if stress.size else 0.0
-        self.stress_max_Pa = self.stokes.comm.tompi4py().allreduce(local, op=MPI.MAX)
-        if self.vector is not None:
-            self.vector.destroy()
-        self.vector = self.stokes.forcing(stress_Pa=stress)
+        with stage("streaming"):
+            stress = acoustic_stress_of(ac, self.stokes.integrator)
+            local = float(np.max(np.abs(stress))) if stress.size else 0.0
+            self.stress_max_Pa = self.stokes.comm.tompi4py().allreduce(local, op=MPI.MAX)
+            if self.vector is not None:
+                self.vector.destroy()
+            self.vector = self.stokes.forcing(stress_Pa=stress)
         self._stress = stress
         self.geometry_changed()
         self.timings["acoustics_s"] += t1 - t0
@@ -137,15 +140,15 @@ class AcousticLoad:
         assert self.vector is not None
         t0 = time.perf_counter()
         held = self.held
-        self._held_geometry()
-        unit = held.velocity_scale / held.length_scale      # Omega of a scaled rotation 1
-        rot = held.solve(None, interface_velocity=held.rotation(unit))
-        rot.destroy()
-        lay = held.layout
-        f = self.stokes.layout.global_to_local(self.vector)
-        own = lay.owned_local
-        local = float(np.dot(f[own], rot.local[own]))
-        total = held.comm.tompi4py().allreduce(local)
+        with stage("streaming"):
+            self._held_geometry()
+            unit = held.velocity_scale / held.length_scale   # Omega of a scaled rotation 1
+            rot = held.solve(None, interface_velocity=held.rotation(unit))
+            rot.destroy()
+            f = self.stokes.layout.global_to_local(self.vector)
+            own = held.layout.owned_local
+            local = float(np.dot(f[own], rot.local[own]))
+            total = held.comm.tompi4py().allreduce(local)
         self.moment_N = total * self.stokes.stress_scale * self.stokes.length_scale**2
         self.timings["moment_s"] += time.perf_counter() - t0
         return self.moment_N
