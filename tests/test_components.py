@@ -29,13 +29,14 @@ COMPOSABLE = {frozenset({"acoustics"}), frozenset({"acoustics", "streaming"}),
 
 
 class _Physics:
-    """A stand-in scene with only a physics list (what :func:`for_scene` reads first)."""
+    """A stand-in scene: a physics list and the two keys the components read."""
 
-    def __init__(self, physics):
+    def __init__(self, physics, shear_rate=0.0):
         self.physics = tuple(physics)
+        self.values = {"capsule.kind": "elastic", "flow.shear_rate_1_s": shear_rate}
 
     def __getitem__(self, key):
-        return {"capsule.kind": "elastic"}[key]
+        return self.values[key]
 
 
 def test_the_composable_sets():
@@ -70,6 +71,16 @@ def test_a_missing_piece_is_named():
     with pytest.raises(SceneError, match="'heat' needs the temperature field "
                                          r"\(no built-in physics provides it\)"):
         for_scene(_Physics(["membrane", "mesh_motion"]), [Heat()])
+
+
+def test_an_imposed_shear_is_implied_and_needs_a_membrane():
+    """``flow.shear_rate_1_s`` != 0 adds the imposed shear; without a membrane, refused."""
+    names = [c.name for c in for_scene(_Physics(["membrane", "mesh_motion"], 100.0))]
+    assert names == ["mesh_motion", "membrane", "imposed_shear"]          # attach order
+    assert "imposed_shear" not in [c.name for c in for_scene(_Physics(["membrane",
+                                                                       "mesh_motion"]))]
+    with pytest.raises(SceneError, match="'imposed_shear' needs the membrane"):
+        for_scene(_Physics(["acoustics"], 100.0))
 
 
 def test_refused_before_anything_is_written(tmp_path):

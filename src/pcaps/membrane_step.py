@@ -110,8 +110,7 @@ class MembraneStep:
             pb.motion.move(pb.state.local_slots(geometry), check=False)
         with pb._timed("stokes_assembly_s"):
             pb.stokes.update_geometry()
-            self.values = pb.stokes.boundary_values(
-                pb.wall_velocity if pb.shear_rate else None)
+            self.values = pb.stokes.boundary_values(pb.wall_velocity)
         pb.couple.freeze(pb)
         self.shift, self.x_star = float(shift), np.asarray(x_star)
         if self.tangent is None or self.tangent_age >= TANGENT_REUSE or self.retry:

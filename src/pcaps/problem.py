@@ -228,7 +228,10 @@ class CapsuleProblem:
         self.timings: dict[str, float] = {}
         self.residual_evaluations = 0
         self.residuals: dict[str, float] = {}
+        #: ``flow.shear_rate_1_s``, and the wall velocity of the membrane's flow (m/s at
+        #: points in m; None: walls at rest), set by the imposed shear's component
         self.shear_rate = float(scene["flow.shear_rate_1_s"])
+        self.wall_velocity = None
         #: time.conserve_area: the enclosed area of the start, restored after every step,
         #: and the relative corrections made (last step, sum); set by the membrane
         self.conserve_area = False
@@ -393,11 +396,6 @@ class CapsuleProblem:
         per step).
         """
         return self.couple.newton_rtol
-
-    def wall_velocity(self, x_m: np.ndarray) -> np.ndarray:
-        """Return the imposed simple shear ``(k (y - y_c), 0)`` (m/s) at points (m)."""
-        yc = self.scene["capsule.center_m"][1]
-        return np.stack([self.shear_rate * (x_m[..., 1] - yc), 0.0 * x_m[..., 0]], axis=-1)
 
     def freeze(self, geometry: np.ndarray, guess: np.ndarray, shift: float,
                x_star: np.ndarray) -> None:

@@ -17,6 +17,9 @@ physics            needs                        provides
                    acoustic stress)
 ``mesh_motion``    the membrane                 the mesh motion
 =================  ===========================  =========================================
+
+Implied by the scene's values (:data:`IMPLIED`): ``imposed_shear``
+(``flow.shear_rate_1_s`` != 0; needs the membrane, moves the walls of its flow).
 """
 
 from __future__ import annotations
@@ -25,15 +28,18 @@ from collections.abc import Sequence
 
 from pcaps.components.acoustics import Acoustics
 from pcaps.components.base import Component, missing, ordered
+from pcaps.components.imposed_shear import ImposedShear
 from pcaps.components.membrane import Membrane
 from pcaps.components.mesh_motion import MeshMotionComponent
 from pcaps.components.streaming import Streaming
 
-__all__ = ["BUILTIN", "Component", "for_scene"]
+__all__ = ["BUILTIN", "IMPLIED", "Component", "for_scene"]
 
 #: the component of each ``scene.physics`` name
 BUILTIN: dict[str, type[Component]] = {c.name: c for c in (Acoustics, Streaming, Membrane,
                                                            MeshMotionComponent)}
+#: the components a scene implies by its values (``implied(scene)``), not by its list
+IMPLIED: tuple[type, ...] = (ImposedShear,)
 
 
 def for_scene(scene, extra: Sequence[Component] = ()) -> list[Component]:
@@ -52,7 +58,8 @@ def for_scene(scene, extra: Sequence[Component] = ()) -> list[Component]:
     if unknown:
         raise SceneError([f"scene.physics: no component for {name!r} (known: "
                           f"{', '.join(BUILTIN)})" for name in unknown])
-    components = ordered([BUILTIN[name]() for name in scene.physics] + list(extra))
+    components = ordered([BUILTIN[name]() for name in scene.physics]
+                         + [c() for c in IMPLIED if c.implied(scene)] + list(extra))
     errors = [f"scene.physics = {list(scene.physics)}: {text}" for text in missing(components)]
     if not errors:
         errors = [text for c in components for text in c.check(scene)]

@@ -219,9 +219,8 @@ def unwrapped_theta(pb, theta: float, deformation: float) -> float:
 
 def run_group(pb, stepper, rows: list, steps: np.ndarray) -> dict:
     """Return the ``shear`` group: the membrane problem's parameters and its time stepping."""
-    scene, sc, k = pb.scene, pb.scales, pb.shear_rate
-    return {"capillary_number": sc.viscosity_Pa_s * k * sc.length_m / sc.modulus_N_m,
-            "box_over_a0": scene.derived["Lx_m"] / sc.length_m,
+    scene, sc = pb.scene, pb.scales
+    return {"box_over_a0": scene.derived["Lx_m"] / sc.length_m,
             "viscosity_ratio": pb.fluids.viscosity_ratio,
             "interface_cells": int(len(pb.state.edge_nodes)),
             "dt_s": scene["time.dt_s"], "adaptive": scene["time.adaptive"],

@@ -32,9 +32,6 @@ from pcaps.physics.stokes import StokesProblem
 from pcaps.physics.streaming import fixed_capsule_stokes, nodal_flow, solve_streaming
 from pcaps.run_outputs import p1_plots, streaming_outputs
 
-#: run-group keys that only describe an imposed shear (left out of the ``capsule`` group)
-SHEAR_ONLY = ("capillary_number",)
-
 
 class Streaming(Component):
     """The acoustic stress (2.11): the fixed-capsule streaming, or the load on a membrane."""
@@ -134,7 +131,7 @@ class Streaming(Component):
             # time, which this run has followed since
             **{k: v for k, v in run.start.items() if k != "t_steady_s"},
             **final_load(pb, ctx, run.rows[-1]),
-            **{k: v for k, v in shear.items() if k not in SHEAR_ONLY}}
+            **shear}
         capsule.pop("t_steady_s_start", None)
         summary["capsule"] = capsule
 
