@@ -124,6 +124,33 @@ def test_bdf2_time_order():
     assert rate > 1.7
 
 
+@pytest.mark.parametrize("scheme, min_rate", [("bdf3", 2.7), ("bdf4", 3.5)])
+def test_higher_order_bdf(scheme, min_rate):
+    """Variable-step BDF3 and BDF4 (``time.scheme``) converge at their order.
+
+    D(k t = 0.5) against a BDF4 run at k dt = 1/160 (its own error about 3e-10).
+    Measured (2-core VM): BDF3 errors 9.8e-5, 8.7e-6, 7.6e-7 at k dt = 0.1, 0.05, 0.025
+    (rate 3.5), BDF4 1.4e-4, 6.1e-6, 8.4e-8 (rate 5.3, pre-asymptotic from above); BDF2
+    7.1e-5 at 0.025.
+    """
+    steps = (0.1, 0.05, 0.025)
+    d = {}
+    for dt in steps:
+        pb, st, _ = _ts_run(dt, 0.5, cells=24, scheme=scheme)
+        d[dt] = pb.observables()["D"]
+        st.destroy()
+        pb.destroy()
+    pb, st, _ = _ts_run(0.00625, 0.5, cells=24, scheme="bdf4")
+    ref = pb.observables()["D"]
+    st.destroy()
+    pb.destroy()
+    errors = [abs(d[dt] - ref) for dt in steps]
+    rate = fitted_rate(steps, errors)
+    print(f"{scheme} D(k t = 0.5) errors {errors}, rate {rate:.2f}")
+    assert rate > min_rate
+    assert errors[-1] < 2e-6                 # BDF2 at this step: 7.1e-5
+
+
 @pytest.fixture(scope="module")
 def retry_reference():
     pb, st, _ = _ts_run(0.05, 0.4, cells=24)
@@ -253,3 +280,37 @@ def test_a_mesh_that_cannot_be_made_stops_the_run():
         st.destroy()
     finally:
         pb.destroy()
+
+
+def test_bdf3_resumes_exactly():
+    """A BDF3 run checkpointed midway and continued is the uninterrupted run (bit for bit).
+
+    Its history holds four points (the step's formula and its error estimate); the
+    checkpoint saves and the restart takes back all of them.
+    """
+    scene = shear_scene(CA, 8.0, bulk_size=1.0, interface_cells=16)
+    options = dict(scheme="bdf3", adaptive=True, tolerance=1e-4, dt_max=10.0)
+
+    def stepper(pb):
+        return Stepper(pb, 0.0125 / CA, **options)
+
+    with CapsuleProblem(scene, PETSc.COMM_SELF, prefix="bdf3_a_") as whole:
+        st = stepper(whole)
+        st.solve(0.15 / CA)             # the same landing on k t = 0.15 as the split run
+        whole.refresh_solvers()         # as the checkpoint does
+        st.solve(0.3 / CA)
+        expected = whole.positions()
+        st.destroy()
+    with CapsuleProblem(scene, PETSc.COMM_SELF, prefix="bdf3_b_") as first:
+        st = stepper(first)
+        st.solve(0.15 / CA)
+        assert len(st.history) == 4
+        first.refresh_solvers()
+        saved = {**first.checkpoint(), **st.checkpoint()}
+        st.destroy()
+    with CapsuleProblem.restore(scene, saved, PETSc.COMM_SELF, prefix="bdf3_c_") as second:
+        st = stepper(second)
+        st.restore(saved)
+        st.solve(0.3 / CA)
+        np.testing.assert_array_equal(second.positions(), expected)
+        st.destroy()

@@ -419,8 +419,9 @@ SCHEMA: tuple[Key, ...] = (
         "error-controlled steps (TSAdapt basic on the BDF error estimate)"),
     Key("time.tolerance", "float", 1e-4, "",
         "local error tolerance of adaptive steps, relative to a0", gt=0),
-    Key("time.scheme", "str", "bdf2", "", "time scheme of the membrane: BDF2 or implicit Euler",
-        choices=("bdf2", "euler")),
+    Key("time.scheme", "str", "bdf2", "",
+        "time scheme of the membrane: variable-step BDF of order 2, 3 or 4, or implicit "
+        "Euler", choices=("bdf2", "bdf3", "bdf4", "euler")),
     Key("time.dt_max_s", "float", _dt_max, "s", "largest adaptive step", gt=0,
         default_doc="max(dt, 0.5 / k) in shear, else max(dt, end / 20)"),
     Key("time.coupling", "str", "extrapolated", "",

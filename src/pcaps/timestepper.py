@@ -1,4 +1,4 @@
-"""The one time stepper: variable-step BDF2 on a PETSc TS, Newton steps, retries.
+"""The one time stepper: variable-step BDF (order 1-4) on a PETSc TS, Newton steps, retries.
 
 :class:`Stepper` integrates the membrane of a :class:`pcaps.problem.CapsuleProblem`,
 whose state is the membrane node positions ``X`` (2 per node, in the membrane's fixed
@@ -8,7 +8,13 @@ The step
 --------
 Variable-step BDF2 with step ratio ``w = dt_n / dt_{n-1}``: ``X = X* + beta dt V(X)``,
 ``X* = ((1+w)^2 x^n - w^2 x^{n-1}) / (1+2w)``, ``beta = (1+w) / (1+2w)`` (BDF1, implicit
-Euler, on the first step and with ``scheme = "euler"``).  Each step solves the BDF
+Euler, on the first step and with ``scheme = "euler"``).  ``scheme = "bdf3"`` /
+``"bdf4"``: the variable-step BDF of order k, ``a0 X + sum_j a_j x^{n+1-j} = V(X)`` with
+``a`` the weights of the derivative at the new time of the interpolant through the new
+and the k last points (``shift = a0``, ``X* = -sum_j a_j x^{n+1-j} / a0``), the frozen
+geometry the extrapolation through the k last points (error ``O(dt^k)``); the start
+takes orders 1, 2, ... as the history grows, and an adaptive step grows by at most
+:data:`GROWTH` (zero stability of variable steps).  Each step solves the BDF
 residual ``shift (X - X*) - V(X) = 0``, ``shift = 1 / (beta dt)``, in the problem's
 preconditioned form :meth:`CapsuleProblem.residual` ``G``: the Stokes operator is frozen
 on the geometry extrapolated to the end of the step, ``x_p = x^n + w (x^n - x^{n-1})``
@@ -102,6 +108,15 @@ FAILED_SOLVE_SCALE = 0.25
 #: controller constants (TSAdaptBasic's defaults; BDF clips the growth at 2)
 SAFETY, REJECT_SAFETY, CLIP_LOW, CLIP_HIGH = 0.9, 0.5, 0.1, 2.0
 
+#: the schemes by ``time.scheme``: their order
+SCHEMES = {"euler": 1, "bdf2": 2, "bdf3": 3, "bdf4": 4}
+#: the largest growth of the adaptive step after a step of each order: variable-step
+#: BDF2 is zero stable on any grid, BDF3 while the ratios stay below 2.553 (Li & Liao,
+#: "Stability of variable-step BDF2 and BDF3 methods", 2022), so 1.5 keeps a margin;
+#: for BDF4 no bound that general is known, and 1.2 is the conservative ratio of the
+#: zero-stability analyses of variable-step BDF (Calvo, Grande & Grigorieff 1990)
+GROWTH = {1: CLIP_HIGH, 2: CLIP_HIGH, 3: 1.5, 4: 1.2}
+
 
 def _lagrange_derivative(times: np.ndarray, t: float) -> np.ndarray:
     """Weights of the derivative at ``t`` of the Lagrange interpolant through ``times``."""
@@ -139,8 +154,8 @@ class Stepper:
         attributes of the protocol are the only things the stepper uses.
     dt : float
         Step (scaled time); the first step of an adaptive run.
-    scheme : {"bdf2", "euler"}
-        BDF2 or implicit Euler.
+    scheme : {"bdf2", "bdf3", "bdf4", "euler"}
+        Variable-step BDF of order 2, 3, 4, or implicit Euler (:data:`SCHEMES`).
     adaptive : bool
         Error-controlled steps (module docstring).
     tolerance : float
@@ -162,8 +177,8 @@ class Stepper:
                  dt_max: float | None = None, callback: Callable | None = None,
                  max_failures: int = 8, nonlinear: str = "anderson",
                  time_unit_s: float | None = None):
-        if scheme not in ("bdf2", "euler"):
-            raise ValueError(f"scheme must be 'bdf2' or 'euler', got {scheme!r}")
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {', '.join(SCHEMES)}, got {scheme!r}")
         if nonlinear not in NONLINEAR:
             raise ValueError(f"nonlinear must be one of {', '.join(NONLINEAR)}, "
                              f"got {nonlinear!r}")
@@ -173,7 +188,7 @@ class Stepper:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         self.problem = pb = problem
         self.dt = float(dt)
-        self.order = 2 if scheme == "bdf2" else 1
+        self.order = SCHEMES[scheme]
         self.adaptive = bool(adaptive)
         self.tolerance = float(tolerance)
         self.dt_min = 1e-5 * self.dt if dt_min is None else float(dt_min)
@@ -183,7 +198,8 @@ class Stepper:
         self.nonlinear = nonlinear
         self.time_unit_s = time_unit_s
         self.prefix = pb.prefix
-        #: (time, positions (nn, 2)) of the accepted steps, newest first (at most 3)
+        #: (time, positions (nn, 2)) of the accepted steps, newest first (at most order + 1:
+        #: the points of the step's formula and of its error estimate)
         self.history: list[tuple[float, np.ndarray]] = []
         self.next_dt: float | None = None
         self.records: list[dict] = []
@@ -242,17 +258,34 @@ class Stepper:
         """``X*``, ``beta``, the initial guess and the frozen geometry of a step ``dt``."""
         (t_n, x_n), *older = self.history
         guess = self._guess(t_n + dt)
-        if self.order == 1 or not older:
+        order = min(self.order, len(self.history))       # the start builds the history up
+        if order == 1:
             return x_n, 1.0, guess, x_n
-        t_m, x_m = older[0]
-        w = dt / (t_n - t_m)
-        x_star = ((1 + w) ** 2 * x_n - w**2 * x_m) / (1 + 2 * w)
-        beta = (1 + w) / (1 + 2 * w)
-        return x_star, beta, guess, x_n + w * (x_n - x_m)
+        if order == 2:
+            # the closed form of the variable-step BDF2 (the general formula below gives
+            # the same to round-off; this keeps the BDF2 runs' numbers bit for bit)
+            t_m, x_m = older[0]
+            w = dt / (t_n - t_m)
+            x_star = ((1 + w) ** 2 * x_n - w**2 * x_m) / (1 + 2 * w)
+            beta = (1 + w) / (1 + 2 * w)
+            return x_star, beta, guess, x_n + w * (x_n - x_m)
+        # BDF-k: the derivative at t_n + dt of the interpolant through the new point and
+        # the k last ones is the velocity, a0 X + sum_j a_j X_j = V(X): shift = a0,
+        # X* = -sum_j a_j X_j / a0; the step's geometry is the extrapolation through the
+        # k last points (error O(dt^k), so that the frozen operators keep the order)
+        pts = self.history[:order]
+        times = np.array([t_n + dt] + [p[0] for p in pts])
+        a = _lagrange_derivative(times, t_n + dt)
+        x_star = -np.einsum("k,knd->nd", a[1:], np.array([p[1] for p in pts])) / a[0]
+        return x_star, 1.0 / (a[0] * dt), guess, self._extrapolate(pts, t_n + dt)
 
     def _guess(self, t: float) -> np.ndarray:
         """Extrapolation of the history (order of the scheme) to ``t``."""
-        pts = self.history[:self.order + 1]
+        return self._extrapolate(self.history[:self.order + 1], t)
+
+    @staticmethod
+    def _extrapolate(pts: list, t: float) -> np.ndarray:
+        """Return the Lagrange interpolant through the points ``(t_j, X_j)`` at ``t``."""
         times = np.array([p[0] for p in pts])
         weights = _lagrange_values(times, t)
         return np.einsum("k,knd->nd", weights, np.array([p[1] for p in pts]))
@@ -308,7 +341,7 @@ class Stepper:
         dt, x_new, previous, info = self._accepted_step(t, dt)
         self.history = [(t + dt, x_new)] + [(h[0], p) for h, p in
                                            zip(self.history, previous, strict=True)]
-        self.history = self.history[:3]
+        self.history = self.history[:self.order + 1]
         info["step_s"] = time.perf_counter() - t0
         self._info = info
         self._fill(ts.getSolution(), x_new)
@@ -397,7 +430,10 @@ class Stepper:
         elif wlte == 0:
             factor = CLIP_HIGH
         else:
-            factor = min(CLIP_HIGH, max(CLIP_LOW, safety * wlte ** (-1.0 / order)))
+            # the growth allowed after a step of the scheme's order (the history before
+            # the step: the start's first steps are of lower order)
+            growth = GROWTH[max(1, min(self.order, len(self.history)))]
+            factor = min(growth, max(CLIP_LOW, safety * wlte ** (-1.0 / order)))
         self.next_dt = float(min(self.dt_max, max(self.dt_min, dt * factor)))
         return self.next_dt
 

@@ -50,4 +50,6 @@ def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:
     if name == "capsule":
         options.setdefault("whole_run", True)
         options.setdefault("sweep_phases", 4 if quick else 16)
+        # the swinging capsule of the long runs: a tenth of a period quick, else one
+        options.setdefault("long_end_s", 0.2 if quick else 2.0)
     return mod.run(comm, **options)

@@ -126,6 +126,40 @@ def run_cost(scene: Scene, comm) -> dict:
             "timings": cap["timings"]}
 
 
+#: the swinging capsule of the long runs: alpha0 = 0.8 at phi = 25 pi/64, u0 = 1e-11 m, on
+#: the coarse mesh of scenes/demo.toml (period about 1.93 s; docs/results/long_runs.json)
+LONG_SWINGING = ("capsule.aspect_ratio=0.8", "drive.phase_rad=1.227184630308513",
+                 "time.steady_window_s=0.8", "time.until_steady=false",
+                 "output.fields=false", "output.plots=false", "mesh.bulk_size_m=2e-5",
+                 "mesh.wall_layer_cells=2", "mesh.growth=1.6", "mesh.interface_layer_cells=1",
+                 "mesh.interface_size_m=6e-7")
+
+
+def long_swinging_cost(comm, end_s: float, sets=()) -> dict:
+    """Run the swinging capsule of :data:`LONG_SWINGING` to ``end_s`` (collective).
+
+    ``scenes/capsule.toml`` with those values and ``sets`` (the step settings under
+    study, e.g. ``time.dt_max_s``); returns the wall time, the steps, the run's state,
+    period and theta amplitude, its floor (:func:`floor_parts` on the same scene) and the
+    per-part timings of the run.
+    """
+    from pcaps.verify.capsule import coupled_run
+
+    scene = Scene.load(DEFAULT_SCENE).with_overrides([*LONG_SWINGING, f"time.end_s={end_s!r}",
+                                                      *sets])
+    floor = floor_parts(scene, comm, repeats=3)
+    summary, _, wall = coupled_run(scene, comm)
+    cap = summary["capsule"]
+    return {"end_s": end_s, "sets": list(sets), "wall_s": wall,
+            "floors": wall / floor["floor_s"], "floor_s": floor["floor_s"],
+            "accepted_steps": cap["accepted_steps"], "rejected_steps": cap["rejected_steps"],
+            "remeshes": cap["remeshes"], "state": cap["state"],
+            "state_period_s": cap["state_period_s"],
+            "theta_amplitude_rad": cap["theta_amplitude_rad"],
+            "area_drift": cap["area_drift"], "D": summary["observables"]["D"],
+            "theta_rad": summary["observables"]["theta_rad"], "timings": cap["timings"]}
+
+
 def sweep_cost(scene_path: str, phases: int, workdir, sets=()) -> dict:
     """Time ``phases`` phase differences in [0, pi/2] one after the other and 2 at a time.
 
@@ -156,7 +190,8 @@ def sweep_cost(scene_path: str, phases: int, workdir, sets=()) -> dict:
 
 
 def run(comm=None, scene: Scene | str = DEFAULT_SCENE, steps: int = 3, repeats: int = 5,
-        whole_run: bool = False, sizes=None, sweep_phases: int = 0) -> dict:
+        whole_run: bool = False, sizes=None, sweep_phases: int = 0,
+        long_end_s: float = 0.0) -> dict:
     """Floor and step cost of ``scene``, and with ``whole_run`` a whole run (collective).
 
     ``scene`` is a :class:`~pcaps.scene.Scene` or a scene file (default the paper's
@@ -165,9 +200,12 @@ def run(comm=None, scene: Scene | str = DEFAULT_SCENE, steps: int = 3, repeats: 
 
     ``cases`` lists them in the benchmark contract of the fast-runs issue:
     ``{"name": "floor", "floor_s"}``, ``{"name": "step", "step_s", "ratio_to_floor"}``,
-    ``{"name": "run", "wall_s", "floors", "ranks"}`` and, with ``sweep_phases`` (serial
-    only), ``{"name": "sweep", "wall_s", "single_runs_s", "speedup"}``
-    (:func:`sweep_cost`).
+    ``{"name": "run", "wall_s", "floors", "ranks"}``, with ``sweep_phases`` (serial
+    only) ``{"name": "sweep", "wall_s", "single_runs_s", "speedup"}``
+    (:func:`sweep_cost`) and with ``long_end_s`` > 0 ``{"name": "long-swinging",
+    "wall_s", "floors", "accepted_steps", "state", "state_period_s", ...}``
+    (:func:`long_swinging_cost`).  The step, run and long cases carry the per-part
+    ``timings`` of their runs.
     """
     comm = comm if comm is not None else MPI.COMM_WORLD
     comm = comm.tompi4py() if hasattr(comm, "tompi4py") else comm
@@ -191,12 +229,17 @@ def run(comm=None, scene: Scene | str = DEFAULT_SCENE, steps: int = 3, repeats: 
     out["cases"] = [
         {"name": "floor", "floor_s": floor["floor_s"], "ranks": comm.size, **mesh},
         {"name": "step", "step_s": step["step_s"], "ratio_to_floor": out["step_over_floor"],
-         "dt_s": step["dt_s"], "ranks": comm.size, **mesh}]
+         "dt_s": step["dt_s"], "ranks": comm.size, "timings": step["timings"], **mesh}]
     if whole_run:
         out["run"] = run_cost(scene, comm)
         out["cases"].append({"name": "run", "wall_s": out["run"]["wall_s"],
                              "floors": out["run"]["wall_s"] / floor["floor_s"],
-                             "ranks": comm.size, **mesh})
+                             "ranks": comm.size, "timings": out["run"]["timings"], **mesh})
+    if long_end_s > 0:
+        out["long_swinging"] = long_swinging_cost(comm, long_end_s)
+        out["cases"].append({"name": "long-swinging", "ranks": comm.size,
+                             **{k: v for k, v in out["long_swinging"].items()
+                                if k not in ("sets",)}})
     if sweep_phases and comm.size == 1:
         import tempfile
 
@@ -240,6 +283,11 @@ def table(result: dict) -> str:
                 lines.append(f"| **run / floor** | {case['floors']:.0f} |")
             if "speedup" in case:
                 lines.append(f"| **speedup of {case['ranks']} ranks** | {case['speedup']:.2f} |")
+        if case["name"] == "long-swinging":
+            lines.append(f"| swinging capsule to t = {case['end_s']:g} s "
+                         f"({case['accepted_steps']} + {case['rejected_steps']} steps, "
+                         f"{case['state']}, period {case['state_period_s'] or float('nan'):.4g}"
+                         f" s), {case['floors']:.0f} floors | {case['wall_s']:.1f} |")
         if case["name"] == "sweep":
             lines.append(f"| sweep of {case['phases']} phases, one at a time | "
                          f"{case['single_runs_s']:.1f} |")
