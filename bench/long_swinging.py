@@ -36,23 +36,28 @@ CASES = {
 }
 
 
+def _fmt(value) -> str:
+    """Format an error of the table (``-`` where there is none)."""
+    return f"{value:.2e}" if value is not None else "-"
+
+
 def _table(folder: Path) -> tuple[str, dict]:
     """Return the table of the cases in ``folder`` and the records with their errors."""
     recs = {p.stem: json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))}
     ref = recs.get("reference")
     lines = ["| case | settings | wall s | steps (+rejected) | state | period s | err | "
-             "theta amplitude rad | err | area drift |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "theta amplitude rad | err | area drift |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in recs.items():
         for key, ref_key in (("period_error", "state_period_s"),
                              ("amplitude_error", "theta_amplitude_rad")):
             ok = ref is not None and r.get(ref_key) and ref.get(ref_key)
             r[key] = abs(r[ref_key] / ref[ref_key] - 1) if ok else None
-        fmt = (lambda v: f"{v:.2e}" if v is not None else "-")
         lines.append(f"| {name} | {' '.join(r['sets']) or '(defaults)'} | {r['wall_s']:.0f} | "
                      f"{r['accepted_steps']} (+{r['rejected_steps']}) | {r['state']} | "
-                     f"{r['state_period_s'] or float('nan'):.4g} | {fmt(r['period_error'])} | "
+                     f"{r['state_period_s'] or float('nan'):.4g} | {_fmt(r['period_error'])} | "
                      f"{r['theta_amplitude_rad'] or float('nan'):.4g} | "
-                     f"{fmt(r['amplitude_error'])} | {r['area_drift']:.1e} |")
+                     f"{_fmt(r['amplitude_error'])} | {r['area_drift']:.1e} |")
     return "\n".join(lines), recs
 
 

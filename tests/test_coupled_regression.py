@@ -43,24 +43,24 @@ SERIAL_ONLY = pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
                                  reason="serial only (the suite's time on 2 ranks)")
 
 #: the coarse scene, fixed 1 ms steps (BDF2 start-up dt/16, dt/16, dt/8, ...) to 3 ms
-FIXED_3MS = {"t_s": 3e-3, "D": 0.015623515383843038, "theta_rad": 2.3532498769067414,
-             "omega_tt_rad_s": -1.9350735857142298,
-             "moment_acoustic_N": -2.0877610736398228e-13,
-             "area_m2": 3.0190706973266875e-11, "p1_max_Pa": 487894.418078983,
-             "power_acoustic_W_m": 3.14316047076302e-11,
-             "dissipation_W_m": 3.098181242495571e-11}
+FIXED_3MS = {"t_s": 3e-3, "D": 0.015623515573396057, "theta_rad": 2.353249877628997,
+             "omega_tt_rad_s": -1.9350735705737276,
+             "moment_acoustic_N": -2.0877610630182465e-13,
+             "area_m2": 3.019070697326656e-11, "p1_max_Pa": 487894.4180821363,
+             "power_acoustic_W_m": 3.1431604675056466e-11,
+             "dissipation_W_m": 3.098181227250555e-11}
 #: the same, remeshed after the step that ends at 2 ms (scaled units, CapsuleProblem)
-REMESHED_3MS = {"D": 0.015621848280772338, "theta": 2.3532621501397943,
-                "omega_tt": -0.0008895669107669029, "moment_acoustic": -2.0871949552764507e-13,
-                "area": 3.1415928168548595, "perimeter": 6.2843356093843665,
-                "energy_bending": 3.589772210330009e-05, "p1_max": 487893.4178066752}
+REMESHED_3MS = {"D": 0.015621848536388913, "theta": 2.3532621516127787,
+                "omega_tt": -0.0008895669078856028, "moment_acoustic": -2.08719494287412e-13,
+                "area": 3.1415928168548515, "perimeter": 6.284335609421847,
+                "energy_bending": 3.5897723083705764e-05, "p1_max": 487893.4178068168}
 #: scenes/demo.toml from rest to steady (23 accepted steps, 1 rejected)
-DEMO_STEADY = {"t_s": 0.17012185996212634, "D": 0.1731157203816495,
-               "theta_rad": 2.316709435488825, "omega_tt_rad_s": -1.1974773394177316,
-               "moment_acoustic_N": -1.3115645654688228e-13,
-               "area_m2": 3.018871797141526e-11, "p1_max_Pa": 486820.2744830576,
-               "energy_elastic_J": 9.021631744174001e-14,
-               "energy_bending_J": 8.026662382872565e-14}
+DEMO_STEADY = {"t_s": 0.17012172688743044, "D": 0.17311572016836663,
+               "theta_rad": 2.3167094355444635, "omega_tt_rad_s": -1.1974773888421024,
+               "moment_acoustic_N": -1.31156453634761e-13,
+               "area_m2": 3.018871797789699e-11, "p1_max_Pa": 486820.2744462921,
+               "energy_elastic_J": 9.021631785570632e-14,
+               "energy_bending_J": 8.026662363118016e-14}
 #: scenes/capsule.toml (default mesh, 8 750 cells), its first adaptive step of 1 ms
 PAPER_1MS = {"t_s": 1e-3, "D": 0.005254652853693588, "theta_rad": 2.354725932924884,
              "omega_tt_rad_s": -2.0224700744064097, "moment_acoustic_N": -2.181637764009825e-13,
@@ -231,7 +231,7 @@ def test_run_to_steady_keeps_its_numbers(tmp_path):
                                            "time.until_state=true"]), tmp_path, resume=True)
     cap = more["capsule"]
     assert more["steps"] == 24 and cap["state"] == "tank-treading"
-    assert cap["state_decided_at_s"] == pytest.approx(0.18512185996212635, rel=1e-9)
+    assert cap["state_decided_at_s"] == pytest.approx(0.18512172688743042, rel=1e-9)
     assert cap["t_steady_s"] == pytest.approx(DEMO_STEADY["t_s"], rel=1e-9)
     assert more["observables"]["D"] == pytest.approx(DEMO_STEADY["D"], rel=1e-4)
 

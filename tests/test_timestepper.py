@@ -314,3 +314,27 @@ def test_bdf3_resumes_exactly():
         st.solve(0.3 / CA)
         np.testing.assert_array_equal(second.positions(), expected)
         st.destroy()
+
+
+def test_the_membrane_tangent_is_renewed_by_convergence_not_by_age(monkeypatch):
+    """A tangent serves while the steps converge; the answer is that of fresh tangents.
+
+    The tangent only preconditions a step (the roots of the residual do not depend on
+    it): renewing it at every step (``TANGENT_REUSE = 1``) and by the default policy give
+    the same D to the nonlinear tolerance, the default with fewer tangents (measured: 4
+    against 14 for 14 steps, D the same to 1.3e-9).
+    """
+    from pcaps import membrane_step
+
+    runs = {}
+    for name, reuse in (("fresh", 1), ("default", membrane_step.TANGENT_REUSE)):
+        monkeypatch.setattr(membrane_step, "TANGENT_REUSE", reuse)
+        pb, st, recs = _ts_run(0.05, 0.5, cells=24)
+        runs[name] = (pb.observables()["D"], pb.step.tangents, len(recs))
+        st.destroy()
+        pb.destroy()
+    print(f"tangents: fresh {runs['fresh'][1]}, default {runs['default'][1]} for "
+          f"{runs['default'][2]} steps; D {runs['fresh'][0]:.10f} {runs['default'][0]:.10f}")
+    assert runs["fresh"][1] >= runs["fresh"][2]
+    assert runs["default"][1] < runs["fresh"][1] / 2
+    assert abs(runs["default"][0] - runs["fresh"][0]) < 1e-8

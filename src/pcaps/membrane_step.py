@@ -9,9 +9,11 @@ membrane, and the sound through the problem's coupling strategy, :mod:`pcaps.cou
 * :meth:`MembraneStep.freeze` -- move the mesh to the geometry of a step (the
   stepper's second-order extrapolation to the end of the step), assemble ``A`` there
   and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
-  the membrane nodes at the stepper's initial guess (reused for :data:`TANGENT_REUSE`
-  steps; :meth:`pcaps.physics.membrane.MembraneModel.nodal_tangent`: the tension part
-  exact, the bending part a coloured finite-difference Jacobian in a band of
+  the membrane nodes at the stepper's initial guess (reused while the steps converge
+  in at most :data:`TANGENT_REUSE_EVALUATIONS` evaluations, at most
+  :data:`TANGENT_REUSE` steps;
+  :meth:`pcaps.physics.membrane.MembraneModel.nodal_tangent`: the tension part exact,
+  the bending part a coloured finite-difference Jacobian in a band of
   :data:`TANGENT_BAND` nodes) -- the one factorization of a step;
 * :meth:`MembraneStep.residual` -- the BDF residual in its preconditioned form, one
   back-substitution per evaluation;
@@ -40,12 +42,17 @@ if TYPE_CHECKING:
 TANGENT_BAND = 24
 #: least distance (nodes) between nodes perturbed together in the tangent's colouring
 TANGENT_SPACING = 50
-#: accepted steps for which a membrane tangent is reused: it only preconditions the step
-#: (the roots of :meth:`MembraneStep.residual` do not depend on it); a retried step, or
-#: one after a step that needed more than :data:`TANGENT_REUSE_EVALUATIONS` residual
-#: evaluations, gets a fresh one
-TANGENT_REUSE = 4
-TANGENT_REUSE_EVALUATIONS = 3
+#: accepted steps for which a membrane tangent is reused at most: it only preconditions
+#: the step (the roots of :meth:`MembraneStep.residual` do not depend on it).  A step
+#: after one that needed more than :data:`TANGENT_REUSE_EVALUATIONS` residual
+#: evaluations, and a step retried after a solve that needed more (a failed solve), get
+#: a fresh one; a step retried for its local error or the mesh converged with the old
+#: one and keeps it.  A tangent costs ~130 bending-load evaluations (~1.4 s on the
+#: coarse swinging capsule), an extra iteration one evaluation and one
+#: back-substitution (~25 ms): the tangent is renewed by the convergence it gives, not
+#: by its age (measured in docs/results/tangent_reuse.json)
+TANGENT_REUSE = 64
+TANGENT_REUSE_EVALUATIONS = 4
 
 
 class MembraneStep:
@@ -72,6 +79,8 @@ class MembraneStep:
         self.pb = pb
         self.tangent: np.ndarray | None = None
         self.tangent_age, self.retry, self.evaluations_at_freeze = 0, False, 0
+        #: membrane tangents computed
+        self.tangents = 0
         self.shift = 1.0
         self.x_star = np.zeros((0, 2))
         self.values: np.ndarray | None = None
@@ -113,7 +122,9 @@ class MembraneStep:
             self.values = pb.stokes.boundary_values(pb.wall_velocity)
         pb.couple.freeze(pb)
         self.shift, self.x_star = float(shift), np.asarray(x_star)
-        if self.tangent is None or self.tangent_age >= TANGENT_REUSE or self.retry:
+        slow = pb.residual_evaluations - self.evaluations_at_freeze > TANGENT_REUSE_EVALUATIONS
+        if self.tangent is None or self.tangent_age >= TANGENT_REUSE or (self.retry and slow):
+            self.tangents += 1
             with pb._timed("membrane_tangent_s"):
                 self.tangent = pb.membrane.nodal_tangent(
                     pb.state, guess, self.curve_at, band=TANGENT_BAND,

@@ -39,8 +39,8 @@ trace of the velocity at the membrane nodes.  The time stepper
 * :meth:`CapsuleProblem.freeze` -- move the mesh to the geometry of a step (the
   stepper's second-order extrapolation to the end of the step), assemble ``A`` there
   and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
-  the membrane nodes at the stepper's initial guess (reused for
-  :data:`~pcaps.membrane_step.TANGENT_REUSE` steps)
+  the membrane nodes at the stepper's initial guess (reused while the steps converge
+  fast, :data:`~pcaps.membrane_step.TANGENT_REUSE_EVALUATIONS`)
   (:meth:`pcaps.physics.membrane.MembraneModel.nodal_tangent`: the tension part exact,
   the bending part a coloured finite-difference Jacobian in a band of
   :data:`~pcaps.membrane_step.TANGENT_BAND` nodes) -- the one factorization of a step;

@@ -156,7 +156,7 @@ class Membrane(Component):
                    area_start=pb.area_start, area_correction_total=pb.area_correction_total,
                    theta=pb._theta if pb._theta is not None else np.nan,
                    tangent=step.tangent if step.tangent is not None else np.zeros((0, 0)),
-                   tangent_age=step.tangent_age,
+                   tangent_age=step.tangent_age, tangents=step.tangents,
                    evaluations_at_freeze=step.evaluations_at_freeze)
         return out
 
@@ -166,6 +166,7 @@ class Membrane(Component):
             pb.step.tangent = np.asarray(saved["tangent"], float)
             pb.step.tangent_age = int(saved["tangent_age"])
         pb.step.evaluations_at_freeze = int(saved.get("evaluations_at_freeze", 0))
+        pb.step.tangents = int(saved.get("tangents", 0))
         theta = float(saved.get("theta", np.nan))
         pb._theta = theta if np.isfinite(theta) else None
         pb.state.restore_fields(saved)

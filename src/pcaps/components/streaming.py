@@ -187,6 +187,7 @@ def final_load(pb, ctx, final: dict) -> dict:
             "membrane_speed_max_m_s": tr["membrane_speed_max_m_s"],
             "flow_speed_max_m_s": tr["flow_speed_max_m_s"],
             "residual_evaluations": pb.residual_evaluations,
+            "membrane_tangents": pb.step.tangents,
             "timings": timings}
 
 
