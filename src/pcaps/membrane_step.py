@@ -50,7 +50,7 @@ TANGENT_SPACING = 50
 #: one and keeps it.  A tangent costs ~130 bending-load evaluations (~1.4 s on the
 #: coarse swinging capsule), an extra iteration one evaluation and one
 #: back-substitution (~25 ms): the tangent is renewed by the convergence it gives, not
-#: by its age (measured in docs/results/tangent_reuse.json)
+#: by its age (measured in docs/results/step_cost_swinging.json)
 TANGENT_REUSE = 64
 TANGENT_REUSE_EVALUATIONS = 4
 
