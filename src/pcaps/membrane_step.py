@@ -47,7 +47,7 @@ TANGENT_SPACING = 50
 #: after one that needed more than :data:`TANGENT_REUSE_EVALUATIONS` residual
 #: evaluations, and a step retried after a solve that needed more (a failed solve), get
 #: a fresh one; a step retried for its local error or the mesh converged with the old
-#: one and keeps it.  A tangent costs ~130 bending-load evaluations (~1.4 s on the
+#: one and keeps it.  A tangent costs ~130 bending-load evaluations (~0.35 s on the
 #: coarse swinging capsule), an extra iteration one evaluation and one
 #: back-substitution (~25 ms): the tangent is renewed by the convergence it gives, not
 #: by its age (measured in docs/results/step_cost_swinging.json)
