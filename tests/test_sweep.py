@@ -73,9 +73,9 @@ def test_sweep_runs_records_a_failure_and_resumes(tmp_path):
     lines = []
     rows = sweep.run(jobs=2, log=lines.append)
     assert [r["status"] for r in rows] == ["done", "done", "failed", "failed"]
-    # fixed steps, 1 ms: D measured 0.05030985979005851 (Hooke), 0.050587999480777815
+    # fixed steps, 1 ms: D measured 0.05030986042771997 (Hooke), 0.05058799949298449
     # (neo-Hookean), the same bit for bit run to run; 1e-8 leaves room for another BLAS
-    for r, measured in zip(rows[:2], (0.05030985979005851, 0.050587999480777815),
+    for r, measured in zip(rows[:2], (0.05030986042771997, 0.05058799949298449),
                            strict=True):
         summary = json.loads((out / r["folder"] / "summary.json").read_text())
         assert r["D"] == summary["observables"]["D"]
