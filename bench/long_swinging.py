@@ -33,6 +33,9 @@ CASES = {
     "bdf3": ["time.scheme=bdf3", "time.conserve_area=true"],
     "bdf4": ["time.scheme=bdf4", "time.conserve_area=true"],
     "bdf4-no-area": ["time.scheme=bdf4"],
+    # fully implicit (docs/results/step_cost_swinging.json: the extrapolated coupling's
+    # frozen geometry caps its step; here the error estimate shrinks like dt^5)
+    "implicit-bdf4": ["time.coupling=implicit", "time.scheme=bdf4", "time.dt_max_s=0.2"],
 }
 
 
