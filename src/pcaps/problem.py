@@ -114,6 +114,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import numpy as np
 from petsc4py import PETSc
@@ -136,6 +137,9 @@ from pcaps.physics.stokes import StokesProblem
 from pcaps.physics.streaming import StreamingResult, solve_streaming
 from pcaps.problem_checkpoint import checkpoint_of, restore_problem
 from pcaps.stages import stage
+
+if TYPE_CHECKING:
+    from pcaps.membrane_step import MembraneStep
 
 #: the log stage of a timed block, by the first word of its name (the rest: the word)
 _STAGE_OF = {"remesh": "mesh", "stokes": "streaming"}
@@ -186,6 +190,7 @@ class CapsuleProblem:
     transport: CurveTransport
     held: StokesProblem
     load: AcousticLoad
+    step: MembraneStep
 
     def __init__(self, scene, comm=None, *, prefix: str = "capsule_", mesh=None,
                  positions: np.ndarray | None = None, min_scaled_jacobian: float = 0.1,

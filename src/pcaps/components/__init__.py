@@ -39,7 +39,7 @@ __all__ = ["BUILTIN", "IMPLIED", "Component", "for_scene"]
 BUILTIN: dict[str, type[Component]] = {c.name: c for c in (Acoustics, Streaming, Membrane,
                                                            MeshMotionComponent)}
 #: the components a scene implies by its values (``implied(scene)``), not by its list
-IMPLIED: tuple[type, ...] = (ImposedShear,)
+IMPLIED: tuple[type[Component], ...] = (ImposedShear,)
 
 
 def for_scene(scene, extra: Sequence[Component] = ()) -> list[Component]:

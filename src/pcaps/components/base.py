@@ -69,6 +69,11 @@ class Component:
     #: whether it carries the state of a time stepper (the problem is then time dependent)
     owns_state = False
 
+    @staticmethod
+    def implied(scene: Any) -> bool:
+        """Whether ``scene`` implies this component by its values (``IMPLIED``)."""
+        return False
+
     def check(self, scene: Any) -> list[str]:
         """Return what is wrong with ``scene`` for this component (not collective)."""
         return []
