@@ -47,6 +47,12 @@ def test_help_lists_implemented_commands():
     assert listed == ["info", "mesh", "run", "sweep", "verify", "bench", "demo"]
 
 
+
+def test_version():
+    res = pcaps("--version")
+    assert res.returncode == 0 and res.stdout.strip() == "pcaps 0.1.0"
+
+
 def test_info():
     res = pcaps("info")
     assert res.returncode == 0, res.stderr

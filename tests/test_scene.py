@@ -384,6 +384,19 @@ def test_with_overrides_rederives_defaults():
         s.with_overrides(["capsule.kind=soft"])
 
 
+
+def test_set_takes_expressions_of_pi_as_vary_does():
+    """``--set drive.phase_rad=5*pi/64`` is the number; a broken one is an error naming it."""
+    s = scene_from_dict({})
+    assert s.with_overrides(["drive.phase_rad=5*pi/64"])["drive.phase_rad"] == \
+        5 * math.pi / 64
+    assert s.with_overrides(["drive.phase_rad=-pi/2"])["drive.phase_rad"] == -math.pi / 2
+    with pytest.raises(SceneError, match=r"drive.phase_rad=pi/.*must be a number"):
+        s.with_overrides(["drive.phase_rad=pi/"])
+    # a string key keeps the text
+    assert s.with_overrides(["scene.name=pi"])["scene.name"] == "pi"
+
+
 # --------------------------------------------------------------------- TOML output
 
 PROVENANCE = {

@@ -58,6 +58,9 @@ def _parser() -> argparse.ArgumentParser:
         epilog="PETSc options go after '--', e.g. pcaps demo -- -demo_stokes_ksp_view. "
                "Run in parallel with mpirun -n N pcaps ...",
     )
+    from pcaps import __version__
+
+    p.add_argument("--version", action="version", version=f"pcaps {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     sub.add_parser("info", help="versions, PETSc configuration, MPI size, kernels built")

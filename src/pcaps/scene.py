@@ -23,9 +23,11 @@ Examples
 
 from __future__ import annotations
 
+import ast
 import datetime
 import difflib
 import math
+import operator
 import os
 import re
 import tomllib
@@ -567,6 +569,43 @@ def _flatten(
     return given, provenance
 
 
+_OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
+        ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
+        ast.UAdd: operator.pos}
+
+
+def arithmetic(text: str) -> float | None:
+    """Return the value of an arithmetic expression of numbers and ``pi`` (else None).
+
+    ``5*pi/64``, ``pi/2``, ``-pi``, ``2**-1*pi``: what ``--set`` and ``--vary`` accept for
+    a number besides TOML's own numbers.  Not collective.
+    """
+    if "pi" not in text or not re.fullmatch(r"[0-9.eE+\-*/() pi]+", text):
+        return None
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError:
+        return None
+
+    def value(node: ast.AST) -> float:
+        if isinstance(node, ast.Expression):
+            return value(node.body)
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+            return float(node.value)
+        if isinstance(node, ast.Name) and node.id == "pi":
+            return math.pi
+        if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](value(node.left), value(node.right))
+        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
+            return _OPS[type(node.op)](value(node.operand))
+        raise ValueError(text)
+
+    try:
+        return value(tree)
+    except (ValueError, ZeroDivisionError, OverflowError):
+        return None
+
+
 def _parse_value(text: str) -> Any:
     """Parse a ``--set`` value as TOML when it parses, else keep the bare string."""
     if "\n" in text or "\r" in text:
@@ -602,6 +641,9 @@ def _apply_overrides(
             continue
         value = _parse_value(raw.strip())
         kind = KEYS[name].kind
+        if kind == "float" and isinstance(value, str):
+            number = arithmetic(value)       # drive.phase_rad=5*pi/64, as --vary takes it
+            value = number if number is not None else value
         if kind == "str" and not isinstance(value, str):
             value = raw.strip()  # scene.name=2024 means the name "2024"
         elif kind == "str_list" and isinstance(value, str):

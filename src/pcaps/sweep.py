@@ -37,13 +37,10 @@ anything is written.  Not collective: the sweep itself runs no MPI; run it witho
 
 from __future__ import annotations
 
-import ast
 import csv
 import hashlib
 import itertools
 import json
-import math
-import operator
 import os
 import re
 import signal
@@ -53,7 +50,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pcaps.scene import SceneError
+from pcaps.scene import SceneError, arithmetic
 from pcaps.sweep_process import Job, check_case_timeout, outcome
 
 #: the environment of the cases, given explicitly: once this process has started MPI
@@ -70,37 +67,6 @@ RESULT_COLUMNS = ("status", "state", "D", "theta_rad", "omega_tt_rad_s", "steady
 #: what sweep.csv's short names are in summary.json
 SUMMARY_NAMES = {"D": "observables.D", "theta_rad": "observables.theta_rad",
                  "omega_tt_rad_s": "observables.omega_tt_rad_s"}
-_OPS: dict[type, Any] = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
-        ast.Div: operator.truediv, ast.Pow: operator.pow, ast.USub: operator.neg,
-        ast.UAdd: operator.pos}
-
-
-def _arithmetic(text: str) -> float | None:
-    """Return the value of an arithmetic expression of numbers and ``pi`` (else None)."""
-    if "pi" not in text or not re.fullmatch(r"[0-9.eE+\-*/() pi]+", text):
-        return None
-    try:
-        tree = ast.parse(text, mode="eval")
-    except SyntaxError:
-        return None
-
-    def value(node: ast.AST) -> float:
-        if isinstance(node, ast.Expression):
-            return value(node.body)
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
-            return float(node.value)
-        if isinstance(node, ast.Name) and node.id == "pi":
-            return math.pi
-        if isinstance(node, ast.BinOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](value(node.left), value(node.right))
-        if isinstance(node, ast.UnaryOp) and type(node.op) in _OPS:
-            return _OPS[type(node.op)](value(node.operand))
-        raise ValueError(text)
-
-    try:
-        return value(tree)
-    except (ValueError, ZeroDivisionError, OverflowError):
-        return None
 
 
 def split_values(text: str) -> list[str]:
@@ -144,7 +110,7 @@ def parse_vary(texts: list[str]) -> list[tuple[str, list[str]]]:
         elif len(set(values)) != len(values):
             errors.append(f"--vary {text!r}: a value is given twice")
         else:
-            numbers = [_arithmetic(v) for v in values]
+            numbers = [arithmetic(v) for v in values]
             out.append((key, [repr(n) if n is not None else v
                               for n, v in zip(numbers, values, strict=True)]))
     if not texts:
