@@ -7,8 +7,8 @@ shift, ``X*`` and boundary values) and implements the callbacks of
 membrane, and the sound through the problem's coupling strategy, :mod:`pcaps.couplings`):
 
 * :meth:`MembraneStep.freeze` -- move the mesh to the geometry of a step (the
-  stepper's second-order extrapolation to the end of the step), assemble ``A`` there
-  and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
+  stepper's extrapolation through the last k points to the end of the step), assemble
+  ``A`` there and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
   the membrane nodes at the stepper's initial guess (reused while the steps converge
   in at most :data:`TANGENT_REUSE_EVALUATIONS` evaluations, at most
   :data:`TANGENT_REUSE` steps;
@@ -122,8 +122,8 @@ class MembraneStep:
             self.values = pb.stokes.boundary_values(pb.wall_velocity)
         pb.couple.freeze(pb)
         self.shift, self.x_star = float(shift), np.asarray(x_star)
-        slow = pb.residual_evaluations - self.evaluations_at_freeze > TANGENT_REUSE_EVALUATIONS
-        if self.tangent is None or self.tangent_age >= TANGENT_REUSE or (self.retry and slow):
+        if self.tangent is None or self.tangent_age >= TANGENT_REUSE or (
+                self.retry and self._converged_slowly()):
             self.tangents += 1
             with pb._timed("membrane_tangent_s"):
                 self.tangent = pb.membrane.nodal_tangent(
@@ -135,6 +135,11 @@ class MembraneStep:
         with pb._timed("stokes_factorization_s"):
             pb.stokes.assemble_system("step", self.tangent / self.shift,
                                       pb.prefix + "stokes_step_")
+
+    def _converged_slowly(self) -> bool:
+        """Whether the attempt since the last freeze took over the evaluation budget."""
+        return (self.pb.residual_evaluations - self.evaluations_at_freeze
+                > TANGENT_REUSE_EVALUATIONS)
 
     def residual(self, positions: np.ndarray) -> np.ndarray:
         """``G(X) = shift (X - X*) - B M^{-1} (L(X) + lift + K0 (X - X*))`` (collective).
@@ -186,8 +191,8 @@ class MembraneStep:
         state.nodal["velocity"] = self.trace(pb.last_flow)
         self.retry = False
         self.tangent_age += 1
-        if pb.residual_evaluations - self.evaluations_at_freeze > TANGENT_REUSE_EVALUATIONS:
-            self.tangent_age = TANGENT_REUSE        # converging slowly: a fresh tangent
+        if self._converged_slowly():
+            self.tangent_age = TANGENT_REUSE        # a fresh tangent for the next step
         # the step's flow on the step's operator (with sound: power in, dissipation out)
         pb.flow_measures = pb.couple.flow(pb)
         start = history[0] if history else positions

@@ -37,8 +37,8 @@ trace of the velocity at the membrane nodes.  The time stepper
 :class:`~pcaps.membrane_step.MembraneStep` implements:
 
 * :meth:`CapsuleProblem.freeze` -- move the mesh to the geometry of a step (the
-  stepper's second-order extrapolation to the end of the step), assemble ``A`` there
-  and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
+  stepper's extrapolation through the last k points to the end of the step), assemble
+  ``A`` there and factor ``M = A + B^T K0 B / shift`` with the membrane tangent ``K0 = -dL/dX`` on
   the membrane nodes at the stepper's initial guess (reused while the steps converge
   fast, :data:`~pcaps.membrane_step.TANGENT_REUSE_EVALUATIONS`)
   (:meth:`pcaps.physics.membrane.MembraneModel.nodal_tangent`: the tension part exact,
