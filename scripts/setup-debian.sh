@@ -5,7 +5,7 @@ set -euo pipefail
 packages=(
   python3-petsc4py python3-petsc4py-real libpetsc-real-dev python3-mpi4py openmpi-bin
   python3-gmsh python3-h5py-mpi python3-meshio python3-dev python3-venv python3-pip gcc
-  python3-matplotlib python3-scipy python3-sympy python3-pytest python3-pytest-mpi
+  python3-matplotlib python3-pandas python3-scipy python3-sympy python3-pytest python3-pytest-mpi
   python3-pytest-timeout
 )
 missing=()

@@ -3,11 +3,14 @@
 The Python entry points are those of the command line::
 
     import pcaps
-    scene = pcaps.Scene.load("scenes/shear.toml").with_overrides(["time.end_s=0.01"])
-    summary = pcaps.run(scene, "runs/s")
+    scene = pcaps.Scene.load("scenes/shear.toml").with_overrides({"time.end_s": 0.01})
+    run = pcaps.run(scene, "runs/s")      # a pcaps.Run: the summary, and the outputs
+    run.observables.D, run.timeseries()   # attribute access; a pandas DataFrame
+    again = pcaps.open("runs/s")          # a finished, interrupted or sweep folder
 
-(``run`` and ``Scene`` are imported on first use, so that ``pcaps.cli`` can hand the
-PETSc options of the command line to ``petsc4py.init`` before PETSc starts.)
+``run``, ``Scene``, ``open``, ``Run`` and ``SweepResults`` are imported on first use (so
+that ``pcaps.cli`` can hand the PETSc options of the command line to ``petsc4py.init``
+before PETSc starts); ``dir(pcaps)`` and completion list them.
 """
 
 from typing import Any
@@ -35,13 +38,19 @@ class RunInterrupted(RunStopped):
         self.signum = int(signum)
 
 
+#: the public names imported on first use: name -> module
+_LAZY = {"run": "pcaps.runner", "Scene": "pcaps.scene", "open": "pcaps.results",
+         "Run": "pcaps.results", "SweepResults": "pcaps.results"}
+__all__ = ["RunInterrupted", "RunStopped", "__version__", *_LAZY]
+
+
 def __getattr__(name: str) -> Any:
-    if name == "run":
-        from pcaps.runner import run
+    if name in _LAZY:
+        import importlib
 
-        return run
-    if name == "Scene":
-        from pcaps.scene import Scene
-
-        return Scene
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'pcaps' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(({*globals()} - {"Any"}) | {*_LAZY})

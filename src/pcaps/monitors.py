@@ -25,7 +25,7 @@ the checkpoint, so that a run that stops has its last step checkpointed):
 6. the caller's own monitors (``pcaps.runner.run(..., monitors=[...])``);
 7. :class:`InterruptPoll` -- SIGINT / SIGTERM on any rank (:class:`Interrupt`): a stop;
 8. :class:`Checkpointer` -- ``checkpoint/state.npz`` every tenth of the run and at a stop;
-9. :class:`Progress` -- the progress line with the ETA, on stderr.
+9. :class:`pcaps.progress.Progress` -- the progress bar (on a terminal only).
 
 A monitor is collective when what it does is (the row, the fields, the interrupt poll,
 the checkpoint): every rank calls the chain after the same steps.
@@ -36,9 +36,7 @@ from __future__ import annotations
 import hashlib
 import json
 import signal
-import sys
 import threading
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,6 +47,7 @@ from mpi4py import MPI
 
 import pcaps
 from pcaps import io
+from pcaps.progress import LOG
 from pcaps.stages import stage
 
 
@@ -73,6 +72,8 @@ class RunState:
         The time (s) since which the run is steady; NaN while it is not.
     stopped_by : str or None
         The first monitor that asked the run to stop after this step.
+    progress : pcaps.progress.Progress or None
+        The progress bar, ended before a message is logged.
     """
 
     rows: list[dict]
@@ -82,6 +83,7 @@ class RunState:
     start: dict = field(default_factory=dict)
     steady_at: float = float("nan")
     stopped_by: str | None = None
+    progress: Any = None
 
     @property
     def stopped(self) -> bool:
@@ -94,10 +96,15 @@ class RunState:
             self.stopped_by = by
 
     def log(self, text: str) -> None:
-        """Write ``text`` to stderr on rank 0 (not collective)."""
+        """Log ``text`` (INFO, logger ``pcaps``) on rank 0, below the progress bar.
+
+        An empty text only ends the bar's line.  Not collective.
+        """
         if self.comm is None or self.comm.rank == 0:
-            sys.stderr.write(text)
-            sys.stderr.flush()
+            if self.progress is not None:
+                self.progress.end()
+            if text.strip():
+                LOG.info(text.strip())
 
 
 class Monitor(Protocol):
@@ -279,32 +286,6 @@ class Checkpointer:
         problem.refresh_solvers()       # as a run continued from here starts: exact restart
 
 
-class Progress:
-    """The progress line on stderr (rank 0): time, D, theta, step, Newton, ETA.
-
-    Shown at most every half second of wall time, and at the end of the run.
-    """
-
-    def __init__(self) -> None:
-        self.shown = 0.0
-        self.wall0 = time.perf_counter()
-
-    def __call__(self, problem: Any, info: dict, run: RunState) -> None:
-        """Show the progress line (rank 0; at most every 0.5 s and at the end)."""
-        now = time.perf_counter()
-        t_end, unit = run.t_end, run.time_unit_s
-        if now - self.shown > 0.5 or problem.time >= t_end - 1e-12 * t_end:
-            # the steps left at the current step size, at the recent wall time per step
-            rows = run.rows
-            recent = [r["step_s"] for r in rows[-5:] if r["step_s"] > 0] or [now - self.wall0]
-            eta = max(t_end - problem.time, 0.0) / info["dt"] * float(np.mean(recent))
-            run.log(f"\r  t = {problem.time * unit:.4g} / {t_end * unit:.4g} s  "
-                    f"D = {rows[-1]['D']:.4f}  theta = {rows[-1]['theta_rad']:.4f}  "
-                    f"dt = {info['dt'] * unit:.3g} s  Newton {info['newton_iterations']}  "
-                    f"ETA {eta:6.1f} s ")
-            self.shown = now
-
-
 class Interrupt:
     """SIGINT and SIGTERM during a run: end it after the current step, with a checkpoint.
 
@@ -354,16 +335,22 @@ def is_steady(rows: list[dict], window_s: float, tolerance: float,
     Not collective.  Fewer than three rows are never steady; the test sees the rows of
     the last ``1.5 window_s``.
     """
+    return steady_ratio(rows, window_s, tolerance, omega_floor) <= 1.0
+
+
+def steady_ratio(rows: list[dict], window_s: float, tolerance: float,
+                 omega_floor: float) -> float:
+    """Return :func:`pcaps.observables.steady_ratio` of the rows (steady when <= 1)."""
     from pcaps import observables
 
     if len(rows) < 3:
-        return False
+        return float("inf")
     t_last = rows[-1]["t_s"]
     recent = [r for r in rows if r["t_s"] >= t_last - 1.5 * window_s]
-    return observables.steady([r["t_s"] for r in recent], [r["D"] for r in recent],
-                              [r["theta_rad"] for r in recent],
-                              [r["omega_tt_rad_s"] for r in recent], window_s,
-                              tolerance, omega_floor)
+    return observables.steady_ratio([r["t_s"] for r in recent], [r["D"] for r in recent],
+                                    [r["theta_rad"] for r in recent],
+                                    [r["omega_tt_rad_s"] for r in recent], window_s,
+                                    tolerance, omega_floor)
 
 
 def rows_state(rows: list[dict], *, window: float, tolerance: float, omega_floor: float,

@@ -159,9 +159,19 @@ def steady(times, D, theta, omega, window: float, tolerance: float,
     The spreads are those of a window, so a slow drift over the window fails the test
     as an oscillation (swinging, tumbling) does.
     """
+    return steady_ratio(times, D, theta, omega, window, tolerance, omega_floor) <= 1.0
+
+
+def steady_ratio(times, D, theta, omega, window: float, tolerance: float,
+                 omega_floor: float) -> float:
+    """Return how far the test of :func:`steady` is from passing: its worst spread ratio.
+
+    The largest of the three spreads divided by what :func:`steady` allows (steady when
+    it is at most 1); infinite while the samples do not span the window.  Not collective.
+    """
     t = np.asarray(times, float)
     if len(t) < 3 or t[-1] - t[0] < window * (1 - 1e-9):
-        return False
+        return float("inf")
     sel = t >= t[-1] - window * (1 + 1e-9)
     if t[sel][0] > t[-1] - window * (1 - 1e-9):       # the window starts before a sample
         sel[max(np.flatnonzero(sel)[0] - 1, 0)] = True
@@ -171,14 +181,12 @@ def steady(times, D, theta, omega, window: float, tolerance: float,
         return float(np.ptp(v)), float(np.mean(v))
 
     d_spread, d_mean = spread(D)
-    if not np.isfinite(d_spread) or d_spread > tolerance * max(abs(d_mean), 0.01):
-        return False
+    ratios = [d_spread / (tolerance * max(abs(d_mean), 0.01))]
     if d_mean >= 0.01:
-        t_spread, _ = spread(theta)
-        if not t_spread <= tolerance * np.pi:
-            return False
+        ratios.append(spread(theta)[0] / (tolerance * np.pi))
     w_spread, w_mean = spread(omega)
-    return bool(w_spread <= tolerance * max(abs(w_mean), omega_floor))
+    ratios.append(w_spread / (tolerance * max(abs(w_mean), omega_floor)))
+    return float(max(ratios)) if all(np.isfinite(ratios)) else float("inf")
 
 
 # -- the dynamical state (section 4.3, figure 12) ----------------------------------------

@@ -63,7 +63,6 @@ from pcaps.monitors import (
     InterruptPoll,
     Monitor,
     Monitors,
-    Progress,
     RejectionLog,
     RowRecorder,
     RunState,
@@ -75,7 +74,9 @@ from pcaps.monitors import (
 from pcaps.monitors import scene_values as _scene_values
 from pcaps.physics.meshmotion import CannotRemesh, MeshQualityError
 from pcaps.problem import CapsuleProblem
+from pcaps.progress import Progress
 from pcaps.provenance import write_resolved_scene
+from pcaps.results import Run
 from pcaps.solvers import ConvergenceError
 from pcaps.timestepper import Stepper
 
@@ -128,7 +129,7 @@ def scene_warnings(scene) -> list[str]:
 
 
 def run(scene, outdir, comm=None, *, resume: bool = False, command_line=(),
-        monitors: Sequence[Monitor] = (), components: Sequence[Component] = ()) -> dict:
+        monitors: Sequence[Monitor] = (), components: Sequence[Component] = ()) -> Run:
     """Run ``scene`` and write its outputs into ``outdir`` (collective on ``comm``).
 
     Parameters
@@ -156,8 +157,10 @@ def run(scene, outdir, comm=None, *, resume: bool = False, command_line=(),
 
     Returns
     -------
-    dict
-        The summary (also written to ``summary.json``).
+    pcaps.results.Run
+        The summary (also written to ``summary.json``): a dict, whose groups are also
+        attributes, with the folder's other outputs (``timeseries()``, ``fields()``,
+        ``scene``, ``plots``; :mod:`pcaps.results`).
     """
     parts = check_scene(scene, components)
     pcomm = build.petsc_comm(comm)
@@ -179,7 +182,7 @@ def run(scene, outdir, comm=None, *, resume: bool = False, command_line=(),
     io.write_summary(outdir, mcomm, summary)
     write_resolved_scene(outdir, mcomm, scene, command_line)
     mcomm.Barrier()
-    return summary
+    return Run(outdir, summary)
 
 
 # -- quasi-static scenes ---------------------------------------------------------------
@@ -254,10 +257,12 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool, extra: Sequence = 
     chain: list[Monitor] = [RowRecorder(), RejectionLog()]
     if scene["output.fields"]:
         chain.append(FieldWriter(outdir, scene["output.every"]))
-    chain.append(SteadyCriterion.from_scene(scene, pb.scales))
+    steady = SteadyCriterion.from_scene(scene, pb.scales)
+    chain.append(steady)
     if scene["time.until_state"]:
         chain.append(StateCriterion.from_scene(scene, pb.scales))
-    chain += [*extra, InterruptPoll(interrupt), checkpointer, Progress()]
+    run.progress = Progress(steady, bool(scene["time.until_state"]))
+    chain += [*extra, InterruptPoll(interrupt), checkpointer, run.progress]
     stepper.callback = Monitors(stepper, run, chain)
     try:
         with interrupt:

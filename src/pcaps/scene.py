@@ -617,13 +617,15 @@ def _parse_value(text: str) -> Any:
     return parsed["value"] if list(parsed) == ["value"] else text
 
 
-def _apply_overrides(
-    overrides: str | Sequence[str],
-    given: dict[str, Any],
-    origin: dict[str, str],
-    errors: list[str],
-) -> None:
-    """Parse ``section.key=value`` strings into ``given``, reporting bad ones."""
+def _override_items(overrides: str | Sequence[str] | Mapping[str, Any],
+                    errors: list[str]) -> Iterator[tuple[str, str, Any, str]]:
+    """Yield (name, where, value, raw text) of ``--set`` strings or a mapping."""
+    if isinstance(overrides, Mapping):
+        for name, value in overrides.items():
+            text = value if isinstance(value, str) else repr(value)
+            parsed = _parse_value(value.strip()) if isinstance(value, str) else value
+            yield str(name).strip(), f"override {name!r}: {value!r}", parsed, text
+        return
     for text in [overrides] if isinstance(overrides, str) else overrides:
         name, sep, raw = str(text).partition("=")
         name = name.strip()
@@ -631,7 +633,17 @@ def _apply_overrides(
             errors.append(f"malformed --set {text!r}: expected section.key=value, "
                           "e.g. --set capsule.radius_m=4e-6")
             continue
-        where = f"--set {text!r}"
+        yield name, f"--set {text!r}", _parse_value(raw.strip()), raw
+
+
+def _apply_overrides(
+    overrides: str | Sequence[str] | Mapping[str, Any],
+    given: dict[str, Any],
+    origin: dict[str, str],
+    errors: list[str],
+) -> None:
+    """Parse ``section.key=value`` strings (or a mapping) into ``given``, reporting bad ones."""
+    for name, where, value, raw in _override_items(overrides, errors):
         if name in _SECTION_NAMES:
             errors.append(f"{where} names the section [{name}], not a key; it has: "
                           f"{', '.join(_children(name))}")
@@ -639,7 +651,6 @@ def _apply_overrides(
         if name not in KEYS:
             errors.append(_unknown("key", name, where))
             continue
-        value = _parse_value(raw.strip())
         kind = KEYS[name].kind
         if kind == "float" and isinstance(value, str):
             number = arithmetic(value)       # drive.phase_rad=5*pi/64, as --vary takes it
@@ -914,13 +925,15 @@ class Scene(Mapping[str, Any]):
             table[key.leaf] = self[key.name]
         return nested
 
-    def with_overrides(self, overrides: Sequence[str]) -> Scene:
+    def with_overrides(self, overrides: Sequence[str] | Mapping[str, Any]) -> Scene:
         """Return the scene with ``--set`` overrides applied and defaults re-derived.
 
         Parameters
         ----------
-        overrides : sequence of str
-            ``section.key=value`` strings, as for :func:`load_scene`.
+        overrides : sequence of str, or mapping
+            ``section.key=value`` strings, as for :func:`load_scene`, or a mapping of
+            keys to values (``{"drive.phase_rad": 0.5, "time.end_s": 0.01}``; a string
+            value is read as ``--set`` reads it, so ``"5*pi/64"`` is a number).
 
         Returns
         -------
