@@ -11,6 +11,7 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from mpi4py import MPI
 
@@ -242,3 +243,24 @@ def test_the_sweep_command_fails_listing_the_failed_cases(tmp_path):
         "still running after --case-timeout 1 s, stopped with SIGTERM" in res.stderr
     row, = json.loads((out / "sweep.json").read_text())["cases"]
     assert (row["status"], row["reason"]) == ("failed", "timeout")
+
+
+def test_case_folders_are_short_and_an_older_sweep_keeps_its_own(tmp_path):
+    from pcaps.sweep import axis
+
+    vary = ["flow.shear_rate_1_s=100.123456789,5*pi"]
+    sweep = Sweep.define("scenes/shear.toml", vary, SMALL, tmp_path / "new")
+    assert [c.folder for c in sweep.cases] == ["cases/000-shear_rate_1_s=100.1",
+                                               "cases/001-shear_rate_1_s=15.71"]
+    assert sweep.cases[1].values == {"flow.shear_rate_1_s": repr(5 * np.pi)}  # exact
+    # a sweep folder of an earlier pcaps (full values in the names) is resumed in place
+    old = tmp_path / "old" / "cases" / f"001-shear_rate_1_s={5 * np.pi!r}"
+    old.mkdir(parents=True)
+    again = Sweep.define("scenes/shear.toml", vary, SMALL, tmp_path / "old")
+    assert [c.folder for c in again.cases] == ["cases/000-shear_rate_1_s=100.1",
+                                               f"cases/001-shear_rate_1_s={5 * np.pi!r}"]
+    # plot axes: angles as fractions of pi, other quantities with their unit
+    assert axis("drive.phase_rad") == (pytest.approx(1 / np.pi), "drive.phase_rad / $\\pi$")
+    assert axis("omega_tt_rad_s") == (1.0, "omega_tt_rad_s (rad/s)")
+    assert axis("capsule.state_period_s") == (1.0, "capsule.state_period_s (s)")
+    assert axis("D") == (1.0, "D")

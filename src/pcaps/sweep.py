@@ -3,7 +3,8 @@
 ``pcaps sweep SCENE --vary KEY=V1,V2,... [--vary ...] [--set KEY=V ...] -o DIR -j N
 [--case-timeout SECONDS]``
 runs every combination of the varied keys as an ordinary ``pcaps run`` of ``SCENE``
-(its own folder ``DIR/cases/NNN-key=value...`` with ``scene.resolved.toml``,
+(its own folder ``DIR/cases/NNN-key=value...``, numbers to 4 digits, with
+``scene.resolved.toml`` holding the exact values,
 ``summary.json``, time series and plots), ``N`` cases at a time as separate processes
 (each case a serial run: one case per core), and writes after every finished case
 
@@ -41,6 +42,7 @@ import csv
 import hashlib
 import itertools
 import json
+import math
 import os
 import re
 import signal
@@ -124,6 +126,30 @@ def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9.+\-=]+", "_", text)[:40]
 
 
+def short_value(text: str) -> str:
+    """Return a case folder's spelling of a value: a number to 4 digits, else a slug.
+
+    ``0.7363107781851077`` -> ``0.7363``; the exact value is in the case's
+    ``scene.resolved.toml`` and in ``sweep.json``.
+    """
+    try:
+        return _slug(f"{float(text):.4g}")
+    except ValueError:
+        return _slug(text)
+
+
+def _folders(index: int, values: dict[str, str], outdir: Path) -> str:
+    """Return the case's folder: ``cases/NNN-key=short...`` (the index makes it unique).
+
+    Where the folder of an earlier pcaps (the full value in the name) exists, that one:
+    a sweep resumed across the change finds its cases.
+    """
+    def name(spell) -> str:
+        return "-".join(f"{k.rsplit('.', 1)[-1]}={spell(v)}" for k, v in values.items())
+    old = f"cases/{index:03d}-{name(_slug)}"
+    return old if (Path(outdir) / old).is_dir() else f"cases/{index:03d}-{name(short_value)}"
+
+
 @dataclass
 class Case:
     """One run of a sweep: its index, varied values (as given to ``--set``) and folder."""
@@ -168,8 +194,7 @@ class Sweep:
         cases, errors = [], []
         for i, combo in enumerate(itertools.product(*[vals for _, vals in vary])):
             values = dict(zip([k for k, _ in vary], combo, strict=True))
-            name = "-".join(f"{k.rsplit('.', 1)[-1]}={_slug(v)}" for k, v in values.items())
-            case = Case(i, values, f"cases/{i:03d}-{name}")
+            case = Case(i, values, _folders(i, values, Path(outdir)))
             try:
                 scene = load_scene(scene_path, [*sets, *case.overrides])
                 check_scene(scene)
@@ -389,6 +414,27 @@ def _column(rows: list[dict], name: str, varied: list[str]) -> list:
     return [get(r) for r in rows]
 
 
+#: the units of sweep.csv's own columns and summary keys, by the ending of their names
+_UNIT_ENDINGS = (("_rad_s", "rad/s"), ("_rad", "rad"), ("_Pa", "Pa"), ("_m", "m"),
+                 ("_s", "s"), ("_Hz", "Hz"), ("_N_m", "N/m"), ("_J", "J"))
+
+
+def axis(name: str) -> tuple[float, str]:
+    """Return the factor and label of an axis: angles as fractions of pi, else the unit."""
+    from pcaps.scene import KEYS
+
+    unit = KEYS[name].unit if name in KEYS else next(
+        (u for end, u in _UNIT_ENDINGS if name.endswith(end)), "")
+    if unit == "rad":
+        return 1.0 / math.pi, f"{name} / $\\pi$"
+    return 1.0, f"{name} ({unit})" if unit else name
+
+
+def _scaled(values: list, factor: float) -> list:
+    return [v * factor if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+            for v in values]
+
+
 def plot(outdir: Path, x: str, y: str) -> Path:
     """Draw ``y`` against ``x`` for a sweep folder; return the PNG's path (not collective)."""
     import matplotlib
@@ -407,10 +453,11 @@ def plot(outdir: Path, x: str, y: str) -> Path:
                               f"omega_tt_rad_s or a summary key such as capsule.state_period_s"])
     if x not in varied:
         raise SceneError([f"--plot X Y: X = '{x}' must be a varied key ({', '.join(varied)})"])
-    xs = _column(rows, x, varied)
+    (fx, xlabel), (fy, ylabel) = axis(x), axis(y)
+    xs = _scaled(_column(rows, x, varied), fx)
     fig, ax = plt.subplots(figsize=(6, 4.5))
     if y in varied:                                         # a phase diagram
-        ys = _column(rows, y, varied)
+        ys = _scaled(_column(rows, y, varied), fy)
         for state, (marker, colour) in STATE_MARKERS.items():
             pick = [i for i, r in enumerate(rows)
                     if (r["state"] if r["status"] == "done" else r["status"]) == state]
@@ -421,7 +468,7 @@ def plot(outdir: Path, x: str, y: str) -> Path:
         ax.legend(fontsize=8)
     else:
         others = [k for k in varied if k != x]
-        values = _column(rows, y, varied)
+        values = _scaled(_column(rows, y, varied), fy)
         groups: dict[tuple, list[int]] = {}
         for i, r in enumerate(rows):
             groups.setdefault(tuple(r.get(k) for k in others), []).append(i)
@@ -442,8 +489,8 @@ def plot(outdir: Path, x: str, y: str) -> Path:
                            label=state if state not in shown else None)
                 shown.add(state)
         ax.legend(fontsize=8)
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     path = Path(outdir) / "plots" / f"{_slug(y)}-vs-{_slug(x)}.png"
     path.parent.mkdir(exist_ok=True)
