@@ -44,7 +44,7 @@ def test_help_lists_implemented_commands():
         assert cmd in out
     # nothing that is not implemented is advertised
     listed = re.findall(r"^    (\w+)  ", out, flags=re.M)
-    assert listed == ["info", "mesh", "run", "sweep", "verify", "bench", "demo"]
+    assert listed == ["info", "mesh", "run", "sweep", "fit", "verify", "bench", "demo"]
 
 
 
@@ -194,6 +194,25 @@ def test_run_shear_small(tmp_path):
     assert ob["D"] == pytest.approx(0.1088164246001049, rel=1e-8)
     assert ob["omega_tt_rad_s"] == pytest.approx(-53.842017529444135, rel=1e-8)
     assert abs(ob["t_s"] - 2e-3) < 1e-12
+    # the end-of-run report is a short table (pcaps -v prints every value), and no
+    # progress bar went into the captured (not a terminal) stderr
+    report = res.stdout[res.stdout.index("wrote "):].splitlines()
+    assert report[1].split() == ["state", "undecided"]
+    assert report[2].split() == ["D", f"{0.1088164246001049:.5g}"]
+    assert "shear.capillary_number" not in res.stdout and "ETA" not in res.stderr
+
+
+def test_run_dry_run_prints_values_and_the_mesh_and_writes_nothing(tmp_path):
+    out = tmp_path / "never"
+    res = pcaps("run", "scenes/demo.toml", "--dry-run", "-o", str(out),
+                "--set", "drive.phase_rad=5*pi/64")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert f" * drive.phase_rad = {5 * np.pi / 64!r} rad" in res.stdout
+    assert "   fluid.outer.density_kg_m3 = 998.0 kg/m^3" in res.stdout   # a default
+    assert "delta_outer_m = " in res.stdout                   # a derived value
+    assert re.search(r"^cells\s+2104$", res.stdout, re.M)     # the demo mesh
+    assert "DOFs acoustics" in res.stdout
+    assert not out.exists()
 
 
 SMALL_SHEAR = ("--set", "mesh.interface_size_m=0.5e-6", "--set", "mesh.bulk_size_m=4e-6",

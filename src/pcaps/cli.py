@@ -1,4 +1,4 @@
-"""Command line: ``pcaps info | mesh | run | sweep | verify | bench | demo``.
+"""Command line: ``pcaps info | mesh | run | sweep | fit | verify | bench | demo``.
 
 PETSc options follow a ``--`` separator (``pcaps demo -- -verify_stokes_ksp_view``) and
 are handed to ``petsc4py.init`` before PETSc is imported, so the command line wins over
@@ -51,30 +51,8 @@ def _scene_arguments(parser: argparse.ArgumentParser, default_outdir: str,
                         help="reuse an existing output directory")
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="pcaps",
-        description="Soft capsules in acoustofluidic standing waves (PETSc finite elements).",
-        epilog="PETSc options go after '--', e.g. pcaps demo -- -demo_stokes_ksp_view. "
-               "Run in parallel with mpirun -n N pcaps ...",
-    )
-    from pcaps import __version__
-
-    p.add_argument("--version", action="version", version=f"pcaps {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    sub.add_parser("info", help="versions, PETSc configuration, MPI size, kernels built")
-
-    m = sub.add_parser("mesh", help="mesh a scene: write mesh.msh and print its statistics")
-    _scene_arguments(m, "runs/<scene>-mesh-<timestamp>",
-                     "override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
-    r = sub.add_parser("run", help="run a scene (physics: acoustics; acoustics + streaming "
-                       "around a fixed or rigid capsule; membrane + mesh_motion; all four: "
-                       "the capsule in the sound field)")
-    _scene_arguments(r, "runs/<scene>-<timestamp>", "override a scene key")
-    r.add_argument("--resume", action="store_true",
-                   help="continue a time-dependent run from OUTDIR/checkpoint (needs -o)")
-
+def _sweep_parser(sub) -> None:
+    """Add ``sweep`` to the subcommands ``sub``."""
     w = sub.add_parser("sweep", help="run a grid of scenes (--vary KEY=V1,V2,...) N at a "
                        "time, resumable, into sweep.csv/sweep.json; or plot a sweep folder")
     w.add_argument("target", type=Path, help="scene TOML file (or, with --plot, a sweep "
@@ -92,9 +70,54 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--case-timeout", type=float, metavar="SECONDS",
                    help="stop a case still running after SECONDS (it is recorded as failed, "
                    "reason 'timeout'; the others go on)")
+    w.add_argument("--dry-run", action="store_true",
+                   help="check every case and list them with their folders; run and "
+                   "write nothing")
     w.add_argument("--plot", nargs=2, metavar=("X", "Y"),
                    help="draw Y against X for the sweep folder TARGET (a phase diagram "
                    "by state when both are varied keys)")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="pcaps",
+        description="Soft capsules in acoustofluidic standing waves (PETSc finite elements).",
+        epilog="PETSc options go after '--', e.g. pcaps demo -- -demo_stokes_ksp_view. "
+               "Run in parallel with mpirun -n N pcaps ...",
+    )
+    from pcaps import __version__
+
+    p.add_argument("--version", action="version", version=f"pcaps {__version__}")
+    noise = p.add_mutually_exclusive_group()
+    noise.add_argument("-q", "--quiet", action="store_true",
+                       help="warnings and errors only (no progress bar)")
+    noise.add_argument("-v", "--verbose", action="store_true",
+                       help="debug messages too; pcaps run prints its whole summary")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sub.add_parser("info", help="versions, PETSc configuration, MPI size, kernels built")
+
+    m = sub.add_parser("mesh", help="mesh a scene: write mesh.msh and print its statistics")
+    _scene_arguments(m, "runs/<scene>-mesh-<timestamp>",
+                     "override a scene key, e.g. --set mesh.bulk_size_m=5e-6")
+    r = sub.add_parser("run", help="run a scene (physics: acoustics; acoustics + streaming "
+                       "around a fixed or rigid capsule; membrane + mesh_motion; all four: "
+                       "the capsule in the sound field)",
+                       epilog="PETSc options go after '--', e.g. pcaps run scenes/demo.toml "
+                       "-- -capsule_snes_monitor -log_view (docs: the README's PETSc "
+                       "options section). Run in parallel with mpirun -n N pcaps run ...")
+    _scene_arguments(r, "runs/<scene>-<timestamp>", "override a scene key")
+    r.add_argument("--resume", action="store_true",
+                   help="continue a time-dependent run from OUTDIR/checkpoint (needs -o)")
+    r.add_argument("--dry-run", action="store_true",
+                   help="check the scene, print every resolved value with its unit, the "
+                   "derived values and the mesh it would build; run and write nothing")
+
+    _sweep_parser(sub)
+
+    from pcaps.fit.cli import add_parser as add_fit
+
+    add_fit(sub)
 
     from pcaps.verify import STUDIES
 
@@ -150,6 +173,21 @@ def _default_scene() -> Path:
     raise FileNotFoundError("no scene given and scenes/capsule.toml not found")
 
 
+def _h5py_mpi(h5py) -> str:
+    """Say which h5py build this process uses, and whether a parallel one is installed.
+
+    Debian ships both and picks the parallel build only in a process of a multi-process
+    MPI job (``OMPI_COMM_WORLD_SIZE`` set, or ``H5PY_ALWAYS_USE_MPI``).
+    """
+    import importlib.util
+
+    if h5py.get_config().mpi:
+        return "parallel HDF5 in this process"
+    installed = importlib.util.find_spec("h5py._debian_h5py_mpi") is not None
+    return ("serial HDF5 in this process; the parallel build is installed (h5py picks it "
+            "under mpirun)" if installed else "serial HDF5; no parallel build installed")
+
+
 def cmd_info(PETSc) -> int:
     """Print versions and configuration (rank 0)."""
     import mpi4py
@@ -177,7 +215,7 @@ def cmd_info(PETSc) -> int:
     try:
         import h5py
 
-        lines.append(f"h5py {h5py.__version__} (MPI: {h5py.get_config().mpi})")
+        lines.append(f"h5py {h5py.__version__} ({_h5py_mpi(h5py)})")
     except ImportError:
         lines.append("h5py: not importable")
     solvers = []
@@ -235,22 +273,24 @@ def _resume_outdir(args, scene) -> Path:
 def cmd_run(PETSc, args, argv) -> int:
     """Run a scene (collective): :func:`pcaps.runner.run`."""
     from pcaps.io import prepare_outdir
+    from pcaps.run_report import dry_run, report
     from pcaps.runner import run
     from pcaps.scene import load_scene
 
     scene = load_scene(args.scene, args.set)
     comm = PETSc.COMM_WORLD.tompi4py()
+    if args.dry_run:
+        if comm.rank == 0:
+            print(dry_run(scene))
+        return 0
     if args.resume:
         outdir = _resume_outdir(args, scene)
     else:
         outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
     summary = run(scene, outdir, comm, resume=args.resume, command_line=argv)
     if comm.rank == 0:
-        groups = {k: v for k, v in summary.items() if isinstance(v, dict)}
         print(f"scene '{scene.name}' ({', '.join(scene.physics)}): wrote {outdir}/")
-        for name, group in groups.items():
-            for key, value in group.items():
-                print(f"  {name}.{key} = {value}")
+        print(report(summary, everything=args.verbose))
     return 0
 
 
@@ -260,10 +300,8 @@ def cmd_sweep(args) -> int:
     from pcaps.scene import SceneError
     from pcaps.sweep_process import check_case_timeout
 
-    for name in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS"):
-        if int(os.environ.get(name, "1") or 1) > 1:
-            raise SceneError(["pcaps sweep runs its cases as separate processes: start it "
-                              "without mpirun (-j N runs N cases at a time)"])
+    _no_mpirun("pcaps sweep runs its cases as separate processes: start it without "
+               "mpirun (-j N runs N cases at a time)")
     if args.plot:
         if args.vary or args.set or args.outdir or args.case_timeout is not None:
             raise SceneError(["pcaps sweep DIR --plot X Y takes no --vary, --set, -o or "
@@ -280,6 +318,11 @@ def cmd_sweep(args) -> int:
     name = load_scene(args.target, args.set).name
     outdir = args.outdir if args.outdir is not None else Path("runs") / f"{name}-sweep"
     sw = sweep.Sweep.define(args.target, args.vary, args.set, outdir)
+    if args.dry_run:
+        print(f"sweep of {len(sw.cases)} cases into {outdir}:")
+        for case in sw.cases:
+            print(f"  {case.index:3d}  {', '.join(case.overrides)}  -> {outdir / case.folder}")
+        return 0
     try:
         rows = sw.run(args.jobs, case_timeout=args.case_timeout)
     except sweep.SweepInterrupted as err:
@@ -299,6 +342,24 @@ def cmd_sweep(args) -> int:
             f"{r['error'] or r['status']}" for r in failed),
             file=sys.stderr)
     return 1 if failed else 0
+
+
+def cmd_fit(args) -> int:
+    """Run ``pcaps fit``: :mod:`pcaps.fit.cli` (not collective; no MPI in this process)."""
+    from pcaps.fit.cli import cmd_fit as fit
+
+    _no_mpirun("pcaps fit runs its forward runs as separate processes: start it without "
+               "mpirun (-j N runs N at a time)")
+    _check_scene_file(args.scene)
+    return fit(args)
+
+
+def _no_mpirun(message: str) -> None:
+    from pcaps.scene import SceneError
+
+    for name in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "MPI_LOCALNRANKS"):
+        if int(os.environ.get(name, "1") or 1) > 1:
+            raise SceneError([message])
 
 
 def cmd_verify(PETSc, args) -> int:
@@ -396,6 +457,10 @@ def main(argv: list[str] | None = None) -> int:
         args.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     # first: the scene validation below imports modules that import PETSc
     _hand_petsc_args(petsc_args)
+    from pcaps.progress import configure
+
+    configure(-1 if args.quiet else 1 if args.verbose else 0,
+              int(os.environ.get("OMPI_COMM_WORLD_RANK", os.environ.get("PMI_RANK", "0"))))
     # validate user input before PETSc/MPI start doing collective work
     from pcaps import RunInterrupted, RunStopped, faults
     from pcaps.io.run_files import OutputDirError
@@ -464,6 +529,8 @@ def _dispatch(args, argv) -> int:
                 _resume_outdir(args, scene)
     if args.command == "sweep":
         return cmd_sweep(args)
+    if args.command == "fit":
+        return cmd_fit(args)
     PETSc = _init_petsc()
     if args.command == "info":
         return cmd_info(PETSc)

@@ -48,7 +48,7 @@ STUDIES = {"fem": "pcaps.verify.fem", "acoustics": "pcaps.verify.acoustics",
            "streaming": "pcaps.verify.streaming", "rigid": "pcaps.verify.streaming_scene",
            "rayleigh": "pcaps.verify.rayleigh", "membrane": "pcaps.verify.membrane",
            "shear": "pcaps.verify.shear", "capsule": "pcaps.verify.capsule",
-           "reliability": "pcaps.verify.reliability"}
+           "reliability": "pcaps.verify.reliability", "fit": "pcaps.verify.fit"}
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
