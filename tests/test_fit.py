@@ -42,7 +42,9 @@ def test_recovers_a_power_law_with_its_covariance():
     est = least_squares(model, start, [(-math.inf, math.inf)] * 3, known_sigma=True,
                         fd_step=1e-4)
     assert est.converged
-    assert np.allclose(np.exp(est.z), truth, rtol=1e-4)
+    # converged: within sqrt(CONVERGED_CHI2) = 0.32 standard errors of the optimum (the
+    # truth, without noise)
+    assert np.all(np.abs(est.z - np.log(truth)) <= 0.35 * est.stderr_log)
     # the covariance of ln p of a log-linear model with 1 % relative noise: (A^T A)^-1 s^2
     # (the Jacobian may be that of the point one last, small step before: 0.1 %)
     expected = np.linalg.inv(np.asarray(a).T @ np.asarray(a)) * 1e-4
