@@ -48,7 +48,8 @@ def test_a_bar_only_on_a_terminal_outside_ci(monkeypatch, info_level):
     assert not on_terminal(_Stream(True))
 
 
-def test_the_bar_says_what_ends_the_run_and_what_the_eta_counts_to(info_level):
+def test_the_bar_says_what_ends_the_run_and_what_the_eta_counts_to(monkeypatch, info_level):
+    monkeypatch.delenv("CI", raising=False)            # CI itself sets it
     steady = SteadyCriterion(window_s=0.03, tolerance=1e-3, omega_floor=0.0, stop=True)
     run = RunState(_rows(6, 0.0017), t_end=0.3, time_unit_s=1.0)
     stream = _Stream(True)
@@ -66,7 +67,8 @@ def test_the_bar_says_what_ends_the_run_and_what_the_eta_counts_to(info_level):
                                           short)
 
 
-def test_no_bar_into_a_file_and_messages_below_the_bar(caplog, info_level):
+def test_no_bar_into_a_file_and_messages_below_the_bar(caplog, monkeypatch, info_level):
+    monkeypatch.delenv("CI", raising=False)            # CI itself sets it
     steady = SteadyCriterion(0.03, 1e-3, 0.0, stop=True)
     to_file = _Stream(False)
     run = RunState(_rows(6, 0.0), t_end=0.3, time_unit_s=1.0)
