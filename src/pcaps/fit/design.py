@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcaps.fit.estimate import RANK_RTOL, SHARE
+from pcaps.fit.estimate import _judge
 from pcaps.fit.forward import ForwardRuns, Request
 from pcaps.fit.observations import OBSERVABLES, Row, _classify, _number, _read_csv
 from pcaps.fit.parameters import Parameter, parse_free
@@ -166,14 +166,9 @@ def _rank(design: DesignProblem, sens) -> list[dict]:
     out = []
     for combo in itertools.combinations(usable, design.choose):
         J = np.vstack([sens[j][1] for j in combo])
-        _, S, Vt = np.linalg.svd(J, full_matrices=True)
-        S = np.concatenate([S, np.zeros(len(keys) - len(S))])
-        bad = [i for i in range(len(keys)) if S[i] <= RANK_RTOL * max(S.max(), 1e-300)
-               or 1.96 / S[i] > math.log(10.0)]
-        share = (Vt[bad] ** 2).max(axis=0) if bad else np.zeros(len(keys))
-        cov = sum((np.outer(Vt[i], Vt[i]) / S[i] ** 2 for i in range(len(keys))
-                   if i not in bad), np.zeros((len(keys), len(keys))))
-        se = {k: (float(math.sqrt(cov[i, i])) if share[i] <= SHARE else None)
+        # the estimator's own judgement, with the sigmas known (s^2 = 1)
+        *_, cov, ok = _judge(J, 0.0, J.shape[0] - len(keys), True, 10.0)
+        se = {k: (float(math.sqrt(cov[i, i])) if ok[i] else None)
               for i, k in enumerate(keys)}
         worst = max(math.inf if v is None else v for v in se.values())
         out.append({"rows": [design.candidates[j].row.index + 1 for j in combo],

@@ -17,7 +17,6 @@ resume of an interrupted fit), and a run stopped with a checkpoint continues wit
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pcaps.fit.observations import Row
+from pcaps.io.run_files import read_timeseries
 from pcaps.sweep import _ENVIRONMENT
 from pcaps.sweep_process import Job, outcome
 
@@ -81,7 +81,7 @@ def _steady_values(folder: Path, row: Row) -> tuple[dict, dict, str]:
                         f"t = {summary.get('observables', {}).get('t_s')} s): raise "
                         f"time.end_s (with --set)")
     obs = summary["observables"]
-    series = _read_series(folder / "timeseries.csv")
+    series = read_timeseries(folder / "timeseries.csv")
     window = capsule.get("steady_criterion", {}).get("window_s", 0.0)
     settling = {}
     for name in row.observed:
@@ -91,16 +91,10 @@ def _steady_values(folder: Path, row: Row) -> tuple[dict, dict, str]:
     return {n: [float(obs[n])] for n in row.observed}, settling, ""
 
 
-def _read_series(path: Path) -> dict[str, np.ndarray]:
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    return {k: np.array([float(r[k]) if r[k] else math.nan for r in rows]) for k in rows[0]}
-
-
 def _series_values(folder: Path, row: Row) -> tuple[dict, dict, str]:
     from scipy.interpolate import PchipInterpolator
 
-    series = _read_series(folder / "timeseries.csv")
+    series = read_timeseries(folder / "timeseries.csv")
     t = series["t_s"]
     assert row.times is not None
     if t[-1] < row.times[-1] * (1 - 1e-9):
