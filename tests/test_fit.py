@@ -280,3 +280,20 @@ def test_design_ranks_sets_by_their_standard_errors(tmp_path):
     with pytest.raises(SceneError, match="measures nothing"):
         cands.write_text("drive.phase_rad,sigma_D\n0,\n")
         read_candidates(cands)
+
+
+# -- the forward runs' commands --------------------------------------------------------------
+def test_steady_rows_run_on_ale_nodes_unless_the_scene_says(tmp_path):
+    from pcaps.fit.forward import STEADY_NODES, ForwardRuns, Request
+    from pcaps.fit.observations import Row
+
+    steady = Request(Row(0, {"drive.phase_rad": "0.1"}, {"D": [0.0]}, {}), {})
+    series = Request(Row(1, {}, {"D": [0.0]}, {}, times=[1e-3]), {})
+    default = ForwardRuns(DEMO, [], tmp_path)
+    cmd = default.command(steady, tmp_path / "a")
+    assert STEADY_NODES in cmd and "time.until_steady=true" in cmd
+    # the row's own settings come after it: a row column may still choose the nodes
+    assert cmd.index(STEADY_NODES) < cmd.index("drive.phase_rad=0.1")
+    assert STEADY_NODES not in default.command(series, tmp_path / "b")
+    said = ForwardRuns(DEMO, ["mesh_motion.interface_nodes=lagrangian"], tmp_path)
+    assert STEADY_NODES not in said.command(steady, tmp_path / "c")

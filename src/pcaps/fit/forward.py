@@ -4,9 +4,16 @@ A forward run is ``pcaps run SCENE`` with the fit's ``--set`` values, one row's
 settings and a point of the free parameters, in its own folder ``OUT/runs/NNNN``, as a
 separate serial process (one per core, :class:`pcaps.sweep_process.Job`, as the cases of
 a sweep).  A steady row runs until steady (``time.until_steady = true``; a run that has
-not settled by ``time.end_s`` is a failed run); a series row runs to its last
-observation time.  Fields and plots are off (``--set output.fields=false
-output.plots=false``): a fit reads only ``summary.json`` and ``timeseries.csv``.
+not settled by ``time.end_s`` is a failed run) and, unless the scene or ``--set`` says
+otherwise, with ALE interface nodes (``mesh_motion.interface_nodes = "ale"``): with
+material (Lagrangian) nodes the membrane's nodes travel round it with the
+tank-treading, so the discrete state is never steady -- on the coarse mesh of
+``scenes/demo.toml`` at 5 pi/64 omega_tt still drifts by 1.2 % between 0.15 and 0.6 s
+after D and theta have settled, against 0.07 % with ALE nodes -- and the value read at
+the steady stop would depend on when the stop came, which finite differences see as
+noise.  A series row runs to its last observation time, on the scene's nodes.  Fields
+and plots are off (``--set output.fields=false output.plots=false``): a fit reads only
+``summary.json`` and ``timeseries.csv``.
 
 Every run is recorded in ``OUT/runs.json`` under a key made of its settings and
 parameter values (``repr`` of the floats, so that a point is found again bit for bit);
@@ -37,6 +44,8 @@ from pcaps.sweep_process import Job, outcome
 RUNS_JSON = "runs.json"
 #: the forward runs write no fields and no plots
 QUIET_SETS = ("output.fields=false", "output.plots=false")
+#: a steady row's interface nodes where the scene leaves them unsaid (module notes)
+STEADY_NODES = "mesh_motion.interface_nodes=ale"
 
 
 @dataclass
@@ -142,6 +151,7 @@ class ForwardRuns:
         path = self.outdir / RUNS_JSON
         self.records: dict[str, dict] = json.loads(path.read_text()) if path.is_file() else {}
         self.launched: set[str] = set()     # the folders of the runs started
+        self.steady_sets = _steady_sets(self.scene_path, self.sets)
         self.started = 0                    # runs started by this process
         self.reused = 0                     # runs read from runs.json
 
@@ -157,7 +167,7 @@ class ForwardRuns:
     def command(self, request: Request, folder: Path) -> list[str]:
         """Return the ``pcaps run`` command of a request."""
         row = request.row
-        timing = (["time.until_steady=true"] if row.times is None else
+        timing = (["time.until_steady=true", *self.steady_sets] if row.times is None else
                   ["time.until_steady=false", "time.until_state=false",
                    f"time.end_s={row.times[-1] * (1 + 1e-9)!r}"])
         cmd = [sys.executable, "-m", "pcaps", "run", str(self.scene_path), "-o", str(folder)]
@@ -256,6 +266,20 @@ class ForwardRuns:
     def wall_total(self) -> float:
         """Return the summed wall time of every recorded run (seconds)."""
         return float(sum(r["wall_s"] for r in self.records.values() if "wall_s" in r))
+
+
+def _steady_sets(scene_path: Path, sets: list[str]) -> list[str]:
+    """Return the ``--set`` texts a steady row adds to the scene's (module notes)."""
+    from pcaps.scene import SceneError, load_scene
+
+    try:
+        scene = load_scene(scene_path, sets)
+    except (SceneError, OSError):            # reported by the problem's own checks
+        return []
+    moving = "mesh_motion" in scene.physics and "membrane" in scene.physics
+    if not moving or "mesh_motion.interface_nodes" in scene.explicit:
+        return []
+    return [STEADY_NODES]
 
 
 def _interrupt(signum, frame):
