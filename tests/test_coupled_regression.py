@@ -25,6 +25,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import h5py
+import meshio
 import numpy as np
 import pytest
 from capsule_scenes import coarse_scene
@@ -98,6 +100,26 @@ def fixed_run(tmp_path_factory):
     return summary, out
 
 
+def _check_membrane_grid(path: Path) -> None:
+    """Check the membrane grid's series (``membrane.xdmf``, read by meshio): steps, fields."""
+    with meshio.xdmf.TimeSeriesReader(path) as reader:
+        points, cells = reader.read_points_cells()
+        assert reader.num_steps == 5 and cells[0].type == "line"
+        t, data, _ = reader.read_data(reader.num_steps - 1)
+    assert t == pytest.approx(3e-3)
+    assert set(data) == {"material_angle_rad", "stretch", "tension_N_m", "curvature_1_m",
+                         "moment_N", "tension_load_normal_Pa", "tension_load_tangential_Pa",
+                         "velocity_m_s"}
+    assert len(cells[0].data) == 3 * 44 == len(points)     # 44 P3 elements, a closed chain
+    assert np.abs(data["material_angle_rad"]).max() <= np.pi
+    # stretched along its long axis: the stretch above 1 somewhere
+    assert data["stretch"].max() > 1.0
+    # nearly the circle of radius a0 = 3.1 um still
+    assert np.mean(data["curvature_1_m"]) * 3.1e-6 == pytest.approx(1.0, abs=0.05)
+    with h5py.File(path.with_suffix(".h5"), "r") as f:
+        assert f["fields/tension_N_m"].attrs["units"] == "N/m"
+
+
 def test_fixed_steps_keep_their_numbers(fixed_run):
     summary, _ = fixed_run
     assert summary["steps"] == 7
@@ -133,6 +155,10 @@ def test_runner_outputs(fixed_run):
         assert col in header, col
     xdmf = open(out / "fields.xdmf").read()
     assert xdmf.count('<Grid Name="step_') == 5             # t = 0, steps 2, 4, 6, the end
+    with h5py.File(out / "fields.h5", "r") as f:             # the complex first-order field
+        for name, unit in (("p1_re", "Pa"), ("p1_im", "Pa"), ("xi_re", "m"), ("v2", "m/s")):
+            assert f[f"fields/{name}"].attrs["units"] == unit, name
+    _check_membrane_grid(out / "membrane.xdmf")
     assert open(out / "traction_jump.csv").readline().strip().split(",") == [
         "alpha_rad", "normal_Pa", "tangential_clockwise_Pa", "balance_normal_Pa",
         "balance_tangential_clockwise_Pa"]

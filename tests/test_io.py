@@ -254,6 +254,54 @@ def test_time_series(tmp_path):
     assert io.read_fields(tmp_path)["times"] == []
 
 
+def test_units_are_attributes_of_the_datasets(tmp_path):
+    k = 2
+    x, fields, _ = setup_fields(k)
+    io.write_fields(tmp_path, None, k, x, {"p1_re": fields["p"], "q": fields["p"]})
+    with h5py.File(tmp_path / "fields.h5", "r") as f:
+        assert f["fields/p1_re"].attrs["units"] == "Pa"        # pcaps's own field names
+        assert f["lagrange/p1_re"].attrs["units"] == "Pa"
+        assert "units" not in f["fields/q"].attrs                # an unknown one: none
+        assert f["mesh/points"].attrs["units"] == "m"
+    io.write_fields(tmp_path, None, k, x, {"q": fields["p"]}, units={"q": "K"})
+    with h5py.File(tmp_path / "fields.h5", "r") as f:
+        assert f["fields/q"].attrs["units"] == "K"
+
+
+def test_curve_series_reads_back_through_meshio(tmp_path):
+    """The membrane grid: a polyline with nodal scalars and vectors, units, a series."""
+    from pcaps.io.curve import write_curve
+
+    n = 12
+    phi = 2 * np.pi * np.arange(n) / n
+    points = L * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    segments = np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1)
+    units = {"tension_N_m": "N/m", "velocity_m_s": "m/s"}
+    for t in (0.0, 1e-3, 2e-3):
+        write_curve(tmp_path, None, points * (1 + t), segments,
+                    {"tension_N_m": np.cos(phi) + t, "velocity_m_s": points * t}, units,
+                    time=t)
+    # a resumed run writes t = 1 ms again: the steps from there on are replaced
+    write_curve(tmp_path, None, points, segments,
+                {"tension_N_m": -np.cos(phi), "velocity_m_s": points}, units, time=1e-3)
+    with h5py.File(tmp_path / "membrane.h5", "r") as f:
+        assert f.attrs["layout"] == "series" and sorted(f["steps"]) == ["000000", "000001"]
+        assert f["fields/tension_N_m"].attrs["units"] == "N/m"
+        assert f["xdmf/velocity_m_s"].shape == (n, 3)
+    with meshio.xdmf.TimeSeriesReader(tmp_path / "membrane.xdmf") as reader:
+        pts, cells = reader.read_points_cells()
+        assert reader.num_steps == 2 and cells[0].type == "line"
+        np.testing.assert_array_equal(cells[0].data, segments)
+        t1, point_data, _ = reader.read_data(1)
+        assert t1 == 1e-3
+        np.testing.assert_array_equal(point_data["tension_N_m"], -np.cos(phi))
+        np.testing.assert_array_equal(point_data["velocity_m_s"][:, :2], points)
+    with pytest.raises(ValueError, match="no unit"):
+        write_curve(tmp_path, None, points, segments, {"p": phi}, {})
+    with pytest.raises(ValueError, match="segments"):
+        write_curve(tmp_path, None, points, segments + 1, {}, {})
+
+
 def test_write_fields_rejects_bad_input(tmp_path):
     x, fields, region = setup_fields(2)
     with pytest.raises(ValueError, match="cell_nodes"):

@@ -55,6 +55,35 @@ def test_a_run_folder_opens_as_its_summary_with_its_outputs(tmp_path):
     assert run.plots == {"shape": folder / "plots" / "shape.png"}
     with pytest.raises(FileNotFoundError, match="traction_jump.csv"):
         run.traction_jump()
+    with pytest.raises(FileNotFoundError, match="membrane.h5"):
+        run.membrane()
+
+
+@serial_only
+def test_the_membrane_comes_back_in_order_round_the_curve(tmp_path):
+    import numpy as np
+
+    from pcaps.io.curve import write_curve
+
+    folder = _fake_run(tmp_path / "r", {"observables": {}})
+    n = 6
+    phi = 2 * np.pi * np.arange(n) / n
+    points = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    shuffle = np.array([3, 0, 4, 1, 5, 2])                  # node numbers not in order
+    seg = np.stack([shuffle, np.roll(shuffle, -1)], axis=1)
+    for t in (0.0, 1e-3):
+        write_curve(folder, None, points, seg, {"tension_N_m": phi + t, "velocity_m_s":
+                                                points * t}, {"tension_N_m": "N/m",
+                                                              "velocity_m_s": "m/s"}, time=t)
+    frame = pcaps.open(folder).membrane()
+    assert list(frame.columns) == ["x_m", "y_m", "tension_N_m", "velocity_m_s_x",
+                                   "velocity_m_s_y"]
+    np.testing.assert_array_equal(frame["tension_N_m"], phi[shuffle] + 1e-3)
+    assert frame.attrs == {"time_s": 1e-3, "units": {"tension_N_m": "N/m",
+                                                     "velocity_m_s": "m/s"}}
+    assert pcaps.open(folder).membrane(step=0)["velocity_m_s_x"].abs().max() == 0.0
+    with pytest.raises(IndexError, match="step 2 of 2"):
+        pcaps.open(folder).membrane(step=2)
 
 
 @serial_only

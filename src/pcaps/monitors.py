@@ -47,6 +47,7 @@ from mpi4py import MPI
 
 import pcaps
 from pcaps import io
+from pcaps.io.curve import write_curve
 from pcaps.progress import LOG
 from pcaps.stages import stage
 
@@ -421,7 +422,9 @@ def write_fields_step(outdir: Path, pb: Any) -> None:
     """Append every component's fields at the current time to the series (collective).
 
     The series' space is the first component's that defines one
-    (:meth:`pcaps.components.Component.field_space`: the membrane's flow).
+    (:meth:`pcaps.components.Component.field_space`: the membrane's flow); a
+    component's curve (:meth:`pcaps.components.Component.curve`: the membrane) is
+    written as its own grid at the same time.
     """
     with stage("output"):
         degree, nodes = next(space for c in pb.components
@@ -429,8 +432,14 @@ def write_fields_step(outdir: Path, pb: Any) -> None:
         fields: dict = {}
         for component in pb.components:
             fields.update(component.fields(pb))
+        t = pb.time * pb.scales.time_s
         io.write_fields(outdir, pb.comm.tompi4py(), degree, nodes, fields,
-                        cell_region=pb.mesh.cell_region, time=pb.time * pb.scales.time_s)
+                        cell_region=pb.mesh.cell_region, time=t)
+        for component in pb.components:
+            if (curve := component.curve(pb)) is not None:
+                name, points, segments, values, units = curve
+                write_curve(outdir, pb.comm.tompi4py(), points, segments, values, units,
+                            basename=name, time=t)
 
 
 def scene_values(scene: Any) -> dict:

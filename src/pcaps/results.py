@@ -121,6 +121,33 @@ class Run(Summary):
 
         return read_fields(self.outdir, step)
 
+    def membrane(self, step: int | None = None):
+        """Return the membrane at output ``step`` (default the last) as a DataFrame.
+
+        One row per membrane node, in order round the curve (counter-clockwise):
+        ``x_m``, ``y_m`` and the fields of ``membrane.h5`` (vectors as ``_x``/``_y``
+        columns); ``.attrs`` holds ``time_s`` and ``units``.  Coupled runs with
+        ``output.fields`` only.
+        """
+        import pandas as pd
+
+        from pcaps.io.curve import read_curve
+
+        data = read_curve(self.outdir / "membrane.h5", step)
+        following = dict(data["segments"].tolist())
+        order = [int(data["segments"][0, 0])]
+        while len(order) < len(following):
+            order.append(following[order[-1]])
+        columns = {"x_m": data["points"][order, 0], "y_m": data["points"][order, 1]}
+        for name, value in sorted(data["fields"].items()):
+            if value.ndim == 1:
+                columns[name] = value[order]
+            else:
+                columns[f"{name}_x"], columns[f"{name}_y"] = value[order, 0], value[order, 1]
+        frame = pd.DataFrame(columns)
+        frame.attrs.update(time_s=data["time"], units=data["units"])
+        return frame
+
     @property
     def plots(self) -> dict[str, Path]:
         """The run's figures by name (``plots/NAME.png``)."""

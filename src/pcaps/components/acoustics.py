@@ -60,11 +60,15 @@ class Acoustics(Component):
         row["p1_max_Pa"] = ob["p1_max"]
 
     def fields(self, pb) -> dict:
-        """``p1_rms`` of the last solved field (none before the first solve)."""
+        """Return the last solved first-order field (none before the first solve).
+
+        The complex pressure and displacement amplitudes (real and imaginary parts,
+        ``e^{+i omega t}``) and the RMS pressure, on the series' (the flow's) P3 nodes.
+        """
         if pb.acoustics.solution is None:
             return {}
         _, fields = pb.acoustics.nodal_fields()
-        return {"p1_rms": fields["p1_rms"]}
+        return {n: fields[n] for n in ("p1_rms", "p1_re", "p1_im", "xi_re", "xi_im")}
 
     def solve_once(self, pb, ctx) -> dict:
         """Solve the field once; its fields, plots, ``acoustics`` and ``solver`` groups."""

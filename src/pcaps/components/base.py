@@ -125,6 +125,14 @@ class Component:
         """Return nodal fields (on the series' space) for the field series, by name."""
         return {}
 
+    def curve(self, pb: Any) -> tuple[str, Any, Any, dict, dict] | None:
+        """Return a curve grid of the field series: name, points, segments, fields, units.
+
+        Written next to the bulk fields as ``<name>.h5``/``.xdmf`` at every output step
+        (:func:`pcaps.io.curve.write_curve`); collective.
+        """
+        return None
+
     def checkpoint(self, pb: Any) -> dict:
         """Return this component's checkpoint entries (arrays and scalars by name)."""
         return {}

@@ -20,6 +20,7 @@ from pcaps.components.base import Component
 from pcaps.membrane_step import TANGENT_BAND, MembraneStep
 from pcaps.monitors import StateCriterion, state_group
 from pcaps.physics import membrane as mb
+from pcaps.physics import membrane_fields
 from pcaps.physics.curve_ale import CurveTransport
 from pcaps.physics.membrane_state import MembraneState
 from pcaps.physics.stokes import StokesProblem
@@ -146,6 +147,30 @@ class Membrane(Component):
             return {"v2": np.zeros(nodes.shape), "p2": np.zeros(nodes.shape[:2])}
         v2, p2 = nodal_flow(st, st.layout.global_to_local(pb.last_flow))
         return {"v2": v2, "p2": p2}
+
+    def curve(self, pb) -> tuple[str, np.ndarray, np.ndarray, dict, dict]:
+        """Return the membrane grid ``membrane.h5``: its nodes and fields (SI; collective).
+
+        :mod:`pcaps.physics.membrane_fields`: the material angle ``Theta`` (the markers
+        of ``timeseries.csv`` are ``Theta`` = 0 and pi/2), stretch, tension, curvature,
+        bending moment, the normal and tangential load of the tension on the fluid, and
+        the node velocity of the last step.
+        """
+        state, model, sc = pb.state, pb.membrane, pb.scales
+        x = state.positions()
+        scaled = membrane_fields.nodal_fields(x, state.edge_nodes, state.nodal["labels"],
+                                              model.a_ref, model.law, model.es, model.eb,
+                                              state.nodal.get("h0"))
+        si = {"tension_N_m": sc.modulus_N_m, "curvature_1_m": 1.0 / sc.length_m,
+              "moment_N": sc.modulus_N_m * sc.length_m, "tension_load_normal_Pa": sc.stress_Pa,
+              "tension_load_tangential_Pa": sc.stress_Pa, "stretch": 1.0}
+        values = {name: v * si[name] for name, v in scaled.items()}
+        values["material_angle_rad"] = np.angle(np.exp(1j * state.nodal["labels"]))
+        velocity = state.nodal.get("velocity")
+        values["velocity_m_s"] = (np.zeros_like(x) if velocity is None
+                                  else velocity * pb.stokes.velocity_scale)
+        return ("membrane", x * sc.length_m, membrane_fields.segments(state.edge_nodes),
+                values, membrane_fields.UNITS)
 
     # -- checkpoint ---------------------------------------------------------------
     def checkpoint(self, pb) -> dict:

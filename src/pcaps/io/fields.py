@@ -33,6 +33,12 @@ from pcaps.io.parallel import (
 FORMAT_NAME = "pcaps-fields"
 FORMAT_VERSION = 1
 _GROUPS = ("mesh", "fields", "xdmf", "lagrange")
+#: the units of the fields pcaps writes (the attribute ``units`` of their datasets):
+#: first-order displacement, velocity, pressure (real and imaginary parts of the
+#: complex amplitudes, time dependence e^{+i omega t}), its RMS and energy density; the mean flow
+FIELD_UNITS = {"xi_re": "m", "xi_im": "m", "v1_re": "m/s", "v1_im": "m/s",
+               "p1_re": "Pa", "p1_im": "Pa", "p1_rms": "Pa", "energy_density": "J/m^3",
+               "v2": "m/s", "p2": "Pa", "v2_free": "m/s", "p2_free": "Pa"}
 _RESERVED_NAMES = ("cell_nodes", "cell_region")
 
 def _validate_local(
@@ -161,6 +167,7 @@ def _write_step(
     k: int,
     total_cells: int,
     cell_offset: int,
+    units: Mapping[str, str] | None = None,
 ) -> None:
     """Create the datasets of one step in ``f`` and write this rank's slab.
 
@@ -176,6 +183,11 @@ def _write_step(
         if arr.shape[0] > 0:
             start = cell_offset * per_cell
             dset[start : start + arr.shape[0]] = arr
+        name = rel.split("/", 1)[1]
+        if units and name in units:
+            dset.attrs["units"] = units[name]
+        elif rel in ("mesh/points", "lagrange/cell_nodes"):
+            dset.attrs["units"] = "m"
     g["lagrange"].attrs["degree"] = np.int64(k)
     g["lagrange"].attrs["ordering"] = (
         "vertices (0,0),(1,0),(0,1); edges 0-1, 1-2, 2-0 from first to second vertex; "
@@ -211,6 +223,7 @@ def _write_h5(
     cell_offset: int,
     time: float | None,
     plan: Mapping[str, Any],
+    units: Mapping[str, str] | None = None,
 ) -> None:
     """Open the file (mpio when ``comm`` is given) and write one snapshot or step."""
     import h5py
@@ -221,14 +234,14 @@ def _write_h5(
         f.attrs["format_version"] = np.int64(FORMAT_VERSION)
         if time is None:
             f.attrs["layout"] = "snapshot"
-            _write_step(f, "/", datasets, k, total_cells, cell_offset)
+            _write_step(f, "/", datasets, k, total_cells, cell_offset, units)
             return
         f.attrs["layout"] = "series"
         steps = f.require_group("steps")
         for name in plan["delete"]:
             del steps[name]
         name = f"{plan['index']:06d}"
-        _write_step(f, f"steps/{name}", datasets, k, total_cells, cell_offset)
+        _write_step(f, f"steps/{name}", datasets, k, total_cells, cell_offset, units)
         steps[name].attrs["time"] = np.float64(time)
         for grp in _GROUPS:
             if f.get(grp, getlink=True) is not None:
@@ -255,14 +268,16 @@ def _xdmf_grid(parent: ET.Element, h5name: str, g: Any, name: str, time: float |
     grid = ET.SubElement(parent, "Grid", Name=name, GridType="Uniform")
     if time is not None:
         ET.SubElement(grid, "Time", Value=repr(float(time)))
-    pts, tris = g["mesh/points"], g["mesh/triangles"]
+    # a triangulation (fields.h5) or a polyline of segments (a curve, pcaps.io.curve)
+    curve = "segments" in g["mesh"]
+    pts, tris = g["mesh/points"], g["mesh/segments" if curve else "mesh/triangles"]
     ntris = tris.shape[0]
     topo = ET.SubElement(
         grid,
         "Topology",
-        TopologyType="Triangle",
+        TopologyType="Polyline" if curve else "Triangle",
         NumberOfElements=str(ntris),
-        NodesPerElement="3",
+        NodesPerElement="2" if curve else "3",
     )
     _data_item(topo, h5name, tris, tris.shape)
     geom = ET.SubElement(grid, "Geometry", GeometryType="XY")
@@ -319,6 +334,7 @@ def write_fields(
     cell_region: ArrayLike | None = None,
     basename: str = "fields",
     time: float | None = None,
+    units: Mapping[str, str] | None = None,
 ) -> None:
     """Write per-cell Lagrange fields to ``outdir/<basename>.h5`` and ``.xdmf``.
 
@@ -350,6 +366,10 @@ def write_fields(
         at times ``>= time`` are replaced first (so a resumed run rewrites the
         steps after its checkpoint cleanly); a snapshot file at the same path
         is replaced by a new series.
+    units : mapping of str to str, optional
+        ``name -> unit`` (SI, e.g. ``"Pa"``), written as the attribute ``units``
+        of the field's datasets (the coordinates always carry ``"m"``); default
+        :data:`FIELD_UNITS`.
 
     Notes
     -----
@@ -361,6 +381,7 @@ def write_fields(
     XDMF text, rebuilt from the HDF5 contents.
     """
     comm = _as_comm(comm)
+    units = FIELD_UNITS if units is None else units
     kk, x, fdata, region = _validate_collective(comm, k, cell_nodes, fields, cell_region)
     if not basename or "/" in basename or basename != basename.strip():
         raise ValueError(f"invalid basename {basename!r}")
@@ -387,7 +408,7 @@ def write_fields(
         datasets = _local_datasets(kk, x, fdata, region, offset)
         error: Exception | None = None
         try:
-            _write_h5(h5path, comm, datasets, kk, total, offset, t, plan)
+            _write_h5(h5path, comm, datasets, kk, total, offset, t, plan, units)
         except Exception as exc:  # the file ops are collective: fail together
             error = exc
         _raise_together(comm, error)
@@ -401,7 +422,7 @@ def write_fields(
             gf = dict(zip(sorted(fdata), gathered[1 : 1 + len(fdata)], strict=True))
             gr = gathered[-1] if region is not None else None
             datasets = _local_datasets(kk, gx, gf, gr, 0)
-            _write_h5(h5path, None, datasets, kk, total, 0, t, plan)
+            _write_h5(h5path, None, datasets, kk, total, 0, t, plan, units)
 
         _on_root(comm, serial_write)
     _on_root(comm, lambda: _write_xdmf(h5path, out / f"{basename}.xdmf"))

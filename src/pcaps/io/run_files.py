@@ -21,6 +21,7 @@ from pcaps.io.parallel import _as_comm, _atomic_write_text, _on_root
 #: ``prepare_outdir(..., force=True)`` removes. Nothing else is touched.
 OWNED_FILE_PATTERNS: tuple[str, ...] = (
     "fields.*",
+    "membrane.*",
     "summary.json",
     "scene.resolved.toml",
     "timeseries.csv",
