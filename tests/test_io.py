@@ -417,6 +417,37 @@ def test_plot_field_and_mesh(k, tmp_path):
         assert len(data) > 1000 and data.startswith(PNG_MAGIC)
 
 
+def test_si_prefixes_and_phases_as_fractions_of_pi():
+    from pcaps.plot import phase_text, si_unit
+
+    assert si_unit(4.9e5, "Pa") == (1e-3, "kPa")
+    assert si_unit(2e-6, "m/s") == (1e6, "\u00b5m/s")
+    assert si_unit(999.0, "Pa") == (1.0, "Pa") and si_unit(0.0, "Pa") == (1.0, "Pa")
+    assert phase_text(15 * np.pi / 64) == "$15\\pi/64$"
+    assert phase_text(np.pi / 2) == "$\\pi/2$" and phase_text(0.0) == "$0$"
+    assert phase_text(-np.pi) == "$-\\pi$" and phase_text(0.7) == "0.7 rad"
+
+
+def test_a_few_extreme_nodes_do_not_set_the_colour_scale(tmp_path):
+    """Two spikes (at corners) cap the scale at the 99.9th percentile; the bar says so."""
+    k = 3
+    x = curved_cells(k, n=12)                          # 288 cells, 2 880 nodes
+    p = 4.0e5 + 1e4 * np.sin(x[..., 0] / L)
+    flat = p.reshape(-1)
+    spikes = np.argsort(np.linalg.norm(x.reshape(-1, 2), axis=1))[:2]   # at (0, 0)
+    flat[spikes] = 7.7e5
+    fig = plot_field(tmp_path / "p.png", k, x, p, "RMS pressure", r"$p_1$", unit="Pa")
+    ax, bar = fig.axes
+    lo, hi = ax.collections[0].get_clim()
+    assert hi < 420.0 and lo > 380.0                     # kPa: the spikes left out
+    assert bar.get_ylabel() == "$p_1$ (kPa)"
+    assert bar.get_xlabel().startswith("max 770 kPa at (0, 0)")
+    assert ax.get_title() == "RMS pressure"
+    # given limits are kept as they are
+    fig = plot_field(tmp_path / "q.png", k, x, p, "q", "q", unit="Pa", vmin=0.0, vmax=8e5)
+    assert fig.axes[0].collections[0].get_clim() == (0.0, 800.0)
+
+
 def test_edge_polylines_pass_through_edge_nodes():
     from pcaps.plot import _edge_polylines
 

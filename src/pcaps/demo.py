@@ -133,12 +133,12 @@ def _plots(scene, outdir: Path, comm, mesh, curve, ku: int, cell_nodes_m, fields
 
     vmin, vmax = limits(speed)
     plot.plot_field(plots / "velocity.png", ku, cell_nodes_m, speed,
-                    "demo: manufactured Stokes flow, |u| (P3)", "|u| (scaled units)",
+                    "demo: manufactured Stokes flow (P3)", r"$|\mathbf{u}|$ (scaled units)",
                     curves=[iface], comm=comm, xlim=xlim, ylim=ylim, vmin=vmin, vmax=vmax)
     vmin, vmax = limits(p_nodes)
     plot.plot_field(plots / "pressure.png", ku, cell_nodes_m, p_nodes,
                     "demo: pressure (P2, discontinuous across the membrane)",
-                    "p (scaled units)", curves=[iface], comm=comm, xlim=xlim, ylim=ylim,
+                    r"$p$ (scaled units)", curves=[iface], comm=comm, xlim=xlim, ylim=ylim,
                     cmap="coolwarm", vmin=vmin, vmax=vmax)
     plot.plot_mesh(plots / "mesh.png", mesh.cell_coords * a0, order,
                    title=f"mesh near the capsule (P{order} geometry)", curves=[iface],

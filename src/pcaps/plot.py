@@ -1,16 +1,25 @@
-"""Figures of per-cell Lagrange fields and of curved meshes (matplotlib, Agg).
+"""Figures of per-cell Lagrange fields, curved meshes, flows and curves (matplotlib, Agg).
 
-Both functions take the per-cell data of :mod:`pcaps.io` (node coordinates in
-metres, nodal values in the ordering of :func:`pcaps.io.lagrange_lattice`),
-gather it on rank 0 and draw there. Axes are in micrometres. Figures are built
-on a :class:`matplotlib.figure.Figure` with an Agg canvas, so no display and no
-pyplot global state are involved.
+The field functions take the per-cell data of :mod:`pcaps.io` (node coordinates in
+metres, nodal values in the ordering of :func:`pcaps.io.lagrange_lattice`), gather it
+on rank 0 and draw there, on the exact sub-triangulation of the cells (a P3 cell as its
+nine sub-triangles through its nodes), so that boundary layers keep their width.
+Conventions of every figure: axes in micrometres, values with an SI prefix chosen from
+their range (:func:`si_unit`: kPa, um/s), labels in mathtext, phases as fractions of
+pi (:func:`phase_text`), a title; a colour scale that a few isolated nodes would
+dominate (the corner values of the first-order pressure, where the two walls' motions
+meet) is capped at the 99.9th percentile, with the true maximum and where it is said
+under the colour bar.  Every function returns its :class:`matplotlib.figure.Figure`
+(on rank 0; None on the others) for scripts that restyle or save it elsewhere.
+Figures are built with an Agg canvas: no display and no pyplot global state.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -25,10 +34,54 @@ from pcaps.io.fields import _validate_collective
 from pcaps.io.lattice import subtriangulation
 from pcaps.io.parallel import _as_comm, _on_root, gather_cells
 
-__all__ = ["plot_field", "plot_mesh", "plot_streamlines", "plot_traction_jump",
-           "plot_time_series"]
+__all__ = ["phase_text", "plot_field", "plot_mesh", "plot_streamlines", "plot_time_series",
+           "plot_traction_jump", "si_unit"]
 
 _UM = 1e6  # metres -> micrometres
+_PREFIXES = {-9: "n", -6: "\u00b5", -3: "m", 0: "", 3: "k", 6: "M", 9: "G"}
+#: the percentile a colour scale is capped at when the maximum stands out
+ROBUST_PERCENTILE = 99.9
+#: ... by more than this factor
+ROBUST_FACTOR = 1.2
+
+
+def si_unit(magnitude: float, unit: str) -> tuple[float, str]:
+    """Return ``(factor, prefixed unit)`` for values of about ``magnitude`` in ``unit``.
+
+    The prefix (n, u, m, k, M, G) puts ``magnitude * factor`` in [1, 1000); it applies
+    to the first symbol: ``si_unit(4.9e5, "Pa") == (1e-3, "kPa")``,
+    ``si_unit(2e-6, "m/s") == (1e6, "um/s")`` (with the micro sign).
+    """
+    if not math.isfinite(magnitude) or magnitude <= 0.0:
+        return 1.0, unit
+    exponent = int(3 * math.floor(math.log10(magnitude) / 3))
+    exponent = min(max(exponent, -9), 9)
+    return 10.0**-exponent, _PREFIXES[exponent] + unit
+
+
+def phase_text(phi: float) -> str:
+    r"""Return a phase as a mathtext fraction of pi (``$15\pi/64$``), else in rad."""
+    f = Fraction(phi / math.pi).limit_denominator(256)
+    if abs(float(f) * math.pi - phi) > 1e-9 * max(1.0, abs(phi)):
+        return f"{phi:.4g} rad"
+    if f == 0:
+        return "$0$"
+    top = {1: "", -1: "-"}.get(f.numerator, str(f.numerator))
+    return f"${top}\\pi$" if f.denominator == 1 else f"${top}\\pi/{f.denominator}$"
+
+
+def _robust_range(values: NDArray[np.float64], points: NDArray[np.float64],
+                  vmin: float | None, vmax: float | None) -> tuple[float, float, str]:
+    """Colour range and a note: capped at ROBUST_PERCENTILE when a few nodes stand out."""
+    lo = float(np.min(values)) if vmin is None else vmin
+    if vmax is not None:
+        return lo, vmax, ""
+    top = float(np.max(values))
+    cap = float(np.percentile(values, ROBUST_PERCENTILE))
+    if cap > 0 and top > ROBUST_FACTOR * cap:
+        where = points[int(np.argmax(values))] * _UM
+        return lo, cap, f"max {{}} at ({where[0]:.3g}, {where[1]:.3g}) $\\mu$m"
+    return lo, top, ""
 
 
 def _window(ax: Any, xlim: Sequence[float] | None, ylim: Sequence[float] | None) -> None:
@@ -71,9 +124,10 @@ def plot_field(
     ylim: Sequence[float] | None = None,
     vmin: float | None = None,
     vmax: float | None = None,
+    unit: str | None = None,
     dpi: int = 150,
-) -> None:
-    """Draw a per-cell Lagrange field as a Gouraud-shaded colour map.
+) -> Figure | None:
+    """Draw a per-cell Lagrange field as a Gouraud-shaded colour map; return the figure.
 
     Collective on ``comm`` (the cells are gathered and rank 0 draws; an error
     on rank 0 is raised on every rank).
@@ -92,7 +146,8 @@ def plot_field(
     title : str
         Figure title.
     label : str
-        Colour-bar label, with units (e.g. ``"p1 (Pa)"``).
+        Colour-bar label: the quantity (mathtext), with its unit unless ``unit`` is
+        given (e.g. ``"p1 (Pa)"``).
     curves : sequence of array_like, optional
         ``(n, 2)`` polylines in metres drawn in white on top (e.g. the membrane).
     cmap : str, optional
@@ -102,7 +157,12 @@ def plot_field(
     xlim, ylim : (float, float), optional
         Zoom window in metres.
     vmin, vmax : float, optional
-        Colour range (default: data range).
+        Colour range in ``unit`` (SI; default: the data's, capped at the 99.9th
+        percentile when the maximum stands out by a factor 1.2, the maximum and its
+        place then written under the colour bar).
+    unit : str, optional
+        The SI unit of ``values``: the colour bar then shows them with a prefix
+        (:func:`si_unit`) and ``label (prefixed unit)``.
     dpi : int, optional
         Resolution of the PNG.
 
@@ -127,20 +187,39 @@ def plot_field(
         nn = gx.shape[1]
         sub = subtriangulation(kk)
         tris = (np.arange(gx.shape[0])[:, None, None] * nn + sub[None]).reshape(-1, 3)
-        pts = gx.reshape(-1, 2) * _UM
-        tri = Triangulation(pts[:, 0], pts[:, 1], tris)
+        pts = gx.reshape(-1, 2)
+        tri = Triangulation(pts[:, 0] * _UM, pts[:, 1] * _UM, tris)
+        flat = gv.reshape(-1)
+        shown = _in_window(pts, xlim, ylim)
+        lo, hi, note = _robust_range(flat[shown], pts[shown], vmin, vmax)
+        factor, prefixed = si_unit(max(abs(lo), abs(hi)), unit) if unit else (1.0, "")
         fig = Figure(figsize=(6.4, 5.2), layout="constrained")
         ax = fig.add_subplot()
-        art = ax.tripcolor(
-            tri, gv.reshape(-1), shading="gouraud", cmap=cmap, vmin=vmin, vmax=vmax
-        )
-        fig.colorbar(art, ax=ax, label=label)
+        art = ax.tripcolor(tri, flat * factor, shading="gouraud", cmap=cmap,
+                           vmin=lo * factor, vmax=hi * factor)
+        bar = fig.colorbar(art, ax=ax, label=f"{label} ({prefixed})" if unit else label,
+                           extend="max" if note else "neither")
+        if note:
+            top = float(np.max(flat[shown])) * factor
+            bar.ax.set_xlabel(note.format(f"{top:.3g} {prefixed}"), fontsize=7,
+                              rotation=0, ha="right")
         _overlay(ax, curves, "white")
         _window(ax, xlim, ylim)
         ax.set_title(title)
         _save(fig, path_png, dpi)
+        return fig
 
-    _on_root(comm, draw)
+    return _on_root(comm, draw)
+
+
+def _in_window(points: NDArray[np.float64], xlim: Sequence[float] | None,
+               ylim: Sequence[float] | None) -> NDArray[np.bool_]:
+    """Return which points (m) are inside the zoom window (all without one)."""
+    inside = np.ones(len(points), bool)
+    for axis, lim in ((0, xlim), (1, ylim)):
+        if lim is not None:
+            inside &= (points[:, axis] >= lim[0]) & (points[:, axis] <= lim[1])
+    return inside if inside.any() else np.ones(len(points), bool)
 
 
 def _edge_polylines(x: NDArray[np.float64], k: int, samples: int) -> NDArray[np.float64]:
@@ -181,8 +260,8 @@ def plot_mesh(
     linewidth: float = 0.3,
     samples_per_edge: int | None = None,
     dpi: int = 150,
-) -> None:
-    """Draw the cell edges of a (curved) Lagrange mesh.
+) -> Figure | None:
+    """Draw the cell edges of a (curved) Lagrange mesh; return the figure.
 
     Collective on ``comm`` (the cells are gathered and rank 0 draws; an error
     on rank 0 is raised on every rank).
@@ -249,80 +328,114 @@ def plot_mesh(
         if title:
             ax.set_title(title)
         _save(fig, path_png, dpi)
+        return fig
 
-    _on_root(comm, draw)
+    return _on_root(comm, draw)
 
 
 def plot_streamlines(path_png: str | os.PathLike[str], comm: Any, nodes: ArrayLike,
                      velocity: ArrayLike, centre: ArrayLike, half_width: float,
-                     outline: ArrayLike | None, title: str, n: int = 160) -> None:
-    """Streamlines of a velocity over its speed on a regular grid near the capsule.
+                     outline: ArrayLike | None, title: str, n: int = 160,
+                     label: str = r"$|\langle \mathbf{v}_2 \rangle|$") -> Figure | None:
+    """Streamlines of a velocity over its speed near the capsule; return the figure.
 
-    The P3 nodal values of the cells near the window are gathered on rank 0 and
-    interpolated linearly (``scipy.interpolate.griddata``) onto an ``n x n`` grid
-    (collective; rank 0 draws).  ``nodes`` (nc, nn, 2) and ``velocity`` (nc, nn, 2) in
-    SI units, ``centre`` and ``half_width`` (m) the window.
+    The speed is drawn on the exact sub-triangulation of the P3 cells near the window
+    (so the membrane's boundary layer keeps its width); the streamlines follow the
+    nodal values interpolated linearly (``scipy.interpolate.griddata``) onto an
+    ``n x n`` grid.  Collective; rank 0 draws.  ``nodes`` (nc, nn, 2) and ``velocity``
+    (nc, nn, 2) in SI units, ``centre`` and ``half_width`` (m) the window.
     """
     comm = _as_comm(comm)
     nodes, velocity = np.asarray(nodes, float), np.asarray(velocity, float)
     c = np.asarray(centre, float)
-    cen = nodes.mean(axis=1)
-    near = np.all(np.abs(cen - c) < 1.3 * half_width, axis=1)
-    pts = np.concatenate(comm.allgather(nodes[near].reshape(-1, 2)))
-    vals = np.concatenate(comm.allgather(velocity[near].reshape(-1, 2)))
+    near = np.all(np.abs(nodes.mean(axis=1) - c) < 1.5 * half_width, axis=1)
+    cells = np.concatenate(comm.allgather(nodes[near]))
+    cell_velocity = np.concatenate(comm.allgather(velocity[near]))
 
-    def draw() -> None:
+    def draw() -> Figure:
         from scipy.interpolate import griddata
 
-        xs = np.linspace(c[0] - half_width, c[0] + half_width, n)
-        ys = np.linspace(c[1] - half_width, c[1] + half_width, n)
+        nn = cells.shape[1]
+        k = int(round((math.sqrt(8 * nn + 1) - 3) / 2))
+        tris = (np.arange(len(cells))[:, None, None] * nn
+                + subtriangulation(k)[None]).reshape(-1, 3)
+        pts, vals = cells.reshape(-1, 2), cell_velocity.reshape(-1, 2)
+        speed = np.hypot(vals[:, 0], vals[:, 1])
+        window = [(c[0] - half_width, c[0] + half_width), (c[1] - half_width,
+                                                            c[1] + half_width)]
+        shown = _in_window(pts, *window)
+        factor, prefixed = si_unit(float(speed[shown].max()), "m/s")
+        fig = Figure(figsize=(6.4, 5.4), layout="constrained")
+        ax = fig.add_subplot()
+        art = ax.tripcolor(Triangulation(pts[:, 0] * _UM, pts[:, 1] * _UM, tris),
+                           speed * factor, shading="gouraud", cmap="viridis",
+                           vmin=0.0, vmax=float(speed[shown].max()) * factor)
+        fig.colorbar(art, ax=ax, label=f"{label} ({prefixed})")
+        xs = np.linspace(*window[0], n)
+        ys = np.linspace(*window[1], n)
         gx, gy = np.meshgrid(xs, ys)
         u = griddata(pts, vals[:, 0], (gx, gy), method="linear")
         v = griddata(pts, vals[:, 1], (gx, gy), method="linear")
-        fig = Figure(figsize=(6.4, 5.4), layout="constrained")
-        ax = fig.add_subplot()
-        art = ax.pcolormesh(gx * _UM, gy * _UM, np.hypot(u, v), shading="auto",
-                            cmap="viridis")
-        fig.colorbar(art, ax=ax, label="|<v2>| (m/s)")
         ok = np.isfinite(u) & np.isfinite(v)
         ax.streamplot(xs * _UM, ys * _UM, np.where(ok, u, 0.0), np.where(ok, v, 0.0),
                       color="white", density=1.6, linewidth=0.6, arrowsize=0.7)
         if outline is not None:
             _overlay(ax, [outline], "red")
-        _window(ax, None, None)
+        _window(ax, *window)
         ax.set_title(title)
-        _save(fig, path_png, 100)
+        _save(fig, path_png, 120)
+        return fig
 
-    _on_root(comm, draw)
+    return _on_root(comm, draw)
 
 
-def plot_traction_jump(path_png: str | os.PathLike[str], data: dict, title: str) -> None:
+def plot_traction_jump(path_png: str | os.PathLike[str], data: dict,
+                       title: str) -> Figure:
     """Plot the normal (mean removed) and tangential ``Delta f^a`` against alpha (fig. 17).
 
-    Serial (rank 0 calls it).
+    Serial (rank 0 calls it); returns the figure.  ``data``: ``angle_rad``,
+    ``normal_Pa``, ``tangential_Pa`` and optionally ``tangential_label``,
+    ``angle_label`` (mathtext).
     """
     fig = Figure(figsize=(6.4, 4.2), layout="constrained")
     ax = fig.add_subplot()
     alpha = np.mod(data["angle_rad"], 2 * np.pi)
     order = np.argsort(alpha)
-    ax.plot(alpha[order] / np.pi, data["normal_Pa"][order], label="normal (mean removed)")
-    ax.plot(alpha[order] / np.pi, data["tangential_Pa"][order],
-            label=data.get("tangential_label", "tangential"))
+    scale = max(float(np.max(np.abs(data["normal_Pa"]))),
+                float(np.max(np.abs(data["tangential_Pa"]))))
+    factor, prefixed = si_unit(scale, "Pa")
+    ax.plot(alpha[order] / np.pi, data["normal_Pa"][order] * factor,
+            label=r"normal, $\Delta f^a_n - \langle \Delta f^a_n \rangle$")
+    ax.plot(alpha[order] / np.pi, data["tangential_Pa"][order] * factor,
+            label=data.get("tangential_label", r"tangential, $\Delta f^a_t$"))
     ax.axhline(0.0, color="0.6", lw=0.6)
-    ax.set_xlabel(data.get("angle_label", "position angle alpha / pi"))
-    ax.set_ylabel("Delta f^a (Pa)")
-    ax.set_title(title)
-    ax.legend()
-    _save(fig, path_png, 100)
+    ax.set_xlim(0.0, 2.0)
+    ax.set_xlabel(data.get("angle_label", r"position angle $\alpha / \pi$"))
+    ax.set_ylabel(f"$\\Delta f^a$ ({prefixed})")
+    ax.grid(alpha=0.3)
+    # the legend between the title and the axes, never over the curves
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.01, 1.0, 0.1), mode="expand",
+              ncol=2, fontsize=8, frameon=False, borderaxespad=0.0)
+    ax.set_title(title, pad=24)
+    _save(fig, path_png, 120)
+    return fig
 
 
 def plot_time_series(path_png: str | os.PathLike[str], t: ArrayLike,
-                     series: Sequence[tuple[str, ArrayLike]], xlabel: str) -> None:
-    """Curves side by side against ``t``: ``series`` = [(label, values), ...] (serial)."""
-    fig = Figure(figsize=(4.5 * len(series), 3.5), layout="constrained")
+                     series: Sequence[tuple[str, ArrayLike]], xlabel: str,
+                     title: str = "") -> Figure:
+    """Curves side by side against ``t``: ``series`` = [(label, values), ...] (serial).
+
+    Returns the figure; labels in mathtext.
+    """
+    fig = Figure(figsize=(4.5 * len(series), 3.6), layout="constrained")
     for i, (label, values) in enumerate(series):
         ax = fig.add_subplot(1, len(series), i + 1)
         ax.plot(np.asarray(t), np.asarray(values))
         ax.set_xlabel(xlabel)
         ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title)
     _save(fig, path_png, 120)
+    return fig

@@ -69,15 +69,18 @@ def p1_plots(scene: Any, outdir: Path, comm: Any, k: int, nodes: np.ndarray,
     lo = p_rms[shown].min() if shown.any() else np.inf
     hi = p_rms[shown].max() if shown.any() else -np.inf
     lo, hi = comm.allreduce(lo, op=MPI.MIN), comm.allreduce(hi, op=MPI.MAX)
-    phi = scene["drive.phase_rad"]
+    phi = plot.phase_text(scene["drive.phase_rad"])
+    label = r"$p_1^\mathrm{rms}$"
     plot.plot_field(outdir / "plots" / "p1_rms.png", k, nodes, p_rms,
-                    f"RMS acoustic pressure around the capsule, phi = {phi:.3g} rad",
-                    "p1 RMS (Pa)", curves=curves, comm=comm,
+                    f"RMS acoustic pressure around the capsule, $\\phi$ = {phi}",
+                    label, curves=curves, comm=comm,
                     xlim=(c[0] - win, c[0] + win), ylim=(c[1] - win, c[1] + win),
-                    vmin=lo, vmax=hi)
+                    vmin=lo, vmax=hi, unit="Pa")
+    # the wall corners carry a spike of the two walls' conflicting motions (3.2)/(3.3):
+    # the colour scale is capped below it and the figure says where it is
     plot.plot_field(outdir / "plots" / "p1_rms_cavity.png", k, nodes, p_rms,
-                    f"RMS acoustic pressure in the cavity, phi = {phi:.3g} rad",
-                    "p1 RMS (Pa)", curves=curves, comm=comm)
+                    f"RMS acoustic pressure in the cavity, $\\phi$ = {phi}",
+                    label, curves=curves, comm=comm, unit="Pa")
 
 
 def streaming_outputs(scene: Any, outdir: Path, pb: CapsuleProblem, res: Any) -> dict:
@@ -128,18 +131,19 @@ def _streaming_plots(scene, outdir: Path, comm, k: int, nodes, fields, centre,
     plots = outdir / "plots"
     curve = build.scene_curve(scene)
     outline = curve.point(np.linspace(0, 2 * np.pi, 400)) if curve is not None else None
-    phi = scene["drive.phase_rad"]
+    phi = plot.phase_text(scene["drive.phase_rad"])
     name = "v2_free" if "v2_free" in fields else "v2"
     plot.plot_streamlines(plots / "streaming_speed.png", comm, nodes, fields[name], centre,
                           3.0 * scene["capsule.radius_m"], outline,
-                          f"Mean Lagrangian velocity <v2>, phi = {phi:.3g} rad"
+                          f"Mean Lagrangian velocity, $\\phi$ = {phi}"
                           + (" (free rigid particle)" if name == "v2_free" else ""))
     plot.plot_field(plots / "streaming_speed_cavity.png", k, nodes, fields["v2"],
-                    f"|<v2>| in the cavity, phi = {phi:.3g} rad", "|<v2>| (m/s)",
+                    f"Mean flow in the cavity, $\\phi$ = {phi}",
+                    r"$|\langle \mathbf{v}_2 \rangle|$", unit="m/s",
                     curves=[outline] if outline is not None else None, comm=comm)
     if comm.rank == 0:
         plot.plot_traction_jump(plots / "traction_jump.png", curve_data,
                                 f"Acoustic stress jump on the fixed interface, "
-                                f"phi = {phi:.3g} rad")
+                                f"$\\phi$ = {phi}")
     comm.Barrier()
 

@@ -488,6 +488,7 @@ def plot(outdir: Path, x: str, y: str) -> Path:
                 ax.scatter([px], [py], marker=marker, color=colour, s=40, zorder=3,
                            label=state if state not in shown else None)
                 shown.add(state)
+        ax.set_title(f"{y} against {x} ({len(rows)} runs)")
         ax.legend(fontsize=8)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)

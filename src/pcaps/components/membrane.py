@@ -282,12 +282,14 @@ def shape_plot(outdir, rows: list[dict], shear_rate: float) -> None:
     """``plots/shape.png``: D and theta against ``k t`` (or t without a shear; rank 0)."""
     t = np.array([r["t_s"] for r in rows])
     k = shear_rate
-    plot.plot_time_series(outdir / "plots" / "shape.png", t * k if k else t,
-                          [("D", [r["D"] for r in rows]),
+    plot.plot_time_series(outdir / "plots" / "shape.png", t * k if k else t * 1e3,
+                          [("deformation $D$", [r["D"] for r in rows]),
                            # the orientation of a (nearly) circular shape means nothing
-                           ("theta / pi", [r["theta_rad"] / np.pi if r["D"] >= ORIENTED
-                                           else np.nan for r in rows])],
-                          "k t" if k else "t (s)")
+                           (r"orientation $\theta / \pi$",
+                            [r["theta_rad"] / np.pi if r["D"] >= ORIENTED else np.nan
+                             for r in rows])],
+                          "$k t$" if k else "$t$ (ms)",
+                          title="Shape of the capsule" + (" in shear flow" if k else ""))
 
 
 def membrane_outline(pb, samples: int = 8) -> np.ndarray:

@@ -199,18 +199,17 @@ def _final_plots(pb, ctx, final: dict, curve: dict) -> None:
     nodes = st.integrator.node_coordinates("v") * pb.length
     v2, _ = nodal_flow(st, st.layout.global_to_local(pb.last_flow))
     centre = [final["centroid_x_m"], final["centroid_y_m"]]
-    phi = scene["drive.phase_rad"]
+    phi = plot.phase_text(scene["drive.phase_rad"])
+    when = f"t = {final['t_s'] * 1e3:.3g} ms, $\\phi$ = {phi}"
     plot.plot_streamlines(ctx.outdir / "plots" / "streaming_speed.png", comm, nodes, v2,
                           centre, 3.0 * scene["capsule.radius_m"], membrane_outline(pb),
-                          f"Mean flow <v2> and shape at t = {final['t_s']:.3g} s, "
-                          f"phi = {phi:.3g} rad")
+                          f"Mean flow and shape, {when}")
     if comm.rank == 0:
         plot.plot_traction_jump(
             ctx.outdir / "plots" / "traction_jump.png",
             {"angle_rad": curve["alpha_rad"], "normal_Pa": curve["normal_Pa"],
              "tangential_Pa": curve["tangential_clockwise_Pa"],
-             "tangential_label": "tangential (clockwise positive)",
-             "angle_label": "position angle from the long axis alpha / pi"},
-            f"Acoustic stress jump on the shape at t = {final['t_s']:.3g} s, "
-            f"phi = {phi:.3g} rad")
+             "tangential_label": r"tangential, $\Delta f^a_t$ (clockwise positive)",
+             "angle_label": r"position angle from the long axis, $\alpha / \pi$"},
+            f"Acoustic stress jump on the shape, {when}")
     comm.Barrier()
