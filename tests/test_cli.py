@@ -40,11 +40,11 @@ def pcaps(*args, cwd=None):
 
 def test_help_lists_implemented_commands():
     out = pcaps("--help").stdout
-    for cmd in ("info", "mesh", "run", "verify", "demo"):
+    for cmd in ("info", "mesh", "run", "verify", "check"):
         assert cmd in out
     # nothing that is not implemented is advertised
     listed = re.findall(r"^    (\w+)  ", out, flags=re.M)
-    assert listed == ["info", "mesh", "run", "sweep", "fit", "verify", "bench", "demo"]
+    assert listed == ["info", "mesh", "run", "sweep", "fit", "verify", "bench", "check"]
 
 
 
@@ -212,7 +212,22 @@ def test_run_dry_run_prints_values_and_the_mesh_and_writes_nothing(tmp_path):
     assert "delta_outer_m = " in res.stdout                   # a derived value
     assert re.search(r"^cells\s+2104$", res.stdout, re.M)     # the demo mesh
     assert "DOFs acoustics" in res.stdout
+    # the demo mesh is the first measured one: its measured step, 30-35 steps to steady
+    assert "about 2.1 s a coupled step at 47158 first-order DOFs; to steady: about 62-74 s" \
+        in res.stdout
     assert not out.exists()
+
+
+def test_cost_estimate_counts_the_steps_it_will_take():
+    from pcaps.run_report import MEASURED_STEPS, cost_estimate
+    from pcaps.scene import load_scene
+
+    scene = load_scene(ROOT / "scenes" / "demo.toml", ["time.until_steady=false",
+                                                       "time.adaptive=false",
+                                                       "time.end_s=0.01"])
+    n1, s1, _ = MEASURED_STEPS[1]
+    assert cost_estimate(scene, n1).endswith(f"10 steps: about {10 * s1:.0f} s")
+    assert "no estimate" in cost_estimate(load_scene(ROOT / "scenes" / "shear.toml"), 1)
 
 
 SMALL_SHEAR = ("--set", "mesh.interface_size_m=0.5e-6", "--set", "mesh.bulk_size_m=4e-6",
@@ -401,19 +416,20 @@ CAPSULE = str(ROOT / "scenes" / "capsule.toml")
                            "'assembly'", "'pareto'"]),
     (("bench", "assembly", "--sizes", "3"), [
         "pcaps bench: error: unrecognized arguments: --sizes 3", "[--json] [--quick]"]),
-    (("demo", "nosuch.toml"), ["pcaps: error: scene file not found: nosuch.toml; the scene "
-                               "files in ", "capsule.toml, demo.toml"]),
-    (("demo", str(ROOT / "scenes")), ["scene file not found: ", "(a folder)", "shear.toml"]),
-    (("demo", CAPSULE, "--set", "mesh.bulk_sze_m=1e-6"), [
+    (("check", "nosuch.toml"), ["pcaps: error: scene file not found: nosuch.toml; the scene "
+                                "files in ", "capsule.toml, demo.toml"]),
+    (("check", str(ROOT / "scenes")), ["scene file not found: ", "(a folder)", "shear.toml"]),
+    (("check", CAPSULE, "--set", "mesh.bulk_sze_m=1e-6"), [
         "unknown key 'mesh.bulk_sze_m'", "did you mean 'mesh.bulk_size_m'?"]),
-    (("demo", CAPSULE, "--set", "mesh.bulk_size_m=-1"), [
+    (("check", CAPSULE, "--set", "mesh.bulk_size_m=-1"), [
         "'mesh.bulk_size_m' from --set 'mesh.bulk_size_m=-1' must be a number > 0"]),
-    (("demo", CAPSULE, "--set", "mesh.bulk_size_m"), ["malformed --set 'mesh.bulk_size_m'"]),
-    (("demo", CAPSULE, "extra"), ["pcaps demo: error: unrecognized arguments: extra",
-                                  "[--force] [scene]"]),
+    (("check", CAPSULE, "--set", "mesh.bulk_size_m"), ["malformed --set 'mesh.bulk_size_m'"]),
+    (("check", CAPSULE, "extra"), ["pcaps check: error: unrecognized arguments: extra",
+                                   "[--force] [scene]"]),
+    (("demo", CAPSULE), ["pcaps: error: 'pcaps demo' is now 'pcaps check'"]),
 ])
 def test_bad_arguments_are_named_and_nothing_is_written(tmp_path, args, expected):
-    """verify, bench, demo: exit status 2, the bad value and what is allowed, no file."""
+    """verify, bench, check: exit status 2, the bad value and what is allowed, no file."""
     res = pcaps(*args, cwd=tmp_path)
     assert res.returncode == 2, res.stderr
     for text in expected:
@@ -421,23 +437,23 @@ def test_bad_arguments_are_named_and_nothing_is_written(tmp_path, args, expected
     assert list(tmp_path.iterdir()) == []                 # no runs/ folder, no output
 
 
-#: a study, benchmark or demo that fails, in a child process (its module patched first)
+#: a study, benchmark or check that fails, in a child process (its module patched first)
 FAILING = {
     "verify": ("import pcaps.verify as m; m.run_study = lambda name, comm=None, quick=False: "
                "[{'name': 'a', 'passed': True}, {'name': 'b', 'passed': False}]"),
     "bench": ("import pcaps.benchmarks as m; m.run = lambda name, comm=None, quick=False: "
               "{'cases': [{'name': 'b', 'passed': False, 'wall_s': 1.0}]}"),
-    "demo": ("import pcaps.demo as m; m.run_demo = lambda scene, out, comm, command_line=None: "
-             "{'demo': {'cells': 1, 'dofs': 2, 'viscosity_ratio': 1.0, 'passed': False, "
-             "'velocity_L2_rel_error': 1.0, 'pressure_L2_rel_error': 1.0}}"),
+    "check": ("import pcaps.check as m; m.run_check = lambda scene, out, comm, "
+              "command_line=None: {'check': {'cells': 1, 'dofs': 2, 'viscosity_ratio': 1.0, "
+              "'passed': False, 'velocity_L2_rel_error': 1.0, 'pressure_L2_rel_error': 1.0}}"),
 }
 
 
 @pytest.mark.parametrize("args", [("verify", "fem"), ("verify", "fem", "--json"),
                                   ("bench", "assembly"), ("bench", "assembly", "--json"),
-                                  ("demo", CAPSULE)])
+                                  ("check", CAPSULE)])
 def test_a_failing_study_exits_non_zero(tmp_path, args):
-    out = ["-o", str(tmp_path / "d")] if args[0] == "demo" else []
+    out = ["-o", str(tmp_path / "d")] if args[0] == "check" else []
     code = (f"{FAILING[args[0]]}; from pcaps.cli import main; "
             f"raise SystemExit(main({[*args, *out]!r}))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

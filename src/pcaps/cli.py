@@ -1,6 +1,6 @@
-"""Command line: ``pcaps info | mesh | run | sweep | fit | verify | bench | demo``.
+"""Command line: ``pcaps info | mesh | run | sweep | fit | verify | bench | check``.
 
-PETSc options follow a ``--`` separator (``pcaps demo -- -verify_stokes_ksp_view``) and
+PETSc options follow a ``--`` separator (``pcaps check -- -check_stokes_ksp_view``) and
 are handed to ``petsc4py.init`` before PETSc is imported, so the command line wins over
 in-code defaults.  Every input is checked on every rank before any collective call.
 """
@@ -82,7 +82,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pcaps",
         description="Soft capsules in acoustofluidic standing waves (PETSc finite elements).",
-        epilog="PETSc options go after '--', e.g. pcaps demo -- -demo_stokes_ksp_view. "
+        epilog="PETSc options go after '--', e.g. pcaps check -- -check_stokes_ksp_view. "
                "Run in parallel with mpirun -n N pcaps ...",
     )
     from pcaps import __version__
@@ -133,9 +133,9 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     b.add_argument("--quick", action="store_true", help="small sizes (a smoke check)")
 
-    d = sub.add_parser("demo", help="mesh a scene and solve a manufactured Stokes problem on "
-                       "it (jumping viscosity), a check of the mesh and solver (make demo runs "
-                       "scenes/demo.toml with pcaps run)")
+    d = sub.add_parser("check", help="mesh a scene and solve a manufactured Stokes problem on "
+                       "it (jumping viscosity): a check of the mesh and the solver (make demo "
+                       "runs scenes/demo.toml with pcaps run)")
     d.add_argument("scene", type=Path, nargs="?", default=None,
                    help="scene TOML file (default scenes/capsule.toml)")
     d.add_argument("-o", "--outdir", type=Path, help="output directory "
@@ -426,9 +426,9 @@ def format_cases(study: str, cases: list[dict]) -> str:
     return "\n".join(rows)
 
 
-def cmd_demo(PETSc, args, argv) -> int:
+def cmd_check(PETSc, args, argv) -> int:
     """Mesh a scene and solve the manufactured Stokes problem on it (collective)."""
-    from pcaps.demo import run_demo
+    from pcaps.check import run_check
     from pcaps.io import prepare_outdir
     from pcaps.scene import load_scene
 
@@ -436,20 +436,25 @@ def cmd_demo(PETSc, args, argv) -> int:
     scene = load_scene(scene_path, args.set)
     comm = PETSc.COMM_WORLD.tompi4py()
     outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
-    summary = run_demo(scene, outdir, comm, command_line=argv)
+    summary = run_check(scene, outdir, comm, command_line=argv)
     if comm.rank == 0:
-        d = summary["demo"]
-        print(f"demo on scene '{scene.name}': {d['cells']} cells, {d['dofs']} DOFs, "
+        d = summary["check"]
+        print(f"check on scene '{scene.name}': {d['cells']} cells, {d['dofs']} DOFs, "
               f"P3/P2 Stokes, viscosity ratio {d['viscosity_ratio']:.3g}")
         print(f"  velocity L2 error {d['velocity_L2_rel_error']:.3e} (relative), pressure "
               f"L2 error {d['pressure_L2_rel_error']:.3e} (relative)")
         print(f"  wrote {outdir}/ (fields.h5, fields.xdmf, summary.json, plots/)")
-    return 0 if summary["demo"]["passed"] else 1
+    return 0 if summary["check"]["passed"] else 1
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pcaps`` command."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["demo"]:                # renamed: say so rather than "invalid choice"
+        print("pcaps: error: 'pcaps demo' is now 'pcaps check' (a manufactured Stokes check "
+              "of a scene's mesh; its PETSc prefix is -check_stokes_); make demo runs "
+              "scenes/demo.toml with pcaps run", file=sys.stderr)
+        return 2
     ours, petsc_args = _split_petsc_args(argv)
     parser = _parser()
     args, extra = parser.parse_known_args(ours)
@@ -512,7 +517,7 @@ def _abort_others() -> None:
 
 def _dispatch(args, argv) -> int:
     """Validate the scene of a command, start PETSc and run the command."""
-    if getattr(args, "scene", None) is not None and args.command in ("mesh", "demo", "run"):
+    if getattr(args, "scene", None) is not None and args.command in ("mesh", "check", "run"):
         from pcaps.scene import load_scene
 
         _check_scene_file(args.scene)
@@ -542,8 +547,8 @@ def _dispatch(args, argv) -> int:
         return cmd_verify(PETSc, args)
     if args.command == "bench":
         return cmd_bench(PETSc, args)
-    if args.command == "demo":
-        return cmd_demo(PETSc, args, argv)
+    if args.command == "check":
+        return cmd_check(PETSc, args, argv)
     return 1
 
 

@@ -1,9 +1,9 @@
-"""``pcaps demo``: mesh a scene and solve a verified problem on its geometry.
+"""``pcaps check``: mesh a scene and solve a verified problem on its geometry.
 
-Until the capsule physics lands, the demo solves Stokes flow with the scene's viscosity
-jump (``mu_in / mu_out`` of Table 1) on the scene's mesh (cavity, wall layers, capsule
-interface), with P3 velocity and a P2 pressure that is discontinuous across the membrane
-and carries a prescribed Laplace-like jump.  The exact solution is manufactured
+A check of a scene's mesh and of the flow solver before a long run: Stokes flow with the
+scene's viscosity jump (``mu_in / mu_out`` of Table 1) on the scene's mesh (cavity, wall
+layers, capsule interface), with P3 velocity and a P2 pressure that is discontinuous
+across the membrane and carries a prescribed Laplace-like jump.  The exact solution is manufactured
 (:func:`pcaps.verify.manufactured.stokes`, built on the capsule's own level set), so the
 printed errors are true errors.  Lengths are scaled by the capsule radius a0 inside
 (docs/design.md 1.5); fields are written on coordinates in metres.
@@ -26,23 +26,23 @@ from pcaps.provenance import write_resolved_scene
 from pcaps.verify import manufactured as mms
 from pcaps.verify.fem import solve_stokes
 
-#: relative L2 errors the demo must reach on the default scene's mesh
+#: relative L2 errors the check must reach on the default scene's mesh
 VELOCITY_TOLERANCE = 5e-3
 PRESSURE_TOLERANCE = 1e-2
 
 
-def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
+def run_check(scene, outdir: Path, comm, command_line=()) -> dict:
     """Mesh ``scene``, solve the manufactured Stokes problem, write outputs (collective).
 
     Returns the summary dictionary (also written to ``summary.json``).
     """
     t_start = time.perf_counter()
     if scene["capsule.kind"] == "none":
-        raise ValueError("pcaps demo needs a capsule: capsule.kind must not be 'none'")
+        raise ValueError("pcaps check needs a capsule: capsule.kind must not be 'none'")
     a0 = scene["capsule.radius_m"]
     mesh, stats = build.scene_mesh(scene, comm, path=outdir / "mesh.msh")
     curve = build.scene_curve(scene, a0)
-    assert curve is not None                      # the demo needs a capsule (checked above)
+    assert curve is not None                      # the check needs a capsule (checked above)
     ratio = scene["fluid.inner.viscosity_Pa_s"] / scene["fluid.outer.viscosity_Pa_s"]
     p_jump = 2.0
     ku = 3 if scene["mesh.order"] >= 3 else 2
@@ -62,7 +62,7 @@ def run_demo(scene, outdir: Path, comm, command_line=()) -> dict:
         "ranks": comm.size,
         "wall_time_s": wall,
         "steps": 0,
-        "demo": {
+        "check": {
             "problem": "manufactured Stokes, viscosity jump, discontinuous pressure",
             "cells": mesh.global_num_cells(),
             "dofs": res.stokes.layout.global_size,
@@ -96,7 +96,7 @@ def _solve(mesh, curve, ratio: float, p_jump: float, ku: int, kp: int) -> tuple:
     sol = mms.stokes(curve.center, curve.a1, p_jump=p_jump, psi=psi, length=3.0,
                      origin=curve.center)
     res = solve_stokes(mesh, ku, kp, sol, ratio, 1.0, discontinuous=True, p_jump=p_jump,
-                       prefix="demo_stokes_")
+                       prefix="check_stokes_")
     lay = res.stokes.layout
     x_nodes = res.integrator.node_coordinates("v")
     u = lay.fields["v"].cell_values(res.solution_local)
@@ -133,11 +133,11 @@ def _plots(scene, outdir: Path, comm, mesh, curve, ku: int, cell_nodes_m, fields
 
     vmin, vmax = limits(speed)
     plot.plot_field(plots / "velocity.png", ku, cell_nodes_m, speed,
-                    "demo: manufactured Stokes flow (P3)", r"$|\mathbf{u}|$ (scaled units)",
+                    "check: manufactured Stokes flow (P3)", r"$|\mathbf{u}|$ (scaled units)",
                     curves=[iface], comm=comm, xlim=xlim, ylim=ylim, vmin=vmin, vmax=vmax)
     vmin, vmax = limits(p_nodes)
     plot.plot_field(plots / "pressure.png", ku, cell_nodes_m, p_nodes,
-                    "demo: pressure (P2, discontinuous across the membrane)",
+                    "check: pressure (P2, discontinuous across the membrane)",
                     r"$p$ (scaled units)", curves=[iface], comm=comm, xlim=xlim, ylim=ylim,
                     cmap="coolwarm", vmin=vmin, vmax=vmax)
     plot.plot_mesh(plots / "mesh.png", mesh.cell_coords * a0, order,
