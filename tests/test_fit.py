@@ -283,8 +283,8 @@ def test_design_ranks_sets_by_their_standard_errors(tmp_path):
 
 
 # -- the forward runs' commands --------------------------------------------------------------
-def test_steady_rows_run_on_ale_nodes_unless_the_scene_says(tmp_path):
-    from pcaps.fit.forward import STEADY_NODES, ForwardRuns, Request
+def test_steady_rows_run_on_ale_nodes_and_settle_further_unless_the_scene_says(tmp_path):
+    from pcaps.fit.forward import STEADY_NODES, STEADY_TOLERANCE, ForwardRuns, Request
     from pcaps.fit.observations import Row
 
     steady = Request(Row(0, {"drive.phase_rad": "0.1"}, {"D": [0.0]}, {}), {})
@@ -294,6 +294,9 @@ def test_steady_rows_run_on_ale_nodes_unless_the_scene_says(tmp_path):
     assert STEADY_NODES in cmd and "time.until_steady=true" in cmd
     # the row's own settings come after it: a row column may still choose the nodes
     assert cmd.index(STEADY_NODES) < cmd.index("drive.phase_rad=0.1")
+    assert STEADY_TOLERANCE in cmd
     assert STEADY_NODES not in default.command(series, tmp_path / "b")
-    said = ForwardRuns(DEMO, ["mesh_motion.interface_nodes=lagrangian"], tmp_path)
-    assert STEADY_NODES not in said.command(steady, tmp_path / "c")
+    said = ForwardRuns(DEMO, ["mesh_motion.interface_nodes=lagrangian",
+                              "time.steady_tolerance=1e-3"], tmp_path)
+    cmd = said.command(steady, tmp_path / "c")
+    assert STEADY_NODES not in cmd and STEADY_TOLERANCE not in cmd

@@ -122,7 +122,7 @@ def run_fit(problem: FitProblem, jobs: int = 1, *, case_timeout: float | None = 
         f"{len(problem.observations.rows)} rows, {jobs} run(s) at a time")
     if forward.steady_sets:
         log(f"steady rows run with --set {' '.join(forward.steady_sets)} (the scene leaves "
-            f"the interface nodes unsaid; pcaps.fit.forward's notes say why)")
+            f"them unsaid; pcaps.fit.forward's notes say why)")
     start = forward.evaluate(problem.requests(z0))
     failed = [f"row {row.index + 1} ({row.label}): {o.error} (log: "
               f"{problem.outdir / o.folder}.log)"

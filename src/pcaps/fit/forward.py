@@ -11,7 +11,12 @@ tank-treading, so the discrete state is never steady -- on the coarse mesh of
 ``scenes/demo.toml`` at 5 pi/64 omega_tt still drifts by 1.2 % between 0.15 and 0.6 s
 after D and theta have settled, against 0.07 % with ALE nodes -- and the value read at
 the steady stop would depend on when the stop came, which finite differences see as
-noise.  A series row runs to its last observation time, on the scene's nodes.  Fields
+noise.  For the same reason a steady row's steady test is ten times tighter than the
+scene default (``time.steady_tolerance = 1e-4``, unless the scene sets it): at 5 pi/64
+and u0 = 0.7e-11 m on the demo mesh the default 1e-3 stopped a run at 0.161 s with
+omega_tt 0.8 % short of its settled value -- the effect of a 5 % change of the inner
+viscosity -- while 1e-4 costs 24 steps instead of 21.  A series row runs to its last
+observation time, on the scene's nodes.  Fields
 and plots are off (``--set output.fields=false output.plots=false``): a fit reads only
 ``summary.json`` and ``timeseries.csv``.
 
@@ -44,8 +49,10 @@ from pcaps.sweep_process import Job, outcome
 RUNS_JSON = "runs.json"
 #: the forward runs write no fields and no plots
 QUIET_SETS = ("output.fields=false", "output.plots=false")
-#: a steady row's interface nodes where the scene leaves them unsaid (module notes)
+#: a steady row's interface nodes and steady test where the scene leaves them unsaid
+#: (module notes)
 STEADY_NODES = "mesh_motion.interface_nodes=ale"
+STEADY_TOLERANCE = "time.steady_tolerance=1e-4"
 
 
 @dataclass
@@ -276,10 +283,12 @@ def _steady_sets(scene_path: Path, sets: list[str]) -> list[str]:
         scene = load_scene(scene_path, sets)
     except (SceneError, OSError):            # reported by the problem's own checks
         return []
-    moving = "mesh_motion" in scene.physics and "membrane" in scene.physics
-    if not moving or "mesh_motion.interface_nodes" in scene.explicit:
-        return []
-    return [STEADY_NODES]
+    out = []
+    if "membrane" in scene.physics and "mesh_motion.interface_nodes" not in scene.explicit:
+        out.append(STEADY_NODES)
+    if "time.steady_tolerance" not in scene.explicit:
+        out.append(STEADY_TOLERANCE)
+    return out
 
 
 def _interrupt(signum, frame):
