@@ -59,7 +59,7 @@ lint: setup
 # each test is bounded by pytest-timeout (pyproject.toml: 600 s, thread method); the run
 # as a whole too, for a hang the plugin cannot end (inside a C call holding the GIL)
 test-serial: setup
-	timeout -k 60 3600 $(PY) -m pytest -q -p no:cacheprovider
+	timeout -k 60 3600 $(PY) -m pytest -q -p no:cacheprovider --durations=15
 
 # the whole suite again on 2 ranks; tests marked mpi compare with the serial result.
 # A rank left waiting would hang CI: each test is bounded (pytest-timeout ends the rank,
