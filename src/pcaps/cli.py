@@ -109,6 +109,9 @@ def _parser() -> argparse.ArgumentParser:
     _scene_arguments(r, "runs/<scene>-<timestamp>", "override a scene key")
     r.add_argument("--resume", action="store_true",
                    help="continue a time-dependent run from OUTDIR/checkpoint (needs -o)")
+    r.add_argument("--start-from", type=Path, metavar="RUN_DIR",
+                   help="start at t = 0 from the final state of the run in RUN_DIR (its "
+                   "checkpoint; same mesh and capsule, other moduli, viscosities or drive)")
     r.add_argument("--dry-run", action="store_true",
                    help="check the scene, print every resolved value with its unit, the "
                    "derived values and the mesh it would build; run and write nothing")
@@ -253,6 +256,19 @@ def cmd_mesh(PETSc, args) -> int:
     return 0
 
 
+def _check_start_from(args) -> None:
+    """SceneError when ``--start-from`` cannot be taken (before MPI)."""
+    from pcaps.io.run_files import CHECKPOINT
+    from pcaps.scene import SceneError
+
+    if args.resume:
+        raise SceneError(["--start-from starts a new run and --resume continues one: "
+                          "give one of them"])
+    if not (args.start_from / CHECKPOINT).is_file():
+        raise SceneError([f"--start-from: no checkpoint {args.start_from / CHECKPOINT} "
+                          f"(the folder of a finished or stopped time-dependent run)"])
+
+
 def _resume_outdir(args, scene) -> Path:
     """Return the folder of a run to resume; SceneError if it cannot be (before MPI)."""
     from pcaps.io import CHECKPOINT
@@ -287,7 +303,8 @@ def cmd_run(PETSc, args, argv) -> int:
         outdir = _resume_outdir(args, scene)
     else:
         outdir = prepare_outdir(_outdir(args, scene), args.force, comm)
-    summary = run(scene, outdir, comm, resume=args.resume, command_line=argv)
+    summary = run(scene, outdir, comm, resume=args.resume, command_line=argv,
+                  start_from=args.start_from)
     if comm.rank == 0:
         print(f"scene '{scene.name}' ({', '.join(scene.physics)}): wrote {outdir}/")
         print(report(summary, everything=args.verbose))
@@ -524,12 +541,15 @@ def _dispatch(args, argv) -> int:
 
         scene = load_scene(args.scene, args.set)
         if args.command == "run":
-            from pcaps.runner import check_scene, scene_warnings
+            from pcaps.runner import check_scene, check_start_from, scene_warnings
 
             check_scene(scene)
             if os.environ.get("OMPI_COMM_WORLD_RANK", "0") == "0":
                 for text in scene_warnings(scene):
                     print(f"pcaps: warning: {text}", file=sys.stderr)
+            if args.start_from is not None:
+                _check_start_from(args)
+                check_start_from(scene, args.start_from)
             if args.resume:
                 _resume_outdir(args, scene)
     if args.command == "sweep":

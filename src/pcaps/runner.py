@@ -129,7 +129,8 @@ def scene_warnings(scene) -> list[str]:
 
 
 def run(scene, outdir, comm=None, *, resume: bool = False, command_line=(),
-        monitors: Sequence[Monitor] = (), components: Sequence[Component] = ()) -> Run:
+        monitors: Sequence[Monitor] = (), components: Sequence[Component] = (),
+        start_from=None) -> Run:
     """Run ``scene`` and write its outputs into ``outdir`` (collective on ``comm``).
 
     Parameters
@@ -142,6 +143,11 @@ def run(scene, outdir, comm=None, *, resume: bool = False, command_line=(),
         Default ``COMM_WORLD``; a sub-communicator runs the scene on its ranks only.
     resume : bool
         Continue a time-dependent run from ``outdir/checkpoint``.
+    start_from : path, optional
+        Start a new time-dependent run (t = 0) from the final state of another run: its
+        folder's checkpoint, of a scene with the same mesh, domain, capsule, membrane
+        law and mesh motion (the moduli, viscosities, drive and time keys may differ;
+        :func:`warm_start`).
     command_line : sequence of str
         Recorded in ``scene.resolved.toml``.
     monitors : sequence of pcaps.monitors.Monitor
@@ -168,12 +174,14 @@ def run(scene, outdir, comm=None, *, resume: bool = False, command_line=(),
     outdir = Path(outdir)
     t_start = time.perf_counter()
     if any(c.owns_state for c in parts):
-        summary = _time_dependent(scene, outdir, pcomm, resume, monitors, components)
+        summary = _time_dependent(scene, outdir, pcomm, resume, monitors, components,
+                                  start_from)
     else:
-        if resume:
+        if resume or start_from is not None:
             from pcaps.scene import SceneError
 
-            raise SceneError([f"--resume continues time-dependent runs; scene.physics = "
+            raise SceneError([f"--resume and --start-from continue time-dependent runs; "
+                              f"scene.physics = "
                               f"{list(scene.physics)} is a single quasi-static solve: run "
                               f"it again instead"])
         summary = _quasi_static(scene, outdir, pcomm, components)
@@ -244,13 +252,13 @@ def _keep_derived_defaults(scene, saved_scene: dict):
 
 
 def _time_dependent(scene, outdir: Path, pcomm, resume: bool, extra: Sequence = (),
-                    components: Sequence[Component] = ()) -> dict:
+                    components: Sequence[Component] = (), start_from=None) -> dict:
     """Integrate the membrane of a scene and write the time series (collective).
 
     The stepper's monitors (:mod:`pcaps.monitors`) record the rows, write the fields,
     decide the stops and checkpoint; ``extra`` monitors run after the stop criteria.
     """
-    scene, pb, stepper, run = _start(scene, outdir, pcomm, resume, components)
+    scene, pb, stepper, run = _start(scene, outdir, pcomm, resume, components, start_from)
     interrupt = Interrupt()
     checkpointer = Checkpointer(outdir, scene, stepper, first=pb.time + 0.1 * run.t_end,
                                 every=0.1 * run.t_end)
@@ -277,15 +285,15 @@ def _time_dependent(scene, outdir: Path, pcomm, resume: bool, extra: Sequence = 
     return _finish(scene, outdir, pb, stepper, run, records, resume)
 
 
-def _start(scene, outdir: Path, pcomm, resume: bool, components: Sequence[Component]
-           ) -> tuple:
+def _start(scene, outdir: Path, pcomm, resume: bool, components: Sequence[Component],
+           start_from=None) -> tuple:
     """Return ``(scene, problem, stepper, run state)`` of a new or resumed run (collective).
 
     A new run asks the components for their start values
     (:meth:`pcaps.components.Component.start`: a coupled scene's field at t = 0),
     records the row at t = 0 and writes the fields there; a resumed one continues the
     checkpoint's problem, stepper and rows (the scene with the checkpoint's derived
-    defaults).
+    defaults); a warm start (``start_from``) is a new run from another run's final state.
     """
     start: dict = {}
     if resume:
@@ -293,6 +301,9 @@ def _start(scene, outdir: Path, pcomm, resume: bool, components: Sequence[Compon
         pb = CapsuleProblem.restore(scene, saved, pcomm, components=components)
         rows = _rows_from(saved["rows"], meta["row_columns"], meta["row_int_columns"])
         start = meta.get("start", {})
+    elif start_from is not None:
+        pb = warm_start(scene, Path(start_from), pcomm, components)
+        rows = []
     else:
         pb = CapsuleProblem(scene, pcomm, components=components)
         rows = []
@@ -312,7 +323,54 @@ def _start(scene, outdir: Path, pcomm, resume: bool, components: Sequence[Compon
                    steady_at=start.get("t_steady_s", float("nan")))
     if scene["output.fields"] and not resume:
         write_fields_step(outdir, pb)
+    if start_from is not None and not resume:
+        run.start["warm_start_from"] = str(start_from)
     return scene, pb, stepper, run
+
+
+#: what a warm start's scene must share with the run it starts from (key prefixes):
+#: the mesh, the cavity, the capsule's rest shape and how the mesh follows it
+WARM_START_FIXED = ("scene.physics", "domain.", "capsule.", "mesh.", "mesh_motion.",
+                    "membrane.law", "membrane.prestretch")
+
+
+def check_start_from(scene, folder: Path) -> dict:
+    """Return the checkpoint a warm start of ``scene`` takes from ``folder``.
+
+    SceneError when there is none or the scenes differ in :data:`WARM_START_FIXED`
+    (not collective: every rank reads the file).
+    """
+    from pcaps.scene import SceneError
+
+    try:
+        saved, meta = io.read_checkpoint(folder)
+    except (FileNotFoundError, ValueError) as err:
+        raise SceneError([f"--start-from: {err}"]) from None
+    now = _scene_values(scene)
+    differ = [f"{k}: {meta['scene'].get(k)!r} there, {v!r} here" for k, v in now.items()
+              if k.startswith(WARM_START_FIXED) and meta["scene"].get(k) != v]
+    if differ:
+        raise SceneError([f"--start-from {folder}: the scene must keep the mesh, the domain, "
+                          f"the capsule and the mesh motion of that run: " + "; ".join(differ)])
+    return saved
+
+
+def warm_start(scene, folder: Path, pcomm, components: Sequence[Component] = ()
+               ) -> CapsuleProblem:
+    """Return a problem at t = 0 in the final state of the run in ``folder`` (collective).
+
+    The membrane's nodes, their material labels and fields and the mesh come from
+    ``folder/checkpoint``; the scene is the new one (other moduli, viscosities, drive or
+    time keys), the time, step count and the step operator's membrane tangent start
+    afresh (the tangent depends on the moduli), and so does the stepper's history: the
+    first step is a start-up step.  SceneError when the two scenes differ in
+    :data:`WARM_START_FIXED` or the folder has no checkpoint.
+    """
+    saved = check_start_from(scene, folder)
+    pb = CapsuleProblem.restore(scene, saved, pcomm, components=components)
+    pb.time, pb.steps = 0.0, 0
+    pb.step.tangent, pb.step.tangent_age = None, 0
+    return pb
 
 
 def _read_checkpoint(scene, outdir: Path) -> tuple:
