@@ -84,7 +84,8 @@ def test_a_scene_with_another_mesh_is_refused(first, tmp_path):
                   start_from=first, comm=MPI.COMM_SELF)
     if MPI.COMM_WORLD.size == 1:              # the command line: before any file
         res = subprocess.run([sys.executable, "-m", "pcaps", "run", "scenes/demo.toml", "-o",
-                              str(tmp_path / "out"), "--start-from", str(first)], cwd=ROOT,
+                              str(tmp_path / "out"), "--start-from", str(first), "--set",
+                              "mesh.bulk_size_m=1.5e-5"], cwd=ROOT,
                              capture_output=True, text=True, timeout=300)
         assert res.returncode == 2 and "the scene must keep the mesh" in res.stderr
         assert not (tmp_path / "out").exists()
