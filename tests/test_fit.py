@@ -296,6 +296,17 @@ def test_steady_rows_run_on_ale_nodes_and_settle_further_unless_the_scene_says(t
     assert cmd.index(STEADY_NODES) < cmd.index("drive.phase_rad=0.1")
     assert STEADY_TOLERANCE in cmd
     assert STEADY_NODES not in default.command(series, tmp_path / "b")
+    # the mesh is the scene's: the inner Stokes layer at the scene's viscosity, whatever
+    # the viscosity of the run
+    from pcaps.scene import load_scene
+
+    layer = load_scene(DEMO)["mesh.interface_layer_m"]
+    moved = Request(steady.row, {"fluid.inner.viscosity_Pa_s": 9e-3})
+    cmd = default.command(moved, tmp_path / "d")
+    assert f"mesh.interface_layer_m={layer!r}" in cmd
+    assert cmd.index(f"mesh.interface_layer_m={layer!r}") < cmd.index(
+        "fluid.inner.viscosity_Pa_s=0.009")
+    assert not any(t.startswith("mesh.bulk_size_m") for t in cmd)     # the file's own
     said = ForwardRuns(DEMO, ["mesh_motion.interface_nodes=lagrangian",
                               "time.steady_tolerance=1e-3"], tmp_path)
     cmd = said.command(steady, tmp_path / "c")

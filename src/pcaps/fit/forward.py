@@ -11,7 +11,14 @@ tank-treading, so the discrete state is never steady -- on the coarse mesh of
 ``scenes/demo.toml`` at 5 pi/64 omega_tt still drifts by 1.2 % between 0.15 and 0.6 s
 after D and theta have settled, against 0.07 % with ALE nodes -- and the value read at
 the steady stop would depend on when the stop came, which finite differences see as
-noise.  For the same reason a steady row's steady test is ten times tighter than the
+noise.  The mesh of every run is that of its row at the scene's values: the mesh keys
+derived from the physics (``mesh.interface_layer_m`` is the inner Stokes layer
+``sqrt(2 mu_in / (rho omega))``, ``domain.wall_layer_m`` and
+``mesh.wall_layer_thickness_m`` the outer one) are pinned to those values
+(:func:`pinned_mesh`), since a mesh that moved with a free viscosity would make the
+model jump: on the demo mesh two runs whose inner viscosities differ by 2e-5 (relative)
+meshed differently and gave omega_tt 0.8 % apart, more than a 5 % viscosity step
+changes it.  For the same reason a steady row's steady test is ten times tighter than the
 scene default (``time.steady_tolerance = 1e-4``, unless the scene sets it): at 5 pi/64
 and u0 = 0.7e-11 m on the demo mesh the default 1e-3 stopped a run at 0.161 s with
 omega_tt 0.8 % short of its settled value -- the effect of a 5 % change of the inner
@@ -159,6 +166,7 @@ class ForwardRuns:
         self.records: dict[str, dict] = json.loads(path.read_text()) if path.is_file() else {}
         self.launched: set[str] = set()     # the folders of the runs started
         self.steady_sets = _steady_sets(self.scene_path, self.sets)
+        self._pinned: dict[int, list[str]] = {}
         self.started = 0                    # runs started by this process
         self.reused = 0                     # runs read from runs.json
 
@@ -178,7 +186,11 @@ class ForwardRuns:
                   ["time.until_steady=false", "time.until_state=false",
                    f"time.end_s={row.times[-1] * (1 + 1e-9)!r}"])
         cmd = [sys.executable, "-m", "pcaps", "run", str(self.scene_path), "-o", str(folder)]
-        for text in [*self.sets, *QUIET_SETS, *timing, *request.overrides]:
+        if row.index not in self._pinned:
+            self._pinned[row.index] = pinned_mesh(self.scene_path,
+                                                  [*self.sets, *row.overrides])
+        for text in [*self._pinned[row.index], *self.sets, *QUIET_SETS, *timing,
+                     *request.overrides]:
             cmd += ["--set", text]
         resumable = (folder / "checkpoint").is_dir() and not (folder / "summary.json").exists()
         return cmd + (["--resume"] if resumable else ["--force"])
@@ -273,6 +285,26 @@ class ForwardRuns:
     def wall_total(self) -> float:
         """Return the summed wall time of every recorded run (seconds)."""
         return float(sum(r["wall_s"] for r in self.records.values() if "wall_s" in r))
+
+
+#: the scene keys that make the mesh (prefixes)
+MESH_KEYS = ("mesh.", "domain.", "mesh_motion.")
+
+
+def pinned_mesh(scene_path: Path, sets: list[str]) -> list[str]:
+    """Return ``--set`` texts that fix the derived mesh keys at their values here.
+
+    The keys under :data:`MESH_KEYS` that the scene and ``sets`` leave to a derivation
+    (module notes), with the exact values it gives for the scene's own parameters.
+    """
+    from pcaps.scene import KEYS, SceneError, load_scene
+
+    try:
+        scene = load_scene(scene_path, sets)
+    except (SceneError, OSError):            # reported by the problem's own checks
+        return []
+    return [f"{k}={scene[k]!r}" for k in KEYS if k.startswith(MESH_KEYS)
+            and k not in scene.explicit and callable(KEYS[k].default)]
 
 
 def _steady_sets(scene_path: Path, sets: list[str]) -> list[str]:
