@@ -65,7 +65,7 @@ test-serial: setup
 # A rank left waiting would hang CI: each test is bounded (pytest-timeout ends the rank,
 # and mpirun the job) and so is the run (SIGKILL 60 s after its SIGTERM).
 test-mpi: setup
-	timeout -k 60 1800 $(MPIRUN) $(PY) -m pytest -q -p no:cacheprovider --with-mpi
+	timeout -k 60 1800 $(MPIRUN) $(PY) -m pytest -q -p no:cacheprovider --with-mpi --durations=10
 
 test: lint test-serial test-mpi
 

@@ -222,8 +222,10 @@ def test_fit_end_to_end_with_resume_and_a_failing_run(tmp_path):
     (tmp_path / "obs.csv").write_text("series\ns.csv\n")
     scene = ROOT / "scenes" / "capsule.toml"
     out = tmp_path / "fit"
-    problem = FitProblem.define(scene, tmp_path / "obs.csv", ["drive.amplitude_m"],
-                                SERIES_SETS, out)
+    # from 1.15e-11 m (the suite's time: fewer steps than from the scene's 1e-11 m)
+    start = [*SERIES_SETS, "drive.amplitude_m=1.15e-11"]
+    problem = FitProblem.define(scene, tmp_path / "obs.csv", ["drive.amplitude_m"], start,
+                                out)
     with pytest.raises(FitFailed, match="start failed"):        # an injected crash
         run_fit(FitProblem.define(scene, tmp_path / "obs.csv", ["drive.amplitude_m"],
                                   SERIES_SETS, tmp_path / "crash"), 2,
@@ -239,7 +241,7 @@ def test_fit_end_to_end_with_resume_and_a_failing_run(tmp_path):
     assert result["forward_runs"] <= 10
     assert (out / "fit.md").is_file() and (out / "plots" / "profiles.png").is_file()
     again = run_fit(FitProblem.define(scene, tmp_path / "obs.csv", ["drive.amplitude_m"],
-                                      SERIES_SETS, out), 2)
+                                      start, out), 2)
     assert again["forward_runs_started"] == 0                 # resumed from runs.json
     assert again["parameters"] == result["parameters"]
 

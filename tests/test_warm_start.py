@@ -40,11 +40,18 @@ def _warm(factory, name: str, first: Path, *more: str):
     return summary, read_timeseries(out / "timeseries.csv")
 
 
+#: the warm start's parallel path is the restore that --resume's 2-rank tests cover; the
+#: runs below are serial (the suite's time), the refusal runs on every rank count
+serial_runs = pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
+                                 reason="serial: the restore is covered on 2 ranks by resume")
+
+
 @pytest.fixture(scope="module")
 def same(first, tmp_path_factory):
     return _warm(tmp_path_factory, "same", first)
 
 
+@serial_runs
 def test_a_warm_start_continues_the_run_it_starts_from(first, same, tmp_path_factory):
     """2 ms from rest, then 1 ms from there, against 3 ms at once: the same motion.
 
@@ -68,6 +75,7 @@ def test_a_warm_start_continues_the_run_it_starts_from(first, same, tmp_path_fac
     assert after["theta_rad"][-1] == pytest.approx(at_once["theta_rad"][-1], abs=1e-4)
 
 
+@serial_runs
 def test_a_warm_start_takes_the_new_modulus(first, same, tmp_path_factory):
     """The same shape under a 3.3 times stiffer membrane: 3.3 times its elastic energy."""
     _, rows = same
