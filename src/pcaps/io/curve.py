@@ -21,7 +21,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from pcaps.io.fields import FORMAT_NAME, FORMAT_VERSION, _series_plan, _write_xdmf
+from pcaps.io.fields import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    _append_step,
+    _series_plan,
+    _write_xdmf,
+)
 from pcaps.io.parallel import _as_comm, _on_root
 
 
@@ -91,18 +97,9 @@ def write_curve(outdir: str | os.PathLike[str], comm: Any, points: ArrayLike,
                 f.attrs["layout"] = "snapshot"
                 _write_group(f, x, seg, data, units)
             else:
-                f.attrs["layout"] = "series"
-                steps = f.require_group("steps")
-                for name in plan["delete"]:
-                    del steps[name]
-                name = f"{plan['index']:06d}"
-                _write_group(steps.create_group(name), x, seg, data, units)
-                steps[name].attrs["time"] = np.float64(time)
-                for grp in ("mesh", "fields", "xdmf"):
-                    if f.get(grp, getlink=True) is not None:
-                        del f[grp]
-                    f[grp] = h5py.SoftLink(f"/steps/{name}/{grp}")
-                f.attrs["time"] = np.float64(time)
+                _append_step(f, plan, float(time), ("mesh", "fields", "xdmf"),
+                             lambda group: _write_group(f.create_group(group), x, seg,
+                                                        data, units))
         _write_xdmf(h5path, out / f"{basename}.xdmf")
 
     _on_root(comm, write)

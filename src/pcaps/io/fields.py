@@ -33,9 +33,8 @@ from pcaps.io.parallel import (
 FORMAT_NAME = "pcaps-fields"
 FORMAT_VERSION = 1
 _GROUPS = ("mesh", "fields", "xdmf", "lagrange")
-#: the units of the fields pcaps writes (the attribute ``units`` of their datasets):
-#: first-order displacement, velocity, pressure (real and imaginary parts of the
-#: complex amplitudes, time dependence e^{+i omega t}), its RMS and energy density; the mean flow
+#: the units of pcaps's fields (attribute ``units``): first-order displacement, velocity,
+#: pressure (complex amplitudes' parts, e^{+i omega t}), RMS, energy density; mean flow
 FIELD_UNITS = {"xi_re": "m", "xi_im": "m", "v1_re": "m/s", "v1_im": "m/s",
                "p1_re": "Pa", "p1_im": "Pa", "p1_rms": "Pa", "energy_density": "J/m^3",
                "v2": "m/s", "p2": "Pa", "v2_free": "m/s", "p2_free": "Pa"}
@@ -183,8 +182,7 @@ def _write_step(
         if arr.shape[0] > 0:
             start = cell_offset * per_cell
             dset[start : start + arr.shape[0]] = arr
-        name = rel.split("/", 1)[1]
-        if units and name in units:
+        if units and (name := rel.split("/", 1)[1]) in units:
             dset.attrs["units"] = units[name]
         elif rel in ("mesh/points", "lagrange/cell_nodes"):
             dset.attrs["units"] = "m"
@@ -236,18 +234,27 @@ def _write_h5(
             f.attrs["layout"] = "snapshot"
             _write_step(f, "/", datasets, k, total_cells, cell_offset, units)
             return
-        f.attrs["layout"] = "series"
-        steps = f.require_group("steps")
-        for name in plan["delete"]:
-            del steps[name]
-        name = f"{plan['index']:06d}"
-        _write_step(f, f"steps/{name}", datasets, k, total_cells, cell_offset, units)
-        steps[name].attrs["time"] = np.float64(time)
-        for grp in _GROUPS:
-            if f.get(grp, getlink=True) is not None:
-                del f[grp]
-            f[grp] = h5py.SoftLink(f"/steps/{name}/{grp}")
-        f.attrs["time"] = np.float64(time)
+        _append_step(f, plan, time, _GROUPS, lambda group: _write_step(
+            f, group, datasets, k, total_cells, cell_offset, units))
+
+
+def _append_step(f: Any, plan: Mapping[str, Any], time: float, groups: Sequence[str],
+                 write: Any) -> None:
+    """Add a series step to ``f`` (``write(group)`` fills it); the root links to it."""
+    import h5py
+
+    f.attrs["layout"] = "series"
+    steps = f.require_group("steps")
+    for name in plan["delete"]:
+        del steps[name]
+    name = f"{plan['index']:06d}"
+    write(f"steps/{name}")
+    steps[name].attrs["time"] = np.float64(time)
+    for grp in groups:
+        if f.get(grp, getlink=True) is not None:
+            del f[grp]
+        f[grp] = h5py.SoftLink(f"/steps/{name}/{grp}")
+    f.attrs["time"] = np.float64(time)
 
 
 def _data_item(parent: ET.Element, h5name: str, dset: Any, dims: Sequence[int]) -> None:
