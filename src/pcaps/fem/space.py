@@ -325,9 +325,14 @@ class Layout:
         return PETSc.IS().createGeneral(idx.astype(np.int32), comm=self.mesh.comm)
 
     def boundary_dofs(self, name: str, tags) -> np.ndarray:
-        """Local DOF indices of a field on edges with the given ``Face Sets`` tags.
+        """Local DOF indices of a field on edges with the given ``Face Sets`` tags (collective).
 
-        Includes the DOFs on the edges and on their end vertices (local).
+        The DOFs on the tagged edges and on their end vertices, as every rank that holds
+        them sees them: a vertex can be a rank's (owned or ghost) through a cell that
+        touches the boundary only at that vertex, while the tagged edges at it are on
+        another rank; the marks are shared (:meth:`marked_on_any_rank`), so that the
+        owner constrains it (a missed owned vertex left one membrane node of a held
+        capsule free on some 2-rank partitions).
         """
         mesh = self.mesh
         fld = self.fields[name]
@@ -339,4 +344,23 @@ class Layout:
         counts = self._point_dofs[pts - p0, f]
         starts = self._lfo[pts - p0, f]
         within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        return (np.repeat(starts, counts) + within).astype(np.int32)
+        return self.marked_on_any_rank(np.repeat(starts, counts) + within)
+
+    def marked_on_any_rank(self, dofs: np.ndarray) -> np.ndarray:
+        """Local DOFs that some rank's ``dofs`` (local indices) hold (collective).
+
+        A rank selects DOFs from what it holds (its cells, its tagged edges), and a DOF it
+        owns may be selected only by the rank that holds the cell or edge that selects it;
+        the marks are summed onto the owners and sent back to every copy, so that owners
+        and ghosts agree (returned sorted, ``int32``).
+        """
+        dofs = np.unique(np.asarray(dofs, dtype=np.int64)).astype(np.int32)
+        if self.mesh.comm.getSize() == 1:
+            return dofs
+        marks = np.zeros(self.local_size)
+        marks[dofs] = 1.0
+        vec = self.create_vec()
+        self.local_to_global_add(marks, vec)
+        seen = self.global_to_local(vec)
+        vec.destroy()
+        return np.flatnonzero(seen > 0).astype(np.int32)

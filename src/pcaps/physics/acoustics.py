@@ -302,13 +302,16 @@ class AcousticProblem:
                 parts.append(lay.boundary_dofs(name, lr))
                 ydofs = self._component_dofs(name, 1)
                 parts.append(np.intersect1d(lay.boundary_dofs(name, tb), ydofs))
-        if self.rigid and self.inner_cells.any():
-            inside = self.inner_cells
+        if self.rigid and mcomm.allreduce(bool(self.inner_cells.any()), op=MPI.LOR):
+            # the rigid body: its displacement DOFs (interface included) and the pressure
+            # DOFs of no outer cell, as every rank sees them (a rank may own an interface
+            # DOF through outer cells only)
+            inside, mark = self.inner_cells, lay.marked_on_any_rank
             for name in ("xi_re", "xi_im"):
-                parts.append(lay.fields[name].cell_local[inside].ravel())
+                parts.append(mark(lay.fields[name].cell_local[inside].ravel()))
             for name in ("p_re", "p_im"):
                 cl = lay.fields[name].cell_local
-                parts.append(np.setdiff1d(cl[inside].ravel(), cl[~inside].ravel()))
+                parts.append(np.setdiff1d(mark(cl[inside].ravel()), mark(cl[~inside].ravel())))
         self._bc_local = np.unique(np.concatenate(parts)).astype(np.int32)
 
     def wall_displacement(self, x: np.ndarray) -> np.ndarray:
