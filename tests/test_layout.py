@@ -25,7 +25,7 @@ def layout():
 
 
 def _global_set(lay: Layout, local_dofs: np.ndarray) -> set[int]:
-    """The global indices of some local DOFs of every rank."""
+    """Return the global indices of some local DOFs of every rank."""
     mine = lay.local_to_global[np.asarray(local_dofs, int)].tolist()
     return set().union(*MPI.COMM_WORLD.allgather(mine))
 
