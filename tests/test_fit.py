@@ -313,3 +313,38 @@ def test_steady_rows_run_on_ale_nodes_and_settle_further_unless_the_scene_says(t
                               "time.steady_tolerance=1e-3"], tmp_path)
     cmd = said.command(steady, tmp_path / "c")
     assert STEADY_NODES not in cmd and STEADY_TOLERANCE not in cmd
+
+
+def test_a_steady_run_starts_from_the_nearest_run_of_an_earlier_batch(tmp_path):
+    from pcaps.fit.forward import ForwardRuns, Request
+    from pcaps.fit.observations import Row
+
+    key = "membrane.shear_modulus_N_m"
+    rows = [Row(0, {"drive.phase_rad": "0.1"}, {"D": [0.0]}, {}),
+            Row(1, {"drive.phase_rad": "0.2"}, {"D": [0.0]}, {})]
+    runs = ForwardRuns(DEMO, [], tmp_path)
+    done = {"D": [0.1]}
+    for i, (row, es, batch, predicted) in enumerate([
+            (0, 1e-5, 1, done), (0, 2e-5, 1, done), (1, 1.1e-5, 1, done),
+            (0, 1.1e-5, 2, done),                  # this batch: not a start
+            (0, 1.09e-5, 1, None)]):               # failed: not a start
+        folder = f"runs/{i:04d}"
+        (tmp_path / folder / "checkpoint").mkdir(parents=True)
+        runs.records[f"k{i}"] = {"folder": folder, "row": row, "values": {key: es},
+                                 "batch": batch, "predicted": predicted}
+    runs.batch = 2
+    near = Request(rows[0], {key: 1.1e-5})
+    assert runs.start_for(near) == tmp_path / "runs/0000"
+    cmd = runs.command(near, tmp_path / "runs/0009")
+    assert cmd[-3:] == ["--force", "--start-from", str(tmp_path / "runs/0000")]
+    assert runs.start_for(Request(rows[0], {key: 1.9e-5})) == tmp_path / "runs/0001"
+    assert runs.start_for(Request(rows[1], {key: 3e-5})) == tmp_path / "runs/0002"
+    (tmp_path / "runs/0000/checkpoint").rmdir()          # no checkpoint: not a start
+    assert runs.start_for(near) == tmp_path / "runs/0001"
+    series = Request(Row(2, {}, {"D": [0.0]}, {}, times=[1e-3]), {key: 1.1e-5})
+    assert runs.start_for(series) is None                # a series starts from rest
+    runs.warm = False
+    assert runs.start_for(near) is None
+    runs.batch = 1
+    runs.warm = True
+    assert runs.start_for(near) is None                  # nothing from before batch 1

@@ -48,6 +48,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     f.add_argument("--profile", type=int, default=0, metavar="K",
                    help="forward runs at 1..K standard errors on each side of the optimum "
                    "along each parameter for the misfit profiles (default 0)")
+    f.add_argument("--from-rest", action="store_true",
+                   help="start every forward run from rest (default: a steady run starts "
+                   "from the nearest finished run of its row)")
     f.add_argument("--choose", type=int, metavar="K",
                    help="with --design: the number of experiments in a set (default: the "
                    "fewest that can determine every parameter)")
@@ -104,7 +107,7 @@ def cmd_fit(args) -> int:
         problem = FitProblem.define(args.scene, args.observed, args.free, args.set, outdir)
         out = run_fit(problem, args.jobs, case_timeout=args.case_timeout,
                       fd_step=args.fd_step, max_iterations=args.max_iterations,
-                      profile_points=args.profile, log=log)
+                      profile_points=args.profile, warm=not args.from_rest, log=log)
     except FitFailed as err:
         print(f"pcaps: error: {err}", file=sys.stderr)
         return 1

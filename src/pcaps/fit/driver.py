@@ -77,7 +77,7 @@ def make_model(problem: FitProblem, forward: ForwardRuns):
 
 def run_fit(problem: FitProblem, jobs: int = 1, *, case_timeout: float | None = None,
             fd_step: float | None = None, max_iterations: int = 8,
-            identifiable_factor: float = 10.0, profile_points: int = 0,
+            identifiable_factor: float = 10.0, profile_points: int = 0, warm: bool = True,
             log: Callable[[str], None] = print, env: dict | None = None) -> dict:
     """Fit ``problem``; write ``fit.json``, ``fit.md`` and plots; return ``fit.json``'s dict.
 
@@ -99,6 +99,9 @@ def run_fit(problem: FitProblem, jobs: int = 1, *, case_timeout: float | None = 
         Forward runs on each side of the optimum along each parameter for the misfit
         profiles (at 1, 2, ... standard errors); 0: the profiles show the quadratic
         model and the finite-difference runs only.
+    warm : bool
+        Start a steady forward run from the nearest finished run of its row
+        (:class:`~pcaps.fit.forward.ForwardRuns`); False: every run from rest.
     log : callable
         Called with each line of progress.
     env : dict, optional
@@ -114,7 +117,7 @@ def run_fit(problem: FitProblem, jobs: int = 1, *, case_timeout: float | None = 
     t0 = time.perf_counter()
     problem.write_definition()
     forward = ForwardRuns(problem.scene_path, problem.sets, problem.outdir, jobs,
-                          case_timeout, log, env=env)
+                          case_timeout, log, env=env, warm=warm)
     model = make_model(problem, forward)
     z0 = problem.start()
     log(f"fit {problem.outdir}: {len(problem.parameters)} parameters, "

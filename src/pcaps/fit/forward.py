@@ -27,6 +27,15 @@ observation time, on the scene's nodes.  Fields
 and plots are off (``--set output.fields=false output.plots=false``): a fit reads only
 ``summary.json`` and ``timeseries.csv``.
 
+A steady run starts from the final state of the nearest finished run of its row
+(``pcaps run --start-from``; nearest in the log-parameters, ties to the lower folder),
+taken from the runs of the fit's earlier batches only, so that which run a run starts
+from does not depend on which of a batch's runs finished first: on the demo mesh at
+5 pi/64 a run at a 1.7 % larger shear modulus started from the nominal run's state took
+11 steps and 16.7 s instead of 28 steps and 41.8 s, and its D, theta and omega_tt
+agreed with the cold run's to 3.4e-6, 4e-7 and 8e-6 relative -- under 0.1 % of what the
+step changed.  ``warm=False`` starts every run from rest.
+
 Every run is recorded in ``OUT/runs.json`` under a key made of its settings and
 parameter values (``repr`` of the floats, so that a point is found again bit for bit);
 the same fit again reads the finished runs from there instead of repeating them (the
@@ -153,11 +162,13 @@ class ForwardRuns:
         Called with a line of progress.
     env : dict, optional
         More environment variables of the runs (e.g. ``PCAPS_FAULT`` in the tests).
+    warm : bool
+        Start a steady run from the nearest finished run of its row (module notes).
     """
 
     def __init__(self, scene_path: Path, sets: list[str], outdir: Path, jobs: int = 1,
                  case_timeout: float | None = None, log=lambda text: None,
-                 env: dict | None = None):
+                 env: dict | None = None, warm: bool = True):
         self.scene_path, self.sets, self.outdir = Path(scene_path), list(sets), Path(outdir)
         self.jobs, self.case_timeout, self.log = jobs, case_timeout, log
         self.env = {**_ENVIRONMENT, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -169,11 +180,18 @@ class ForwardRuns:
         self._pinned: dict[int, list[str]] = {}
         self.started = 0                    # runs started by this process
         self.reused = 0                     # runs read from runs.json
+        self.warm = warm
+        self.batch = 0                      # evaluate() calls so far
 
     @property
     def count(self) -> int:
         """The forward runs of the fit so far (finished or failed, this process or before)."""
         return sum(1 for r in self.records.values() if not r.get("running"))
+
+    @property
+    def warm_count(self) -> int:
+        """The recorded runs that started from another run's final state."""
+        return sum(1 for r in self.records.values() if r.get("start_from"))
 
     def _done(self, request: Request) -> bool:
         rec = self.records.get(request.key())
@@ -193,10 +211,37 @@ class ForwardRuns:
                      *request.overrides]:
             cmd += ["--set", text]
         resumable = (folder / "checkpoint").is_dir() and not (folder / "summary.json").exists()
-        return cmd + (["--resume"] if resumable else ["--force"])
+        if resumable:
+            return cmd + ["--resume"]
+        start = self.start_for(request)
+        return cmd + ["--force"] + ([] if start is None else ["--start-from", str(start)])
+
+    def start_for(self, request: Request) -> Path | None:
+        """Return the folder a steady run starts from, or None (from rest; module notes).
+
+        The finished run of the same row from an earlier batch whose parameters are
+        nearest in the log-parameters (ties: the lower folder); None for a series row,
+        with ``warm=False``, or when there is none.
+        """
+        if not self.warm or request.row.times is not None:
+            return None
+        best: tuple[float, str] | None = None
+        for rec in self.records.values():
+            values = rec.get("values")
+            if (rec.get("row") != request.row.index or not rec.get("predicted")
+                    or rec.get("batch", self.batch) >= self.batch or values is None
+                    or sorted(values) != sorted(request.values)
+                    or not (self.outdir / rec["folder"] / "checkpoint").is_dir()):
+                continue
+            dist = sum((math.log(request.values[k]) - math.log(values[k])) ** 2
+                       for k in values)
+            if best is None or (dist, rec["folder"]) < best:
+                best = (dist, rec["folder"])
+        return None if best is None else self.outdir / best[1]
 
     def evaluate(self, requests: list[Request]) -> list[Outcome]:
         """Run the requests not yet recorded, ``jobs`` at a time; return their outcomes."""
+        self.batch += 1
         self.reused += sum(1 for q in requests if self._done(q))
         queue = list({q.key(): q for q in requests if not self._done(q)}.values())
         running: dict[str, tuple[Request, Job]] = {}
@@ -239,14 +284,17 @@ class ForwardRuns:
         self.launched.add(str(folder.relative_to(self.outdir)))
         folder.parent.mkdir(parents=True, exist_ok=True)
         # recorded before it starts: an interrupted fit's next call resumes this folder
+        command = self.command(request, folder)
+        start = command[command.index("--start-from") + 1] if "--start-from" in command else None
         self.records[request.key()] = {"folder": str(folder.relative_to(self.outdir)),
                                        "row": request.row.index,
                                        "overrides": request.overrides, "running": True}
         self._write_records()
         self.started += 1
-        self.log(f"  forward run {folder.name}: {', '.join(request.overrides)}")
-        job = Job.launch(request, self.command(request, folder), folder.parent /
-                         f"{folder.name}.log", self.env)
+        self.log(f"  forward run {folder.name}: {', '.join(request.overrides)}"
+                 + ("" if start is None else f" (from {Path(start).name})"))
+        job = Job.launch(request, command, folder.parent / f"{folder.name}.log", self.env)
+        job.start_from = start                          # type: ignore[attr-defined]
         job.folder = folder                             # type: ignore[attr-defined]
         return job
 
@@ -268,8 +316,10 @@ class ForwardRuns:
             self.log(f"  forward run {folder.name} FAILED ({reason or 'result'}): {error}")
         self.records[request.key()] = {
             "folder": str(folder.relative_to(self.outdir)), "row": request.row.index,
-            "overrides": request.overrides, "predicted": predicted, "settling": settling,
-            "wall_s": wall, "error": error}
+            "overrides": request.overrides, "values": request.values, "batch": self.batch,
+            "start_from": (None if job.start_from is None    # type: ignore[attr-defined]
+                           else str(Path(job.start_from).relative_to(self.outdir))),
+            "predicted": predicted, "settling": settling, "wall_s": wall, "error": error}
         self._write_records()
 
     def _write_records(self) -> None:

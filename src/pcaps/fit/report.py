@@ -8,7 +8,8 @@
      "singular_values": [...], "undetermined": [{"direction": {KEY: v}, "statement"}],
      "rows": [{"row", "settings", "observable", "t_s", "observed", "sigma", "fitted",
                "residual"}],
-     "forward_runs", "forward_runs_started", "wall_s", "forward_wall_s", "noise_relative",
+     "forward_runs", "forward_runs_started", "forward_runs_warm", "wall_s",
+     "forward_wall_s", "noise_relative",
      "fd_step", "chi2", "dof", "s2", "known_sigma", "converged", "message", "history"}
 
 A parameter that the data do not determine has ``"identifiable": false`` and null
@@ -100,6 +101,7 @@ def write_report(problem: FitProblem, est: Estimate, forward, profiles: list[dic
         "undetermined": undetermined,
         "rows": _rows(problem, est),
         "forward_runs": forward.count, "forward_runs_started": forward.started,
+        "forward_runs_warm": forward.warm_count,
         "wall_s": wall_s, "forward_wall_s": forward.wall_total(),
         "noise_relative": noise, "fd_step": est.fd_step, "chi2": est.chi2, "dof": est.dof,
         "s2": est.s2, "known_sigma": problem.known_sigma, "converged": est.converged,
@@ -126,7 +128,8 @@ def markdown(problem: FitProblem, data: dict) -> str:
     lines = [f"# pcaps fit: {problem.scene_path.name} against {problem.observations.path.name}",
              "", f"{data['message']}.", "",
              f"{data['forward_runs']} forward runs ({data['forward_runs_started']} run by "
-             f"this command), {data['wall_s']:.0f} s wall, {data['forward_wall_s']:.0f} s of "
+             f"this command, {data['forward_runs_warm']} started from an earlier run's "
+             f"state), {data['wall_s']:.0f} s wall, {data['forward_wall_s']:.0f} s of "
              f"run time; chi2 {data['chi2']:.4g} with {data['dof']} degrees of freedom; "
              + ("standard deviations from the data (s^2 = 1)" if data["known_sigma"] else
                 f"no standard deviations in the data: the noise level (a common relative "
