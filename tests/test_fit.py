@@ -348,3 +348,17 @@ def test_a_steady_run_starts_from_the_nearest_run_of_an_earlier_batch(tmp_path):
     runs.batch = 1
     runs.warm = True
     assert runs.start_for(near) is None                  # nothing from before batch 1
+
+
+def test_a_free_capsule_key_never_warm_starts(tmp_path):
+    """A free parameter a warm start must keep (the radius): every run from rest."""
+    from pcaps.fit.forward import ForwardRuns, Request
+    from pcaps.fit.observations import Row
+
+    runs = ForwardRuns(DEMO, [], tmp_path)
+    (tmp_path / "runs/0000/checkpoint").mkdir(parents=True)
+    runs.records["k"] = {"folder": "runs/0000", "row": 0, "batch": 1, "predicted": {"D": [1]},
+                         "values": {"capsule.radius_m": 3e-6}}
+    runs.batch = 2
+    row = Row(0, {}, {"D": [0.0]}, {})
+    assert runs.start_for(Request(row, {"capsule.radius_m": 3.1e-6})) is None

@@ -77,6 +77,7 @@ from pcaps.problem import CapsuleProblem
 from pcaps.progress import Progress
 from pcaps.provenance import write_resolved_scene
 from pcaps.results import Run
+from pcaps.scene import WARM_START_FIXED
 from pcaps.solvers import ConvergenceError
 from pcaps.timestepper import Stepper
 
@@ -326,12 +327,6 @@ def _start(scene, outdir: Path, pcomm, resume: bool, components: Sequence[Compon
     if start_from is not None and not resume:
         run.start["warm_start_from"] = str(start_from)
     return scene, pb, stepper, run
-
-
-#: what a warm start's scene must share with the run it starts from (key prefixes):
-#: the mesh, the cavity, the capsule's rest shape and how the mesh follows it
-WARM_START_FIXED = ("scene.physics", "domain.", "capsule.", "mesh.", "mesh_motion.",
-                    "membrane.law", "membrane.prestretch")
 
 
 def check_start_from(scene, folder: Path) -> dict:

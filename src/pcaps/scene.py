@@ -494,6 +494,12 @@ SCHEMA: tuple[Key, ...] = (
 #: The keys by dotted name.
 KEYS: dict[str, Key] = {key.name: key for key in SCHEMA}
 
+#: what a warm start's scene (``pcaps run --start-from``) must share with the run it
+#: starts from (key prefixes): the mesh, the cavity, the capsule's rest shape and how
+#: the mesh follows it
+WARM_START_FIXED = ("scene.physics", "domain.", "capsule.", "mesh.", "mesh_motion.",
+                    "membrane.law", "membrane.prestretch")
+
 # Sections that hold keys, in file order, and every section name including parents.
 _SECTIONS = tuple(dict.fromkeys(key.section for key in SCHEMA))
 _SECTION_NAMES = frozenset(

@@ -221,9 +221,14 @@ class ForwardRuns:
 
         The finished run of the same row from an earlier batch whose parameters are
         nearest in the log-parameters (ties: the lower folder); None for a series row,
-        with ``warm=False``, or when there is none.
+        with ``warm=False``, when a free parameter is one a warm start must keep
+        (:data:`pcaps.scene.WARM_START_FIXED`, e.g. the capsule's radius), or when there
+        is none.
         """
-        if not self.warm or request.row.times is not None:
+        from pcaps.scene import WARM_START_FIXED
+
+        if (not self.warm or request.row.times is not None
+                or any(k.startswith(WARM_START_FIXED) for k in request.values)):
             return None
         best: tuple[float, str] | None = None
         for rec in self.records.values():
