@@ -6,6 +6,7 @@ last), follows the run it continues (against 3 ms at once) or a new modulus, and
 where it started.  A scene that changes the mesh is refused, naming the key.
 """
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -40,8 +41,8 @@ def _warm(factory, name: str, first: Path, *more: str):
     return summary, read_timeseries(out / "timeseries.csv")
 
 
-#: the warm start's parallel path is the restore that --resume's 2-rank tests cover; the
-#: runs below are serial (the suite's time), the refusal runs on every rank count
+#: the warm start's parallel path is the restore that --resume's 2-rank tests cover, and
+#: its check reads a file on every rank alike: the runs below are serial (the suite's time)
 serial_runs = pytest.mark.skipif(MPI.COMM_WORLD.size > 1,
                                  reason="serial: the restore is covered on 2 ranks by resume")
 
@@ -59,8 +60,11 @@ def test_a_warm_start_continues_the_run_it_starts_from(first, same, tmp_path_fac
     difference in D at 3 ms 3e-5 relative, in theta 2e-7 rad.
     """
     summary, after = same
+    # 3 ms at once: the first run continued (--resume is bit for bit the uninterrupted
+    # run serially, tests/test_coupled_regression.py), which costs 1 ms instead of 3
     straight = _shared(tmp_path_factory, "straight")
-    pcaps.run(coarse_scene("time.end_s=3e-3", "output.fields=false"), straight)
+    shutil.copytree(first, straight, dirs_exist_ok=True)
+    pcaps.run(coarse_scene("time.end_s=3e-3", "output.fields=false"), straight, resume=True)
     assert summary["capsule"]["warm_start_from"] == str(first)
     assert summary["steps"] == 5               # a fresh stepper's start-up, then 1 ms
     if MPI.COMM_WORLD.rank != 0:
@@ -86,6 +90,7 @@ def test_a_warm_start_takes_the_new_modulus(first, same, tmp_path_factory):
             rows["energy_elastic_J"][0] * 2e-5 / 6e-6, rel=1e-10)
 
 
+@serial_runs
 def test_a_scene_with_another_mesh_is_refused(first, tmp_path):
     with pytest.raises(SceneError, match="mesh.bulk_size_m: 2e-05 there, 1.5e-05 here"):
         pcaps.run(coarse_scene("mesh.bulk_size_m=1.5e-5"), tmp_path / "other",
