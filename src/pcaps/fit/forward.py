@@ -305,6 +305,7 @@ class ForwardRuns:
 
     def _finish(self, request: Request, job: Job) -> None:
         folder: Path = job.folder                       # type: ignore[attr-defined]
+        start: str | None = job.start_from              # type: ignore[attr-defined]
         wall = time.perf_counter() - job.start
         status, reason, error = outcome(job, folder / "summary.json",
                                         folder.parent / f"{folder.name}.log", self.case_timeout)
@@ -322,8 +323,7 @@ class ForwardRuns:
         self.records[request.key()] = {
             "folder": str(folder.relative_to(self.outdir)), "row": request.row.index,
             "overrides": request.overrides, "values": request.values, "batch": self.batch,
-            "start_from": (None if job.start_from is None    # type: ignore[attr-defined]
-                           else str(Path(job.start_from).relative_to(self.outdir))),
+            "start_from": None if start is None else str(Path(start).relative_to(self.outdir)),
             "predicted": predicted, "settling": settling, "wall_s": wall, "error": error}
         self._write_records()
 
