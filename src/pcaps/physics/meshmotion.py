@@ -142,8 +142,7 @@ class MeshMotion:
         if radius is not None:
             xn = ci.node_coordinates("d")                          # (nc, 3, 2)
             far = np.linalg.norm(xn - np.asarray(center, float), axis=-1) > radius
-            still.append(lay.marked_on_any_rank(
-                fld.cell_local.reshape(len(xn), 3, 2)[far].ravel()))
+            still.append(fld.cell_local.reshape(len(xn), 3, 2)[far].ravel())
         still_dofs = np.unique(np.concatenate(still))
         self.fixed = np.unique(np.concatenate([still_dofs, fld.edge_local.ravel()]))
         free = np.ones(lay.local_size, bool)

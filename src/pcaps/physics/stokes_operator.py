@@ -101,13 +101,9 @@ class StokesOperator:
     def _used_dofs(self) -> np.ndarray:
         """Local flags of the DOFs touched by an active cell on any rank (collective)."""
         lay = self.layout
-        used = np.zeros(lay.local_size)
-        for name in ("v", "p"):
-            used[lay.fields[name].cell_local[self.active].ravel()] = 1.0
-        vec = lay.create_vec()
-        lay.local_to_global_add(used, vec)
-        out = lay.global_to_local(vec) > 0
-        vec.destroy()
+        out = np.zeros(lay.local_size, dtype=bool)
+        out[lay.marked_on_any_rank(np.concatenate(
+            [lay.fields[name].cell_local[self.active].ravel() for name in ("v", "p")]))] = True
         return out
 
     def update(self, mu: np.ndarray) -> None:
