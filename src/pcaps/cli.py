@@ -198,12 +198,14 @@ def cmd_info(PETSc) -> int:
 
     import pcaps
     from pcaps._kernels import assembly, plex
+    from pcaps.provenance import blas_library
 
     comm = PETSc.COMM_WORLD
     lines = [
         f"pcaps {pcaps.__version__}",
         f"python {sys.version.split()[0]}  numpy {numpy.__version__}  mpi4py {mpi4py.__version__}",
         "PETSc {}.{}.{}".format(*PETSc.Sys.getVersion()),
+        f"BLAS: {blas_library()}",
         f"PETSc config: {__import__('petsc4py').get_config()}",
         f"MPI size: {comm.getSize()}",
         f"kernels: {Path(plex.__file__).name}, {Path(assembly.__file__).name} "

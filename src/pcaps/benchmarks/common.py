@@ -122,14 +122,16 @@ def cpu_model() -> str:
 
 
 def machine_info(comm=None) -> dict:
-    """Date, CPU model, core count, PETSc version and rank count of this run."""
+    """Date, CPU model, core count, PETSc version, BLAS and rank count of this run."""
     from petsc4py import PETSc
+
+    from pcaps.provenance import blas_library
 
     return {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "cpu": cpu_model(),
             "cores": os.cpu_count(), "machine": platform.machine(),
             "python": platform.python_version(), "numpy": np.__version__,
             "petsc": "{}.{}.{}".format(*PETSc.Sys.getVersion()),
-            "ranks": 1 if comm is None else comm.size,
+            "blas": blas_library(), "ranks": 1 if comm is None else comm.size,
             "load_average_1min": os.getloadavg()[0]}
 
 
