@@ -122,7 +122,9 @@ def test_swing_after_a_transient_with_step_noise():
 def test_bending_barrier_of_tank_treading():
     """W_b (A1): zero for a circle, 18 pi Eb eps^2 / a0 for a nearly round ellipse.
 
-    Its maximum is at a quarter cycle; it grows as the rest shape gets more elongated.
+    Its maximum is at a quarter cycle (and, by the ellipse's point symmetry, at three
+    quarters: the two are equal to round-off, so which one ``argmax`` picks depends on
+    the BLAS); it grows as the rest shape gets more elongated.
     """
     from pcaps.observables import bending_barrier
 
@@ -132,6 +134,10 @@ def test_bending_barrier_of_tank_treading():
     near = bending_barrier(alpha)
     assert near["barrier"] == pytest.approx(18 * np.pi * eps**2, rel=0.02)
     out = bending_barrier(0.8, shifts=16)
-    assert out["shift"][int(np.argmax(out["energy"]))] == pytest.approx(0.25)
+    energy, shift = np.asarray(out["energy"]), np.asarray(out["shift"])
+    assert shift[int(np.argmax(energy))] % 0.5 == pytest.approx(0.25)
+    quarter, three_quarters = (energy[np.isclose(shift, s)][0] for s in (0.25, 0.75))
+    assert quarter == pytest.approx(three_quarters, rel=1e-9)
+    assert quarter == pytest.approx(energy.max(), rel=1e-9)
     barriers = [bending_barrier(a)["barrier"] for a in (0.95, 0.9, 0.8, 0.7)]
     assert np.all(np.diff(barriers) > 0)
