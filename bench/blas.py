@@ -20,11 +20,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import tomllib
 from pathlib import Path
+
+from pcaps.sweep_process import Job, outcome
 
 #: Debian's reference BLAS and LAPACK (libblas3, liblapack3: dependencies of PETSc)
 REFERENCE_DIRS = ("/usr/lib/x86_64-linux-gnu/blas", "/usr/lib/x86_64-linux-gnu/lapack")
@@ -47,13 +48,12 @@ def _environment(case: str) -> dict:
     return env
 
 
-def _start(case: str, scene: str, sets: list[str], folder: Path) -> subprocess.Popen:
+def _start(case: str, scene: str, sets: list[str], folder: Path) -> Job:
     """Start ``pcaps run`` of ``scene`` under the BLAS of ``case`` into ``folder/case``."""
     cmd = [sys.executable, "-m", "pcaps", "run", scene, "-o", str(folder / case)]
     for item in sets:
         cmd += ["--set", item]
-    log = open(folder / f"{case}.log", "w")  # noqa: SIM115 - closed with the process
-    return subprocess.Popen(cmd, env=_environment(case), stdout=log, stderr=subprocess.STDOUT)
+    return Job.launch(case, cmd, folder / f"{case}.log", _environment(case))
 
 
 def _record(case: str, folder: Path) -> dict:
@@ -74,14 +74,18 @@ def _record(case: str, folder: Path) -> dict:
 
 def _run_both(scene: str, sets: list[str], folder: Path, sequential: bool) -> None:
     """Run ``scene`` under both BLAS libraries into ``folder`` (at once or in turn)."""
-    procs = {}
+    jobs = {}
     for case in ("reference", "default"):
-        procs[case] = _start(case, scene, sets, folder)
+        jobs[case] = _start(case, scene, sets, folder)
         if sequential:
-            procs[case].wait()
-    for case, proc in procs.items():
-        if proc.wait() != 0:
-            raise SystemExit(f"bench/blas.py: the {case} run failed, see {folder / case}.log")
+            jobs[case].proc.wait()
+    for case, job in jobs.items():
+        job.proc.wait()
+        job.end()
+        status, _, error = outcome(job, folder / case / "summary.json",
+                                   folder / f"{case}.log", None)
+        if status != "done":
+            raise SystemExit(f"bench/blas.py: the {case} run failed: {error}")
 
 
 def _fmt(value) -> str:
