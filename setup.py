@@ -55,6 +55,7 @@ extensions = [
     Extension("pcaps._kernels.plex", ["csrc/plex.pyx"], depends=["csrc/petsc_api.pxd"], **common),
     Extension("pcaps._kernels.assembly", ["csrc/assembly.pyx"], depends=["csrc/petsc_api.pxd"],
               **common),
+    Extension("pcaps._kernels.tetra", ["csrc/tetra.pyx"], **common),
 ]
 
 setup(

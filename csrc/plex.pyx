@@ -5,7 +5,7 @@ Every function here is local (not collective): it reads or writes the calling ra
 part of a distributed DMPlex.
 """
 
-from petsc4py.PETSc cimport DM, Section
+from petsc4py.PETSc cimport DM, PetscDM, Section
 
 from petsc_api cimport (
     DMPlexGetCone,
@@ -226,3 +226,147 @@ def point_offsets(Section sec, PetscInt p_start, PetscInt p_end):
             out[p] = off
     _check(ierr)
     return out_arr
+
+
+# reference edges (v_a, v_b) of the tetrahedron: pcaps.fem.tetra.TET_EDGES
+cdef int _TET_EA[6]
+cdef int _TET_EB[6]
+_TET_EA[:] = [0, 1, 2, 0, 1, 2]
+_TET_EB[:] = [1, 2, 0, 3, 3, 3]
+
+
+cdef struct _TetCone:
+    PetscInt faces[4]
+    PetscInt face_edges[4][3]
+    PetscInt edges[6]
+    PetscInt ea[6]
+    PetscInt eb[6]
+    PetscInt v[4]
+    int ne
+    int nv
+
+
+cdef PetscErrorCode _gather_tet(PetscDM dm, PetscInt cell, _TetCone *t) noexcept nogil:
+    """Collect a cell's faces, their edges, the six distinct edges and four vertices."""
+    cdef const PetscInt *cone
+    cdef const PetscInt *fc
+    cdef const PetscInt *ec
+    cdef int i, i2, j, m, found
+    cdef PetscErrorCode ierr = DMPlexGetCone(dm, cell, &cone)
+    if ierr:
+        return ierr
+    t.ne = 0
+    t.nv = 0
+    for i in range(4):
+        t.faces[i] = cone[i]
+        ierr = DMPlexGetCone(dm, cone[i], &fc)
+        if ierr:
+            return ierr
+        for j in range(3):
+            t.face_edges[i][j] = fc[j]
+            found = 0
+            for m in range(t.ne):
+                if t.edges[m] == fc[j]:
+                    found = 1
+            if found:
+                continue
+            ierr = DMPlexGetCone(dm, fc[j], &ec)
+            if ierr:
+                return ierr
+            t.edges[t.ne] = fc[j]
+            t.ea[t.ne] = ec[0]
+            t.eb[t.ne] = ec[1]
+            t.ne += 1
+            for m in range(2):
+                found = 0
+                for i2 in range(t.nv):
+                    if t.v[i2] == ec[m]:
+                        found = 1
+                if not found and t.nv < 4:
+                    t.v[t.nv] = ec[m]
+                    t.nv += 1
+    return 0
+
+
+cdef void _orient_tet(_TetCone *t, const double[:, ::1] xyz, PetscInt v_start) noexcept nogil:
+    """Swap v1 and v2 when the vertex order has a negative Jacobian determinant."""
+    cdef double d[3][3]
+    cdef int i, j
+    cdef PetscInt tmp
+    for i in range(3):
+        for j in range(3):
+            d[i][j] = xyz[t.v[i + 1] - v_start, j] - xyz[t.v[0] - v_start, j]
+    if (d[0][0] * (d[1][1] * d[2][2] - d[1][2] * d[2][1])
+            - d[0][1] * (d[1][0] * d[2][2] - d[1][2] * d[2][0])
+            + d[0][2] * (d[1][0] * d[2][1] - d[1][1] * d[2][0])) < 0.0:
+        tmp = t.v[1]
+        t.v[1] = t.v[2]
+        t.v[2] = tmp
+
+
+cdef void _match_tet(_TetCone *t, PetscInt *edges, PetscInt *faces) noexcept nogil:
+    """Edges in reference order; face ``i``: the one none of whose edges touches v_i."""
+    cdef int i, j, m, e, touches
+    for m in range(6):
+        for j in range(t.ne):
+            if ((t.ea[j] == t.v[_TET_EA[m]] and t.eb[j] == t.v[_TET_EB[m]])
+                    or (t.ea[j] == t.v[_TET_EB[m]] and t.eb[j] == t.v[_TET_EA[m]])):
+                edges[m] = t.edges[j]
+    for i in range(4):
+        for m in range(4):
+            touches = 0
+            for j in range(3):
+                for e in range(t.ne):
+                    if t.edges[e] == t.face_edges[m][j] and (t.ea[e] == t.v[i]
+                                                             or t.eb[e] == t.v[i]):
+                        touches = 1
+            if not touches:
+                faces[i] = t.faces[m]
+
+
+def tetrahedron_topology(DM dm, PetscInt c_start, PetscInt c_end, PetscInt v_start,
+                         const double[:, ::1] vertex_xyz):
+    """Return positively oriented cell vertices, cell edges and cell faces of tetrahedra.
+
+    Parameters
+    ----------
+    dm : petsc4py.PETSc.DMPlex
+        Interpolated 3-D simplex plex (cells -> faces -> edges -> vertices).
+    c_start, c_end : int
+        Cell stratum.
+    v_start : int
+        First vertex point.
+    vertex_xyz : ndarray, shape (nvertices, 3)
+        Vertex coordinates, indexed by ``vertex - v_start``.
+
+    Returns
+    -------
+    cell_vertices : ndarray of PetscInt, shape (ncells, 4)
+        Vertex points ``v0..v3`` of each cell, with a positive Jacobian determinant.
+    cell_edges : ndarray of PetscInt, shape (ncells, 6)
+        Edge points of the reference edges ``(0,1), (1,2), (2,0), (0,3), (1,3), (2,3)``.
+    cell_faces : ndarray of PetscInt, shape (ncells, 4)
+        Face points, face ``i`` opposite vertex ``v_i``.
+    """
+    cdef Py_ssize_t nc = c_end - c_start
+    cv_arr = np.empty((nc, 4), dtype=np.int32)
+    ce_arr = np.empty((nc, 6), dtype=np.int32)
+    cf_arr = np.empty((nc, 4), dtype=np.int32)
+    cdef PetscInt[:, ::1] cv = cv_arr
+    cdef PetscInt[:, ::1] ce = ce_arr
+    cdef PetscInt[:, ::1] cf = cf_arr
+    cdef _TetCone t
+    cdef Py_ssize_t c
+    cdef int i
+    cdef PetscErrorCode ierr = 0
+    with nogil:
+        for c in range(nc):
+            ierr = _gather_tet(dm.dm, c_start + c, &t)
+            if ierr:
+                break
+            _orient_tet(&t, vertex_xyz, v_start)
+            for i in range(4):
+                cv[c, i] = t.v[i]
+            _match_tet(&t, &ce[c, 0], &cf[c, 0])
+    _check(ierr)
+    return cv_arr, ce_arr, cf_arr

@@ -9,6 +9,8 @@ on the interface elements.  A :class:`CooMatrix` fixes the COO pattern of a list
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
@@ -406,9 +408,13 @@ def assemble_vector(layout, contributions: list[tuple[np.ndarray, np.ndarray]]
     return vec
 
 
-def nearest_dof(integrator: CellIntegrator, field: str, point,
+def nearest_dof(integrator: Any, field: str, point,
                 cells: np.ndarray | None = None) -> np.ndarray:
     """Local index (0 or 1 entries) of the owned DOF of ``field`` nearest to ``point``.
+
+    ``integrator``: a :class:`CellIntegrator` or a 3-D
+    :class:`~pcaps.fem.assemble3d.TetIntegrator` (its ``layout`` and
+    ``node_coordinates``).
 
     Collective.  Exactly one rank returns one index: the DOF (of the local ``cells``,
     a boolean mask; default all) whose node is closest to ``point``, ties broken by the
@@ -420,7 +426,8 @@ def nearest_dof(integrator: CellIntegrator, field: str, point,
     if fld.ncomp != 1:
         raise ValueError("nearest_dof: scalar fields only")
     sel = np.ones(layout.mesh.num_cells, bool) if cells is None else np.asarray(cells, bool)
-    xn = integrator.node_coordinates(field)[sel].reshape(-1, 2)
+    xn = integrator.node_coordinates(field)[sel]
+    xn = xn.reshape(-1, xn.shape[-1])
     owned = np.zeros(layout.local_size, dtype=bool)
     owned[layout.owned_local] = True
     dofs = fld.cell_local[sel].ravel()

@@ -17,6 +17,7 @@ reads them reversed, which is what makes them orientation-consistent.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from petsc4py import PETSc
@@ -79,7 +80,7 @@ class Field:
     owned_local: np.ndarray
     all_local: np.ndarray
 
-    def __init__(self, layout: Layout, index: int, spec: FieldSpec):
+    def __init__(self, layout: SectionLayout, index: int, spec: FieldSpec):
         self.layout = layout
         self.index = index
         self.spec = spec
@@ -102,46 +103,30 @@ class Field:
         return local[self.edge_local].reshape(ne, width // self.ncomp, self.ncomp)
 
 
-class Layout:
-    """A PetscSection over a mesh's plex with one or more Lagrange fields.
+class SectionLayout:
+    """A PetscSection over a mesh's plex with one or more Lagrange fields (base class).
 
-    Collective on the mesh's communicator (it creates the global section).
-
-    Parameters
-    ----------
-    mesh : pcaps.mesh.plex.Mesh
-        The mesh (its topology arrays are used; its geometry need not exist yet).
-    specs : list of FieldSpec
-        The fields, in section order.
+    The subclasses say how many DOFs each mesh point carries and build each field's
+    cell maps (:meth:`_build_maps`): :class:`Layout` on triangles,
+    :class:`pcaps.fem.space3d.TetLayout` on tetrahedra.  What is common -- the section,
+    the global numbering, the vectors, index sets and marks -- lives here.
     """
 
-    def __init__(self, mesh, specs: list[FieldSpec]):
-        self.mesh = mesh
-        self.specs = list(specs)
-        dm = mesh.dm.clone()
-        self.dm = dm
+    mesh: Any
+    specs: list[FieldSpec]
+    dm: PETSc.DMPlex
+    fields: dict[str, Field]
+    _point_dofs: np.ndarray
+
+    def _build_maps(self, fld: Field) -> None:      # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _setup_section(self, dofs: np.ndarray) -> None:
+        """Create the section from per-point, per-field DOF counts and the maps (collective)."""
+        mesh, specs = self.mesh, self.specs
         p0, p1 = mesh.chart
-        c0, c1 = mesh.c_range
-        e0, e1 = mesh.e_range
-        v0, v1 = mesh.v_range
         nf = len(specs)
-        on_iface = np.zeros(p1 - p0, dtype=bool)
-        on_iface[mesh.interface_edges - p0] = True
-        on_iface[mesh.interface_vertices - p0] = True
-        self._on_iface = on_iface
-        dofs = np.zeros((p1 - p0, nf), dtype=np.int32)
-        for f, s in enumerate(specs):
-            k, nc = s.degree, s.ncomp
-            per_v, per_e, per_c = nc, nc * (k - 1), nc * (k - 1) * (k - 2) // 2
-            if s.support == "cells":
-                dofs[v0 - p0:v1 - p0, f] = per_v
-                dofs[e0 - p0:e1 - p0, f] = per_e
-                dofs[c0 - p0:c1 - p0, f] = per_c
-                if s.discontinuous:
-                    dofs[on_iface, f] *= 2
-            else:
-                dofs[mesh.interface_vertices - p0, f] = per_v
-                dofs[mesh.interface_edges - p0, f] = per_e
+        dm = self.dm
         sec = PETSc.Section().create(comm=mesh.comm)
         sec.setNumFields(nf)
         for f, s in enumerate(specs):
@@ -184,6 +169,143 @@ class Layout:
             mask = np.zeros(self.local_size, dtype=bool)
             mask[fld.all_local] = True
             fld.owned_local = np.flatnonzero(mask & owned_dof).astype(np.int32)
+
+    def destroy(self) -> None:
+        """Free the section and the cloned plex of this layout (collective)."""
+        for obj in (self.global_section, self.section, self.dm):
+            obj.destroy()
+
+    # -- vectors ------------------------------------------------------------------------
+    def create_vec(self) -> PETSc.Vec:
+        """Create a global vector of this layout (collective)."""
+        return self.dm.createGlobalVec()
+
+    def local_to_global_insert(self, local: np.ndarray, vec: PETSc.Vec) -> None:
+        """Copy the owned entries of a local array into a global vector (local op)."""
+        arr = vec.getArray()
+        arr[self.owned_global_offset] = local[self.owned_local]
+
+    def global_to_local(self, vec: PETSc.Vec) -> np.ndarray:
+        """Local array (with ghosts) of a global vector (collective)."""
+        lvec = self.dm.getLocalVec()
+        self.dm.globalToLocal(vec, lvec, addv=PETSc.InsertMode.INSERT_VALUES)
+        out = lvec.getArray().copy()
+        self.dm.restoreLocalVec(lvec)
+        return out
+
+    def owned_dofs_of_cells(self, cells: np.ndarray) -> np.ndarray:
+        """Whether each owned DOF belongs to one of ``cells`` on some rank (collective).
+
+        ``cells`` is a boolean array over the local cells; the result has one flag per
+        owned DOF, in the order of the global vector's ownership range (every field).
+        """
+        local = np.zeros(self.local_size)
+        for fld in self.fields.values():
+            local[fld.cell_local[np.asarray(cells, bool)].ravel()] = 1.0
+        vec = self.create_vec()
+        vec.zeroEntries()
+        self.local_to_global_add(local, vec)
+        out = vec.getArray(readonly=True) > 0
+        vec.destroy()
+        return np.array(out)
+
+    def local_to_global_add(self, local: np.ndarray, vec: PETSc.Vec) -> None:
+        """Sum a local array (element contributions) into a global vector (collective)."""
+        lvec = self.dm.getLocalVec()
+        lvec.getArray()[:] = local
+        vec.zeroEntries()
+        self.dm.localToGlobal(lvec, vec, addv=PETSc.InsertMode.ADD_VALUES)
+        self.dm.restoreLocalVec(lvec)
+
+    def field_is(self, name: str) -> PETSc.IS:
+        """Index set (global numbering) of the owned DOFs of a field (collective)."""
+        fld = self.fields[name]
+        idx = self.local_to_global[fld.owned_local]
+        return PETSc.IS().createGeneral(idx.astype(np.int32), comm=self.mesh.comm)
+
+    def marked_on_any_rank(self, dofs: np.ndarray) -> np.ndarray:
+        """Local DOFs that some rank's ``dofs`` (local indices) hold (collective).
+
+        A rank selects DOFs from what it holds (its cells, its tagged edges), and a DOF it
+        owns may be selected only by the rank that holds the cell or edge that selects it;
+        the marks are summed onto the owners and sent back to every copy, so that owners
+        and ghosts agree (returned sorted, ``int32``).
+        """
+        dofs = np.unique(np.asarray(dofs, dtype=np.int64)).astype(np.int32)
+        if self.mesh.comm.getSize() == 1:
+            return dofs
+        marks = np.zeros(self.local_size)
+        marks[dofs] = 1.0
+        vec = self.create_vec()
+        self.local_to_global_add(marks, vec)
+        seen = self.global_to_local(vec)
+        vec.destroy()
+        return np.flatnonzero(seen > 0).astype(np.int32)
+
+
+class Layout(SectionLayout):
+    """A PetscSection over a mesh's plex with one or more Lagrange fields.
+
+    Collective on the mesh's communicator (it creates the global section).
+
+    Parameters
+    ----------
+    mesh : pcaps.mesh.plex.Mesh
+        The mesh (its topology arrays are used; its geometry need not exist yet).
+    specs : list of FieldSpec
+        The fields, in section order.
+    """
+
+    def __init__(self, mesh, specs: list[FieldSpec]):
+        self.mesh = mesh
+        self.specs = list(specs)
+        dm = mesh.dm.clone()
+        self.dm = dm
+        p0, p1 = mesh.chart
+        c0, c1 = mesh.c_range
+        e0, e1 = mesh.e_range
+        v0, v1 = mesh.v_range
+        nf = len(specs)
+        on_iface = np.zeros(p1 - p0, dtype=bool)
+        on_iface[mesh.interface_edges - p0] = True
+        on_iface[mesh.interface_vertices - p0] = True
+        self._on_iface = on_iface
+        dofs = np.zeros((p1 - p0, nf), dtype=np.int32)
+        for f, s in enumerate(specs):
+            k, nc = s.degree, s.ncomp
+            per_v, per_e, per_c = nc, nc * (k - 1), nc * (k - 1) * (k - 2) // 2
+            if s.support == "cells":
+                dofs[v0 - p0:v1 - p0, f] = per_v
+                dofs[e0 - p0:e1 - p0, f] = per_e
+                dofs[c0 - p0:c1 - p0, f] = per_c
+                if s.discontinuous:
+                    dofs[on_iface, f] *= 2
+            else:
+                dofs[mesh.interface_vertices - p0, f] = per_v
+                dofs[mesh.interface_edges - p0, f] = per_e
+        self._setup_section(dofs)
+
+    def boundary_dofs(self, name: str, tags) -> np.ndarray:
+        """Local DOF indices of a field on edges with the given ``Face Sets`` tags (collective).
+
+        The DOFs on the tagged edges and on their end vertices, as every rank that holds
+        them sees them: a vertex can be a rank's (owned or ghost) through a cell that
+        touches the boundary only at that vertex, while the tagged edges at it are on
+        another rank; the marks are shared (:meth:`marked_on_any_rank`), so that the
+        owner constrains it (a missed owned vertex left one membrane node of a held
+        capsule free on some 2-rank partitions).
+        """
+        mesh = self.mesh
+        fld = self.fields[name]
+        f = fld.index
+        p0 = mesh.chart[0]
+        e0 = mesh.e_range[0]
+        sel = np.flatnonzero(np.isin(mesh.edge_tag, np.asarray(list(tags))))
+        pts = np.unique(np.concatenate([sel + e0, mesh.edge_cone[sel].ravel()]))
+        counts = self._point_dofs[pts - p0, f]
+        starts = self._lfo[pts - p0, f]
+        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+        return self.marked_on_any_rank(np.repeat(starts, counts) + within)
 
     # -- maps --------------------------------------------------------------------------
     def _node_dofs(self, f: int, pts: np.ndarray, node: np.ndarray, ncomp: int,
@@ -270,97 +392,3 @@ class Layout:
             np.stack(parts_g, axis=1).reshape(ncell, width), dtype=np.int32)
         fld.all_local = np.unique(np.concatenate([fld.cell_local.ravel(),
                                                   fld.edge_local.ravel()]))
-
-    def destroy(self) -> None:
-        """Free the section and the cloned plex of this layout (collective)."""
-        for obj in (self.global_section, self.section, self.dm):
-            obj.destroy()
-
-    # -- vectors ------------------------------------------------------------------------
-    def create_vec(self) -> PETSc.Vec:
-        """Create a global vector of this layout (collective)."""
-        return self.dm.createGlobalVec()
-
-    def local_to_global_insert(self, local: np.ndarray, vec: PETSc.Vec) -> None:
-        """Copy the owned entries of a local array into a global vector (local op)."""
-        arr = vec.getArray()
-        arr[self.owned_global_offset] = local[self.owned_local]
-
-    def global_to_local(self, vec: PETSc.Vec) -> np.ndarray:
-        """Local array (with ghosts) of a global vector (collective)."""
-        lvec = self.dm.getLocalVec()
-        self.dm.globalToLocal(vec, lvec, addv=PETSc.InsertMode.INSERT_VALUES)
-        out = lvec.getArray().copy()
-        self.dm.restoreLocalVec(lvec)
-        return out
-
-    def owned_dofs_of_cells(self, cells: np.ndarray) -> np.ndarray:
-        """Whether each owned DOF belongs to one of ``cells`` on some rank (collective).
-
-        ``cells`` is a boolean array over the local cells; the result has one flag per
-        owned DOF, in the order of the global vector's ownership range (every field).
-        """
-        local = np.zeros(self.local_size)
-        for fld in self.fields.values():
-            local[fld.cell_local[np.asarray(cells, bool)].ravel()] = 1.0
-        vec = self.create_vec()
-        vec.zeroEntries()
-        self.local_to_global_add(local, vec)
-        out = vec.getArray(readonly=True) > 0
-        vec.destroy()
-        return np.array(out)
-
-    def local_to_global_add(self, local: np.ndarray, vec: PETSc.Vec) -> None:
-        """Sum a local array (element contributions) into a global vector (collective)."""
-        lvec = self.dm.getLocalVec()
-        lvec.getArray()[:] = local
-        vec.zeroEntries()
-        self.dm.localToGlobal(lvec, vec, addv=PETSc.InsertMode.ADD_VALUES)
-        self.dm.restoreLocalVec(lvec)
-
-    def field_is(self, name: str) -> PETSc.IS:
-        """Index set (global numbering) of the owned DOFs of a field (collective)."""
-        fld = self.fields[name]
-        idx = self.local_to_global[fld.owned_local]
-        return PETSc.IS().createGeneral(idx.astype(np.int32), comm=self.mesh.comm)
-
-    def boundary_dofs(self, name: str, tags) -> np.ndarray:
-        """Local DOF indices of a field on edges with the given ``Face Sets`` tags (collective).
-
-        The DOFs on the tagged edges and on their end vertices, as every rank that holds
-        them sees them: a vertex can be a rank's (owned or ghost) through a cell that
-        touches the boundary only at that vertex, while the tagged edges at it are on
-        another rank; the marks are shared (:meth:`marked_on_any_rank`), so that the
-        owner constrains it (a missed owned vertex left one membrane node of a held
-        capsule free on some 2-rank partitions).
-        """
-        mesh = self.mesh
-        fld = self.fields[name]
-        f = fld.index
-        p0 = mesh.chart[0]
-        e0 = mesh.e_range[0]
-        sel = np.flatnonzero(np.isin(mesh.edge_tag, np.asarray(list(tags))))
-        pts = np.unique(np.concatenate([sel + e0, mesh.edge_cone[sel].ravel()]))
-        counts = self._point_dofs[pts - p0, f]
-        starts = self._lfo[pts - p0, f]
-        within = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-        return self.marked_on_any_rank(np.repeat(starts, counts) + within)
-
-    def marked_on_any_rank(self, dofs: np.ndarray) -> np.ndarray:
-        """Local DOFs that some rank's ``dofs`` (local indices) hold (collective).
-
-        A rank selects DOFs from what it holds (its cells, its tagged edges), and a DOF it
-        owns may be selected only by the rank that holds the cell or edge that selects it;
-        the marks are summed onto the owners and sent back to every copy, so that owners
-        and ghosts agree (returned sorted, ``int32``).
-        """
-        dofs = np.unique(np.asarray(dofs, dtype=np.int64)).astype(np.int32)
-        if self.mesh.comm.getSize() == 1:
-            return dofs
-        marks = np.zeros(self.local_size)
-        marks[dofs] = 1.0
-        vec = self.create_vec()
-        self.local_to_global_add(marks, vec)
-        seen = self.global_to_local(vec)
-        vec.destroy()
-        return np.flatnonzero(seen > 0).astype(np.int32)

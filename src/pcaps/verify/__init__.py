@@ -48,7 +48,8 @@ STUDIES = {"fem": "pcaps.verify.fem", "acoustics": "pcaps.verify.acoustics",
            "streaming": "pcaps.verify.streaming", "rigid": "pcaps.verify.streaming_scene",
            "rayleigh": "pcaps.verify.rayleigh", "membrane": "pcaps.verify.membrane",
            "shear": "pcaps.verify.shear", "capsule": "pcaps.verify.capsule",
-           "reliability": "pcaps.verify.reliability", "fit": "pcaps.verify.fit"}
+           "reliability": "pcaps.verify.reliability", "fit": "pcaps.verify.fit",
+           "fem3d": "pcaps.verify.fem3d"}
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:

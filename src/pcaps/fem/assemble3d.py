@@ -1,0 +1,135 @@
+"""Integration on tetrahedral meshes: element matrices and vectors from the 3-D kernels.
+
+:class:`TetIntegrator` is the 3-D counterpart of :class:`pcaps.fem.assemble.CellIntegrator`
+(tabulated elements of a layout at one quadrature rule); its element matrices go into the
+same :class:`~pcaps.fem.assemble.CooMatrix` and :func:`~pcaps.fem.assemble.assemble_vector`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pcaps._kernels import tetra as _k
+from pcaps.fem.tetra import LagrangeTetrahedron, tetrahedron_rule
+
+MASS = _k.FORM_MASS
+LAPLACE = _k.FORM_LAPLACE
+SYMGRAD = _k.FORM_SYMGRAD
+DIV = _k.FORM_DIV
+GRAD = _k.FORM_GRAD
+DIVDIV = _k.FORM_DIVDIV
+
+
+class TetIntegrator:
+    """Tabulated elements of a tetrahedral layout at a rule exact to ``degree`` (local).
+
+    Parameters
+    ----------
+    layout : pcaps.fem.space3d.TetLayout
+        The layout whose fields are integrated.
+    degree : int
+        Polynomial degree the rule integrates exactly.
+    """
+
+    def __init__(self, layout, degree: int):
+        self.layout = layout
+        self.mesh = layout.mesh
+        self.degree = int(degree)
+        self.points, self.weights = tetrahedron_rule(self.degree)
+        self.nq = len(self.weights)
+        geom = LagrangeTetrahedron(self.mesh.order)
+        self.phig = geom.tabulate(self.points)
+        self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
+        self._tab: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def tabulation(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Values (nq, nn) and reference gradients (nq, nn, 3) of the degree-k basis."""
+        if k not in self._tab:
+            el = LagrangeTetrahedron(k)
+            self._tab[k] = (np.ascontiguousarray(el.tabulate(self.points)),
+                            np.ascontiguousarray(el.tabulate_gradients(self.points)))
+        return self._tab[k]
+
+    @property
+    def coords(self) -> np.ndarray:
+        """Current geometry node positions per cell (ncells, ngeom, 3)."""
+        return self.mesh.cell_coords
+
+    def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Physical points (nc, nq, 3), |det J| w (nc, nq), inverse Jacobians (nc, nq, 3, 3)."""
+        x = self.coords
+        xq = np.matmul(self.phig, x)
+        jac = np.einsum("cnd,qne->cqde", x, self.dphig)
+        det = np.linalg.det(jac)
+        return xq, np.abs(det) * self.weights[None, :], np.linalg.inv(jac)
+
+    def _coef(self, coef) -> np.ndarray:
+        coef = np.asarray(coef, dtype=float)
+        nc = self.mesh.num_cells
+        if coef.ndim == 0:
+            coef = np.full(nc, float(coef))
+        if coef.ndim == 1:
+            coef = np.repeat(coef[:, None], self.nq, axis=1)
+        return np.ascontiguousarray(coef)
+
+    def matrix(self, form, row: str, col: str, coef=1.0) -> np.ndarray:
+        """Element matrices (ncells, R*C) of a form, or a list of (form, coef), row x col.
+
+        The forms are those of :class:`~pcaps.fem.assemble.CellIntegrator`: ``MASS,
+        LAPLACE, SYMGRAD, DIV, GRAD, DIVDIV``.
+        """
+        terms = form if isinstance(form, (list, tuple)) else [(form, coef)]
+        fr, fc = self.layout.fields[row], self.layout.fields[col]
+        phr, dphr = self.tabulation(fr.degree)
+        phc, dphc = self.tabulation(fc.degree)
+        nc = self.mesh.num_cells
+        out = np.empty((nc, phr.shape[1] * fr.ncomp * phc.shape[1] * fc.ncomp))
+        affine = self.mesh.affine_cells()
+        for n, (f, c) in enumerate(terms):
+            _k.bilinear(f, self.coords, self.dphig, phr, dphr, fr.ncomp, phc, dphc, fc.ncomp,
+                        self.weights, self._coef(c), affine, out, n > 0)
+        return out
+
+    def source(self, field: str, f_q: np.ndarray) -> np.ndarray:
+        """Element vectors of ``int f . v``; ``f_q`` (nc, nq[, ncomp])."""
+        fld = self.layout.fields[field]
+        ph, _ = self.tabulation(fld.degree)
+        nc = self.mesh.num_cells
+        f_q = np.ascontiguousarray(np.asarray(f_q, float).reshape(nc, self.nq, fld.ncomp))
+        out = np.empty((nc, ph.shape[1] * fld.ncomp))
+        _k.linear_source(self.coords, self.dphig, ph, self.weights, f_q, out)
+        return out
+
+    def evaluate(self, field: str, local: np.ndarray, gradient: bool = False):
+        """Values (nc, nq, ncomp) at quadrature points [and gradients (nc, nq, ncomp, 3)]."""
+        fld = self.layout.fields[field]
+        ph, dph = self.tabulation(fld.degree)
+        u = fld.cell_values(local)
+        val = np.matmul(ph, u)
+        if not gradient:
+            return val
+        _, _, inv = self.geometry()
+        gref = np.einsum("qnb,cnk->cqkb", dph, u)
+        return val, np.einsum("cqkb,cqba->cqka", gref, inv)
+
+    def integrate(self, values_q: np.ndarray) -> float:
+        """Integral over all cells of a quantity at quadrature points (collective)."""
+        _, wdet, _ = self.geometry()
+        return self.mesh.comm.tompi4py().allreduce(float(np.sum(wdet * values_q)))
+
+    def node_coordinates(self, field: str) -> np.ndarray:
+        """Physical positions of the field's nodes per cell, shape (nc, nn, 3)."""
+        fld = self.layout.fields[field]
+        geom = LagrangeTetrahedron(self.mesh.order)
+        nodes = LagrangeTetrahedron(fld.degree).nodes
+        return np.einsum("mn,cnd->cmd", geom.tabulate(nodes), self.coords)
+
+    def interpolate(self, field: str, func, local: np.ndarray | None = None) -> np.ndarray:
+        """Nodal interpolant of ``func(x) -> (..., ncomp)`` into a local array."""
+        fld = self.layout.fields[field]
+        if local is None:
+            local = np.zeros(self.layout.local_size)
+        xn = self.node_coordinates(field)
+        val = np.asarray(func(xn), float).reshape(xn.shape[0], xn.shape[1], fld.ncomp)
+        fld.set_cell_values(local, val)
+        return local
