@@ -49,7 +49,7 @@ STUDIES = {"fem": "pcaps.verify.fem", "acoustics": "pcaps.verify.acoustics",
            "rayleigh": "pcaps.verify.rayleigh", "membrane": "pcaps.verify.membrane",
            "shear": "pcaps.verify.shear", "capsule": "pcaps.verify.capsule",
            "reliability": "pcaps.verify.reliability", "fit": "pcaps.verify.fit",
-           "fem3d": "pcaps.verify.fem3d"}
+           "fem3d": "pcaps.verify.fem3d", "cavity3d": "pcaps.verify.cavity3d"}
 
 
 def run_study(name: str, comm=None, quick: bool = False) -> list[dict]:
