@@ -143,7 +143,7 @@ class Acoustics3D:
         return bc.astype(np.int32), values
 
     def _component(self, field: str, dofs: np.ndarray) -> np.ndarray:
-        """The vector component (0-2) of each local DOF of a vector field."""
+        """Return the vector component (0-2) of each local DOF of a vector field."""
         fld = self.layout.fields[field]
         comp = np.full(self.layout.local_size, -1)
         comp[fld.cell_local] = np.arange(fld.cell_local.shape[1])[None, :] % 3

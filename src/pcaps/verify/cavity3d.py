@@ -46,12 +46,12 @@ RESONANCE_SIZE = 8
 
 
 def resonance_Hz(fluid: Fluid = WATER, side_um: float = SIDE_UM) -> float:
-    """The half-wavelength drive ``c / (2 L)``."""
+    """Return the half-wavelength drive frequency ``c / (2 L)``."""
     return fluid.sound_speed / (2.0 * side_um * 1e-6)
 
 
 def slip_walls(phase: float = PHASE) -> dict[int, Wall]:
-    """The six walls of the driven cube, all slip (``Face Sets`` tags 1-6)."""
+    """Return the six walls of the driven cube, all slip (``Face Sets`` tags 1-6)."""
     y = complex(np.exp(1j * phase))
     return {1: Wall(0, 1.0, "slip"), 2: Wall(0, 1.0, "slip"), 3: Wall(1, y, "slip"),
             4: Wall(1, y, "slip"), 5: Wall(2, 0.0, "slip"), 6: Wall(2, 0.0, "slip")}
@@ -113,7 +113,7 @@ def _max():
 
 
 def run(comm=None, quick: bool = False) -> list[dict]:
-    """The slip cube off resonance (rates) and at ``c/(2L)`` (collective)."""
+    """Run the slip cube off resonance (rates) and at ``c/(2L)`` (collective)."""
     sizes = QUICK_SIZES if quick else SIZES
     off = 0.8 * resonance_Hz()
     res = [solve_cavity(n, off, comm) for n in sizes]
