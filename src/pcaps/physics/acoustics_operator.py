@@ -30,7 +30,8 @@ from petsc4py import PETSc
 
 from pcaps import solvers
 from pcaps.fem import assemble as fa
-from pcaps.fem.space import Layout
+from pcaps.fem.assemble3d import TetIntegrator
+from pcaps.fem.space import SectionLayout
 from pcaps.physics.blocks import Block, BlockMatrix
 
 #: the blocks of the real form, (test field, trial field), in assembly order: the
@@ -42,8 +43,12 @@ BLOCKS: tuple[Block, ...] = (
     ("p_re", "xi_re"), ("p_im", "xi_im"), ("p_re", "p_re"), ("p_im", "p_im"))
 
 
-def unit_matrices(ci: fa.CellIntegrator) -> dict[str, np.ndarray]:
-    """Return the unit element matrices ``M, K, G, D, Mp, V`` on the current geometry (local)."""
+def unit_matrices(ci: fa.CellIntegrator | TetIntegrator) -> dict[str, np.ndarray]:
+    """Return the unit element matrices ``M, K, G, D, Mp, V`` on the current geometry (local).
+
+    Triangles (:class:`~pcaps.fem.assemble.CellIntegrator`) or tetrahedra
+    (:class:`~pcaps.fem.assemble3d.TetIntegrator`): the form numbers are shared.
+    """
     return {
         "M": ci.matrix(fa.MASS, "xi_re", "xi_re"),      # xi . eta
         "K": ci.matrix(fa.SYMGRAD, "xi_re", "xi_re"),   # 2 eps(xi) : eps(eta)
@@ -84,7 +89,7 @@ class AcousticOperator:
 
     Parameters
     ----------
-    layout : pcaps.fem.space.Layout
+    layout : pcaps.fem.space.Layout or pcaps.fem.space3d.TetLayout
         The layout of :data:`pcaps.physics.acoustics.FIELDS`.
     prefix : str
         Options prefix of the matrix.
@@ -101,7 +106,7 @@ class AcousticOperator:
         The constrained global rows this rank owns.
     """
 
-    def __init__(self, layout: Layout, prefix: str, bc_local: np.ndarray):
+    def __init__(self, layout: SectionLayout, prefix: str, bc_local: np.ndarray):
         f = layout.fields
         self.layout = layout
         self._coo = BlockMatrix(layout, {(r, c): (f[r].cell_global, f[c].cell_global)

@@ -118,7 +118,7 @@ def run(comm=None, quick: bool = False) -> list[dict]:
     off = 0.8 * resonance_Hz()
     res = [solve_cavity(n, off, comm) for n in sizes]
     h = [r["h"] for r in res]
-    extra = {"unknowns": [r["unknowns"] for r in res], "frequency_Hz": off,
+    extra: dict = {"unknowns": [r["unknowns"] for r in res], "frequency_Hz": off,
              "xi_z_norm": [r["xi_z_norm"] for r in res]}
     cases = [
         convergence_case("cavity3d_off_resonance_xi_L2", h, [r["xi_error"] for r in res],
