@@ -307,6 +307,23 @@ def pareto_section(results: Path) -> list[str]:
             "", rec.get("note", ""), "", table(rec)]
 
 
+def solvers3d_section(results: Path) -> list[str]:
+    """Markdown lines of ``solvers3d.json`` (bench/solvers3d.py: the 3-D solver path)."""
+    path = results / "solvers3d.json"
+    if not path.exists():
+        return []
+    from pcaps.benchmarks.solvers3d import table
+
+    rec = json.loads(path.read_text())
+    return ["", "## 3-D solvers (issue 30: bench/solvers3d.py)", "",
+            f"{rec['machine'].get('cpu', '?')}; `{rec['command']}` (4 ranks: the quick "
+            "sizes, oversubscribed, for correctness). Stokes P2/P1 on the unit cube (the "
+            "manufactured flow), acoustics P2/P1 on the 100 um slip cube; iterations to "
+            "1e-10 (Stokes) and 1e-8 (acoustics, at most 300); wall = assembly, set-up and "
+            "solve; MUMPS memory = INFOG(21)/INFOG(22), the effective MB of the largest "
+            "rank and of all. Reading: docs/three-d.md section 4.", "", *table(rec)]
+
+
 def write_markdown(path: Path, cfg, asm: dict, sol: dict, scaling: dict, prof: list,
                    wall: float, acoustics: dict | None = None) -> None:
     m = cfg.machine
@@ -454,6 +471,7 @@ def write_markdown(path: Path, cfg, asm: dict, sol: dict, scaling: dict, prof: l
                  "|")
     L += capsule_section(path.parent / "results")
     L += pareto_section(path.parent / "results")
+    L += solvers3d_section(path.parent / "results")
     L += ["", "## Targets", "",
           f"Load average at the end of the run: {asm.get('load_average_end', 0.0):.2f} "
           f"({m['cores']} cores).", ""]

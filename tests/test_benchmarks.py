@@ -68,6 +68,28 @@ def test_solvers_shape(mesh_dir):
             assert c["converged"] and c["iterations"] > 0
 
 
+def test_solvers3d_shape():
+    out = benchmarks.run("solvers3d", PETSc.COMM_WORLD, quick=True)
+    assert out["study"] == "solvers3d"
+    by = {c["name"]: c for c in out["cases"]}
+    for n in (2, 3):
+        assert by[f"stokes-lu-{n}"]["mumps_max_rank_MB"] > 0
+        fs = by[f"stokes-fieldsplit-{n}"]
+        assert fs["converged"] and 30 < fs["iterations"] < 90      # measured 55, 63
+        assert fs["velocity_difference_to_mumps"] < 1e-7          # measured 1.3e-9
+        for drive in ("resonance", "off"):
+            # ILU(0) Schwarz never converges on this indefinite operator (300 iterations);
+            # exact subdomain factors reproduce MUMPS (to round-off on one rank, to the
+            # Krylov tolerance 1e-8 with two subdomains: measured 4.3e-8)
+            assert not by[f"acoustics-{drive}-gmres+asm(ilu0)-{n}"]["converged"]
+            lu = by[f"acoustics-{drive}-gmres+asm(lu)-{n}"]
+            assert lu["converged"] and lu["difference_to_mumps"] < 1e-6
+    from pcaps.benchmarks.solvers3d import table
+
+    lines = table({"cases": out["cases"]})
+    assert len(lines) == 2 + len(out["cases"]) and "(failed)" in "".join(lines)
+
+
 def test_unknown_benchmark():
     with pytest.raises(ValueError, match="unknown benchmark"):
         benchmarks.run("nope", PETSc.COMM_SELF)

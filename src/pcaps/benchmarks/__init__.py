@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 #: benchmark names accepted by :func:`run`
-STUDIES = ("assembly", "solvers", "acoustics", "shear", "capsule", "pareto")
+STUDIES = ("assembly", "solvers", "acoustics", "shear", "capsule", "pareto", "solvers3d")
 
 
 def run(name: str, comm=None, quick: bool = False, **options: Any) -> dict:

@@ -8,8 +8,9 @@ with the velocity given on tagged boundary faces.  Two solver paths, same matrix
   constraint of (3.11));
 * ``solver="fieldsplit"``: FGMRES with a Schur-complement field split: the velocity block
   by smoothed-aggregation algebraic multigrid (GAMG) with the six rigid-body modes as its
-  near-null space, the Schur complement by the viscosity-weighted pressure mass matrix
-  (spectrally equivalent to it for Taylor-Hood, so the iteration counts do not grow with
+  near-null space (one V-cycle), the Schur complement by the viscosity-weighted pressure
+  mass matrix (one SOR sweep; the mass is spectrally equivalent to the Schur complement
+  for Taylor-Hood, so the iteration counts do not grow with
   the mesh); the constant pressure is the operator's null space and the solution has a
   zero-mean pressure.
 
@@ -38,7 +39,7 @@ FIELDSPLIT_OPTIONS = {
     "pc_fieldsplit_schur_fact_type": "upper", "pc_fieldsplit_schur_precondition": "a11",
     "fieldsplit_v_ksp_type": "preonly", "fieldsplit_v_pc_type": "gamg",
     "fieldsplit_v_pc_gamg_threshold": 0.02,
-    "fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "jacobi",
+    "fieldsplit_p_ksp_type": "preonly", "fieldsplit_p_pc_type": "sor",
 }
 
 
@@ -137,8 +138,12 @@ class Stokes3D:
         pc = ksp.getPC()
         pc.setType("fieldsplit")
         pc.setFieldSplitIS(("v", is_v), ("p", is_p))
+        self.mat.setNullSpace(self._constant_pressure())
+        # the split's inner solvers read their options when the PC is set up: keep the
+        # presets in the database until then (the matrix holds its final values here)
         with OptionsManager(self.prefix, FIELDSPLIT_OPTIONS).inserted():
             ksp.setFromOptions()
+            ksp.setUp()
         self._ksp = ksp
         return ksp
 
@@ -184,9 +189,7 @@ class Stokes3D:
             scratch.destroy()
         ksp = self._solver()
         if self.solver == "fieldsplit":
-            null = self._constant_pressure()
-            self.mat.setNullSpace(null)
-            null.remove(rhs)
+            self.mat.getNullSpace().remove(rhs)
         x = lay.create_vec()
         t0 = time.perf_counter()
         solve(ksp, rhs, x, detail="3-D Stokes")
