@@ -56,7 +56,62 @@ def _reference_gradients(dmat: np.ndarray, u: np.ndarray, nq: int) -> np.ndarray
     return g.transpose(0, 2, 1, 3)
 
 
-class CellIntegrator:
+class CellIntegration:
+    """What the cell integrators of both dimensions share (local unless said).
+
+    A subclass sets :attr:`element` (the Lagrange element class of its cells) and
+    provides ``layout``, ``mesh``, ``nq`` and ``geometry()``: :class:`CellIntegrator` on
+    triangles, :class:`pcaps.fem.assemble3d.TetIntegrator` on tetrahedra.
+    """
+
+    element: type
+    layout: Any
+    mesh: Any
+    nq: int
+
+    @property
+    def coords(self) -> np.ndarray:
+        """Current geometry node positions per cell (ncells, ngeom, dim)."""
+        return self.mesh.cell_coords
+
+    def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+        """Physical points, ``|det J| w`` and inverse Jacobians at the quadrature points."""
+        raise NotImplementedError
+
+    def _coef(self, coef) -> np.ndarray:
+        coef = np.asarray(coef, dtype=float)
+        nc = self.mesh.num_cells
+        if coef.ndim == 0:
+            coef = np.full(nc, float(coef))
+        if coef.ndim == 1:
+            coef = np.repeat(coef[:, None], self.nq, axis=1)
+        return np.ascontiguousarray(coef)
+
+    def integrate(self, values_q: np.ndarray) -> float:
+        """Integral over all cells of a quantity at quadrature points (collective)."""
+        _, wdet, _ = self.geometry()
+        local = float(np.sum(wdet * values_q))
+        return self.mesh.comm.tompi4py().allreduce(local)
+
+    def node_coordinates(self, field: str) -> np.ndarray:
+        """Physical positions of the field's nodes per cell, shape (nc, nn, dim)."""
+        fld = self.layout.fields[field]
+        geom = self.element(self.mesh.order)
+        nodes = self.element(fld.degree).nodes
+        return np.einsum("mn,cnd->cmd", geom.tabulate(nodes), self.coords)
+
+    def interpolate(self, field: str, func, local: np.ndarray | None = None) -> np.ndarray:
+        """Nodal interpolant of ``func(x) -> (..., ncomp)`` into a local array."""
+        fld = self.layout.fields[field]
+        if local is None:
+            local = np.zeros(self.layout.local_size)
+        xn = self.node_coordinates(field)
+        val = np.asarray(func(xn), float).reshape(xn.shape[0], xn.shape[1], fld.ncomp)
+        fld.set_cell_values(local, val)
+        return local
+
+
+class CellIntegrator(CellIntegration):
     """Tabulated elements of a layout at a triangle rule exact to ``degree`` (local).
 
     Parameters
@@ -66,6 +121,8 @@ class CellIntegrator:
     degree : int
         Polynomial degree the rule integrates exactly.
     """
+
+    element = LagrangeTriangle
 
     def __init__(self, layout, degree: int):
         self.layout = layout
@@ -89,11 +146,6 @@ class CellIntegrator:
                             np.ascontiguousarray(el.tabulate_gradients(self.points)))
         return self._tab[k]
 
-    @property
-    def coords(self) -> np.ndarray:
-        """Current geometry node positions per cell."""
-        return self.mesh.cell_coords
-
     def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Physical points (nc, nq, 2), |det J| w (nc, nq), inverse Jacobians (nc, nq, 2, 2).
 
@@ -114,15 +166,6 @@ class CellIntegrator:
         self._geometry = (xq, np.abs(det) * self.weights[None, :], inv)
         self._geometry_of = x
         return self._geometry
-
-    def _coef(self, coef) -> np.ndarray:
-        coef = np.asarray(coef, dtype=float)
-        nc = self.mesh.num_cells
-        if coef.ndim == 0:
-            coef = np.full(nc, float(coef))
-        if coef.ndim == 1:
-            coef = np.repeat(coef[:, None], self.nq, axis=1)
-        return np.ascontiguousarray(coef)
 
     def matrix(self, form, row: str, col: str, coef=1.0) -> np.ndarray:
         """Element matrices of a form (or a sum of forms) between two fields.
@@ -194,28 +237,6 @@ class CellIntegrator:
         gref = _reference_gradients(_gradient_matrix(dph), u, self.nq)
         return val, np.matmul(gref, inv)
 
-    def integrate(self, values_q: np.ndarray) -> float:
-        """Integral over all cells of a quantity at quadrature points (collective)."""
-        _, wdet, _ = self.geometry()
-        local = float(np.sum(wdet * values_q))
-        return self.mesh.comm.tompi4py().allreduce(local)
-
-    def node_coordinates(self, field: str) -> np.ndarray:
-        """Physical positions of the field's nodes per cell, shape (nc, nn, 2)."""
-        fld = self.layout.fields[field]
-        geom = LagrangeTriangle(self.mesh.order)
-        nodes = LagrangeTriangle(fld.degree).nodes
-        return np.einsum("mn,cnd->cmd", geom.tabulate(nodes), self.coords)
-
-    def interpolate(self, field: str, func, local: np.ndarray | None = None) -> np.ndarray:
-        """Nodal interpolant of ``func(x) -> (..., ncomp)`` into a local array."""
-        fld = self.layout.fields[field]
-        if local is None:
-            local = np.zeros(self.layout.local_size)
-        xn = self.node_coordinates(field)
-        val = np.asarray(func(xn), float).reshape(xn.shape[0], xn.shape[1], fld.ncomp)
-        fld.set_cell_values(local, val)
-        return local
 
 
 class CurveIntegrator:

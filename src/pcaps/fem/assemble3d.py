@@ -1,8 +1,10 @@
 """Integration on tetrahedral meshes: element matrices and vectors from the 3-D kernels.
 
 :class:`TetIntegrator` is the 3-D counterpart of :class:`pcaps.fem.assemble.CellIntegrator`
-(tabulated elements of a layout at one quadrature rule); its element matrices go into the
-same :class:`~pcaps.fem.assemble.CooMatrix` and :func:`~pcaps.fem.assemble.assemble_vector`.
+(tabulated elements of a layout at one quadrature rule; coefficients, integrals, nodes
+and interpolation from their common base,
+:class:`~pcaps.fem.assemble.CellIntegration`); its element matrices go into the same
+:class:`~pcaps.fem.assemble.CooMatrix` and :func:`~pcaps.fem.assemble.assemble_vector`.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from pcaps._kernels import tetra as _k
+from pcaps.fem.assemble import CellIntegration
 from pcaps.fem.tetra import LagrangeTetrahedron, tetrahedron_rule
 
 MASS = _k.FORM_MASS
@@ -20,7 +23,7 @@ GRAD = _k.FORM_GRAD
 DIVDIV = _k.FORM_DIVDIV
 
 
-class TetIntegrator:
+class TetIntegrator(CellIntegration):
     """Tabulated elements of a tetrahedral layout at a rule exact to ``degree`` (local).
 
     Parameters
@@ -30,6 +33,8 @@ class TetIntegrator:
     degree : int
         Polynomial degree the rule integrates exactly.
     """
+
+    element = LagrangeTetrahedron
 
     def __init__(self, layout, degree: int):
         self.layout = layout
@@ -50,11 +55,6 @@ class TetIntegrator:
                             np.ascontiguousarray(el.tabulate_gradients(self.points)))
         return self._tab[k]
 
-    @property
-    def coords(self) -> np.ndarray:
-        """Current geometry node positions per cell (ncells, ngeom, 3)."""
-        return self.mesh.cell_coords
-
     def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Physical points (nc, nq, 3), |det J| w (nc, nq), inverse Jacobians (nc, nq, 3, 3)."""
         x = self.coords
@@ -62,15 +62,6 @@ class TetIntegrator:
         jac = np.einsum("cnd,qne->cqde", x, self.dphig)
         det = np.linalg.det(jac)
         return xq, np.abs(det) * self.weights[None, :], np.linalg.inv(jac)
-
-    def _coef(self, coef) -> np.ndarray:
-        coef = np.asarray(coef, dtype=float)
-        nc = self.mesh.num_cells
-        if coef.ndim == 0:
-            coef = np.full(nc, float(coef))
-        if coef.ndim == 1:
-            coef = np.repeat(coef[:, None], self.nq, axis=1)
-        return np.ascontiguousarray(coef)
 
     def matrix(self, form, row: str, col: str, coef=1.0) -> np.ndarray:
         """Element matrices (ncells, R*C) of a form, or a list of (form, coef), row x col.
@@ -111,25 +102,3 @@ class TetIntegrator:
         _, _, inv = self.geometry()
         gref = np.einsum("qnb,cnk->cqkb", dph, u)
         return val, np.einsum("cqkb,cqba->cqka", gref, inv)
-
-    def integrate(self, values_q: np.ndarray) -> float:
-        """Integral over all cells of a quantity at quadrature points (collective)."""
-        _, wdet, _ = self.geometry()
-        return self.mesh.comm.tompi4py().allreduce(float(np.sum(wdet * values_q)))
-
-    def node_coordinates(self, field: str) -> np.ndarray:
-        """Physical positions of the field's nodes per cell, shape (nc, nn, 3)."""
-        fld = self.layout.fields[field]
-        geom = LagrangeTetrahedron(self.mesh.order)
-        nodes = LagrangeTetrahedron(fld.degree).nodes
-        return np.einsum("mn,cnd->cmd", geom.tabulate(nodes), self.coords)
-
-    def interpolate(self, field: str, func, local: np.ndarray | None = None) -> np.ndarray:
-        """Nodal interpolant of ``func(x) -> (..., ncomp)`` into a local array."""
-        fld = self.layout.fields[field]
-        if local is None:
-            local = np.zeros(self.layout.local_size)
-        xn = self.node_coordinates(field)
-        val = np.asarray(func(xn), float).reshape(xn.shape[0], xn.shape[1], fld.ncomp)
-        fld.set_cell_values(local, val)
-        return local

@@ -22,6 +22,7 @@ from petsc4py import PETSc
 from pcaps._kernels import plex as _plex
 from pcaps.fem.space import FieldSpec
 from pcaps.fem.tetra import TET_EDGES, TET_FACES, LagrangeTetrahedron
+from pcaps.mesh.plex import _label_values
 
 #: ``Face Sets`` tags of the six sides of a box mesh: x-, x+, y-, y+, z-, z+
 BOX_SIDES = {"x-": 1, "x+": 2, "y-": 3, "y+": 4, "z-": 5, "z+": 6}
@@ -48,19 +49,6 @@ def box_cells(n, lower=(0.0, 0.0, 0.0), upper=(1.0, 1.0, 1.0)):
                         for c in range(8)], axis=1)
     cells = np.concatenate([corners[:, list(t)] for t in _KUHN], axis=0)
     return coords, cells.astype(np.int32)
-
-
-def _label_values(dm: PETSc.DMPlex, name: str, start: int, end: int) -> np.ndarray:
-    """Per-point label value on [start, end), -1 where unlabelled (local)."""
-    out = np.full(end - start, -1, dtype=np.int32)
-    if not dm.hasLabel(name):
-        return out
-    label = dm.getLabel(name)
-    for value in label.getValueIS().getIndices():
-        pts = label.getStratumIS(int(value)).getIndices()
-        pts = pts[(pts >= start) & (pts < end)]
-        out[pts - start] = value
-    return out
 
 
 def _tag_box_sides(dm: PETSc.DMPlex, lower, upper) -> None:
