@@ -132,6 +132,22 @@ def test_kernel_rejects_inconsistent_shapes():
     mesh.destroy()
 
 
+def test_stokes3d_refuses_a_second_solve_on_its_constrained_matrix():
+    from pcaps.physics.stokes3d import Stokes3D
+
+    mesh = TetMesh.box(2, comm=PETSc.COMM_WORLD)
+    st = Stokes3D(mesh, 1.0, degree=2)
+    st.solve(boundary_velocity=lambda x: np.stack([x[..., 1], 0 * x[..., 0],
+                                                   0 * x[..., 0]], axis=-1))
+    with pytest.raises(RuntimeError, match="already constrained"):
+        st.solve()
+    with pytest.raises(ValueError, match="solver must be"):
+        Stokes3D(mesh, solver="cg")
+    st.destroy()
+    st.layout.destroy()
+    mesh.destroy()
+
+
 def test_stiffness_annihilates_constants_and_is_symmetric():
     mesh = TetMesh.box(2, comm=PETSc.COMM_WORLD, order=2)
     lay = TetLayout(mesh, [FieldSpec("u", 3)])

@@ -9,6 +9,7 @@ on the interface elements.  A :class:`CooMatrix` fixes the COO pattern of a list
 
 from __future__ import annotations
 
+import abc
 from typing import Any
 
 import numpy as np
@@ -56,27 +57,52 @@ def _reference_gradients(dmat: np.ndarray, u: np.ndarray, nq: int) -> np.ndarray
     return g.transpose(0, 2, 1, 3)
 
 
-class CellIntegration:
+class CellIntegration(abc.ABC):
     """What the cell integrators of both dimensions share (local unless said).
 
     A subclass sets :attr:`element` (the Lagrange element class of its cells) and
-    provides ``layout``, ``mesh``, ``nq`` and ``geometry()``: :class:`CellIntegrator` on
-    triangles, :class:`pcaps.fem.assemble3d.TetIntegrator` on tetrahedra.
+    :attr:`rule` (its quadrature rule of a given degree) and computes ``geometry()``:
+    :class:`CellIntegrator` on triangles, :class:`pcaps.fem.assemble3d.TetIntegrator`
+    on tetrahedra.
+
+    Parameters
+    ----------
+    layout : SectionLayout
+        The layout whose fields are integrated.
+    degree : int
+        Polynomial degree the rule integrates exactly.
     """
 
     element: type
-    layout: Any
-    mesh: Any
-    nq: int
+    rule: Any
+
+    def __init__(self, layout, degree: int):
+        self.layout = layout
+        self.mesh = layout.mesh
+        self.degree = int(degree)
+        self.points, self.weights = type(self).rule(self.degree)
+        self.nq = len(self.weights)
+        geom = self.element(self.mesh.order)
+        self.phig = geom.tabulate(self.points)
+        self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
+        self._tab: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def tabulation(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Values (nq, nn) and reference gradients (nq, nn, dim) of the degree-k basis."""
+        if k not in self._tab:
+            el = self.element(k)
+            self._tab[k] = (np.ascontiguousarray(el.tabulate(self.points)),
+                            np.ascontiguousarray(el.tabulate_gradients(self.points)))
+        return self._tab[k]
 
     @property
     def coords(self) -> np.ndarray:
         """Current geometry node positions per cell (ncells, ngeom, dim)."""
         return self.mesh.cell_coords
 
-    def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    @abc.abstractmethod
+    def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Physical points, ``|det J| w`` and inverse Jacobians at the quadrature points."""
-        raise NotImplementedError
 
     def _coef(self, coef) -> np.ndarray:
         coef = np.asarray(coef, dtype=float)
@@ -123,28 +149,13 @@ class CellIntegrator(CellIntegration):
     """
 
     element = LagrangeTriangle
+    rule = staticmethod(triangle_rule)
 
     def __init__(self, layout, degree: int):
-        self.layout = layout
-        self.mesh = layout.mesh
-        self.degree = int(degree)
-        self.points, self.weights = triangle_rule(degree)
-        self.nq = len(self.weights)
-        geom = LagrangeTriangle(self.mesh.order)
-        self.phig = geom.tabulate(self.points)
-        self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
-        self._tab: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        super().__init__(layout, degree)
         self._dphig_mat = _gradient_matrix(self.dphig)
         self._geometry: tuple | None = None
         self._geometry_of: np.ndarray | None = None
-
-    def tabulation(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Values (nq, nn) and reference gradients (nq, nn, 2) of the degree-k basis."""
-        if k not in self._tab:
-            el = LagrangeTriangle(k)
-            self._tab[k] = (np.ascontiguousarray(el.tabulate(self.points)),
-                            np.ascontiguousarray(el.tabulate_gradients(self.points)))
-        return self._tab[k]
 
     def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Physical points (nc, nq, 2), |det J| w (nc, nq), inverse Jacobians (nc, nq, 2, 2).

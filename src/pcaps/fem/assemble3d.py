@@ -35,25 +35,7 @@ class TetIntegrator(CellIntegration):
     """
 
     element = LagrangeTetrahedron
-
-    def __init__(self, layout, degree: int):
-        self.layout = layout
-        self.mesh = layout.mesh
-        self.degree = int(degree)
-        self.points, self.weights = tetrahedron_rule(self.degree)
-        self.nq = len(self.weights)
-        geom = LagrangeTetrahedron(self.mesh.order)
-        self.phig = geom.tabulate(self.points)
-        self.dphig = np.ascontiguousarray(geom.tabulate_gradients(self.points))
-        self._tab: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    def tabulation(self, k: int) -> tuple[np.ndarray, np.ndarray]:
-        """Values (nq, nn) and reference gradients (nq, nn, 3) of the degree-k basis."""
-        if k not in self._tab:
-            el = LagrangeTetrahedron(k)
-            self._tab[k] = (np.ascontiguousarray(el.tabulate(self.points)),
-                            np.ascontiguousarray(el.tabulate_gradients(self.points)))
-        return self._tab[k]
+    rule = staticmethod(tetrahedron_rule)
 
     def geometry(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Physical points (nc, nq, 3), |det J| w (nc, nq), inverse Jacobians (nc, nq, 3, 3)."""

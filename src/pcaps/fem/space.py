@@ -16,6 +16,7 @@ reads them reversed, which is what makes them orientation-consistent.
 
 from __future__ import annotations
 
+import abc
 from dataclasses import dataclass
 from typing import Any
 
@@ -103,7 +104,7 @@ class Field:
         return local[self.edge_local].reshape(ne, width // self.ncomp, self.ncomp)
 
 
-class SectionLayout:
+class SectionLayout(abc.ABC):
     """A PetscSection over a mesh's plex with one or more Lagrange fields (base class).
 
     The subclasses say how many DOFs each mesh point carries and build each field's
@@ -118,8 +119,9 @@ class SectionLayout:
     fields: dict[str, Field]
     _point_dofs: np.ndarray
 
-    def _build_maps(self, fld: Field) -> None:      # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _build_maps(self, fld: Field) -> None:
+        """Fill ``fld``'s cell (and edge) DOF maps from the section offsets (local)."""
 
     def _setup_section(self, dofs: np.ndarray) -> None:
         """Create the section from per-point, per-field DOF counts and the maps (collective)."""

@@ -25,6 +25,23 @@ if _plex.petsc_int_size() != 4:  # pragma: no cover - depends on the PETSc build
     raise ImportError("pcaps kernels need a PETSc with 32-bit PetscInt")
 
 
+def affine_flags(cell_coords: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """Return flags (uint8) of the cells whose nodes are the affine map of their vertices.
+
+    ``cell_coords`` (ncells, nn, dim) in reference node order (the vertices first),
+    ``nodes`` (nn, dim) the reference nodes; a cell is affine when its nodes coincide,
+    to round-off relative to its size, with the linear interpolation of its vertices
+    (triangles and tetrahedra alike).
+    """
+    x = cell_coords
+    nv = nodes.shape[1] + 1
+    bary = np.concatenate([1.0 - nodes.sum(axis=1, keepdims=True), nodes], axis=1)
+    lin = np.matmul(bary[None], x[:, :nv])
+    size = np.abs(x[:, 1:nv] - x[:, :1]).max(axis=(1, 2))
+    dev = np.abs(x - lin).max(axis=(1, 2))
+    return (dev <= 1e-12 * size).astype(np.uint8)
+
+
 def _label_values(dm: PETSc.DMPlex, name: str, start: int, end: int) -> np.ndarray:
     """Per-point label value on [start, end), -1 where unlabelled (local)."""
     out = np.full(end - start, -1, dtype=np.int32)
@@ -210,13 +227,7 @@ class Mesh:
             if self.order == 1:
                 self._affine = np.ones(x.shape[0], dtype=np.uint8)
             else:
-                nodes = LagrangeTriangle(self.order).nodes
-                bary = np.stack([1 - nodes[:, 0] - nodes[:, 1], nodes[:, 0], nodes[:, 1]],
-                                axis=1)
-                lin = np.matmul(bary[None], x[:, :3])
-                size = np.abs(x[:, 1:3] - x[:, :1]).max(axis=(1, 2))
-                dev = np.abs(x - lin).max(axis=(1, 2))
-                self._affine = (dev <= 1e-12 * size).astype(np.uint8)
+                self._affine = affine_flags(x, LagrangeTriangle(self.order).nodes)
         assert self._affine is not None
         return self._affine
 

@@ -22,7 +22,7 @@ from petsc4py import PETSc
 from pcaps._kernels import plex as _plex
 from pcaps.fem.space import FieldSpec
 from pcaps.fem.tetra import TET_EDGES, TET_FACES, LagrangeTetrahedron
-from pcaps.mesh.plex import _label_values
+from pcaps.mesh.plex import _label_values, affine_flags
 
 #: ``Face Sets`` tags of the six sides of a box mesh: x-, x+, y-, y+, z-, z+
 BOX_SIDES = {"x-": 1, "x+": 2, "y-": 3, "y+": 4, "z-": 5, "z+": 6}
@@ -204,13 +204,7 @@ class TetMesh:
     def affine_cells(self) -> np.ndarray:
         """Return flags (uint8) of cells whose geometry is affine, cached."""
         if self._affine is None:
-            x = self.cell_coords
-            nodes = LagrangeTetrahedron(self.order).nodes
-            bary = np.concatenate([1.0 - nodes.sum(axis=1, keepdims=True), nodes], axis=1)
-            lin = np.matmul(bary[None], x[:, :4])
-            size = np.abs(x[:, 1:4] - x[:, :1]).max(axis=(1, 2))
-            dev = np.abs(x - lin).max(axis=(1, 2))
-            self._affine = (dev <= 1e-12 * size).astype(np.uint8)
+            self._affine = affine_flags(self.cell_coords, LagrangeTetrahedron(self.order).nodes)
         return self._affine
 
     def destroy(self) -> None:

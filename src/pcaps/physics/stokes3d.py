@@ -88,6 +88,7 @@ class Stokes3D:
         self.mat, self.pmat = self._assemble()
         self.setup_s = time.perf_counter() - t0
         self._ksp: PETSc.KSP | None = None
+        self._solved = False
 
     def _assemble(self):
         ci, lay = self.integrator, self.layout
@@ -164,8 +165,15 @@ class Stokes3D:
 
         Collective.  ``pressure_point`` (LU path): the pressure DOF nearest to it is
         fixed to ``pressure_value`` (default: the first corner of the bounding box).
-        The fieldsplit path returns the zero-mean pressure.
+        The fieldsplit path returns the zero-mean pressure.  One solve per object: the
+        wall constraints are applied to the matrix in place (its wall columns are then
+        gone, and with them the lift of new wall values); a second call raises
+        ``RuntimeError``.
         """
+        if self._solved:
+            raise RuntimeError("Stokes3D.solve: this system is already constrained; build a "
+                               "new Stokes3D for other forces or wall velocities")
+        self._solved = True
         lay, ci = self.layout, self.integrator
         v = lay.fields["v"]
         xq, _, _ = ci.geometry()
